@@ -1,0 +1,42 @@
+"""Scene sources. :func:`load_scene` turns any scene URI into a :class:`Scene`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import SceneError
+from .model import Door, Level, Region, Scene, SceneObject, scenes_equal
+from .uri import SceneURI, parse_uri, read_manifest
+
+__all__ = [
+    "Door",
+    "Level",
+    "Region",
+    "Scene",
+    "SceneObject",
+    "SceneURI",
+    "load_scene",
+    "parse_uri",
+    "read_manifest",
+    "scenes_equal",
+]
+
+
+def load_scene(uri: str | SceneURI, base: Path | None = None) -> Scene:
+    """Load the scene a URI names (see :mod:`a2data.scenes.uri`)."""
+    parsed = uri if isinstance(uri, SceneURI) else parse_uri(uri, base=base)
+    if parsed.scheme == "procedural":
+        from .procedural import load as loader
+    elif parsed.scheme == "mesh":
+        from .mesh import load as loader
+    elif parsed.scheme == "mp3d":
+        from .mp3d import load as loader
+    elif parsed.scheme == "hm3d":
+        from .hm3d import load as loader
+    elif parsed.scheme == "procthor":
+        from .procthor import load as loader
+    else:  # parse_uri only produces the schemes above
+        raise AssertionError(parsed.scheme)
+    if parsed.scheme != "procedural" and not parsed.path.exists():
+        raise SceneError(f"scene {parsed.text!r}: file {parsed.path} does not exist")
+    return loader(parsed)

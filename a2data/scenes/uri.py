@@ -1,0 +1,133 @@
+"""Scene URIs and manifests.
+
+A scene is named by a URI, the same string a manifest line holds:
+
+- ``procedural:<seed>[?rooms=8&floors=2]`` — a generated house;
+- a file path, its source chosen by extension: ``.glb .gltf .ply .obj`` (mesh, with
+  an optional ``<stem>.regions.json`` sidecar), ``.house`` (Matterport3D),
+  ``.json`` (ProcTHOR house); an HM3D ``<id>.glb`` beside ``<id>.semantic.txt`` is
+  read as HM3D;
+- or the same with an explicit scheme: ``mesh:``, ``mp3d:``, ``hm3d:``, ``procthor:``.
+
+Options follow ``?`` as ``key=value`` pairs joined by ``&`` (e.g. ``?up=z``).
+Manifests: one URI per line, ``#`` starts a comment, blank lines ignored, relative
+paths resolved against the manifest's folder (or ``data_root`` when given).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import parse_qsl
+
+from ..errors import InputError
+
+SCHEMES = ("procedural", "mesh", "mp3d", "hm3d", "procthor")
+MESH_EXTENSIONS = (".glb", ".gltf", ".ply", ".obj")
+EXTENSION_SCHEMES = {**{ext: "mesh" for ext in MESH_EXTENSIONS}, ".house": "mp3d", ".json": "procthor"}
+
+
+@dataclass(frozen=True)
+class SceneURI:
+    """A parsed scene URI: ``scheme``, ``target`` (seed or path) and ``options``."""
+
+    scheme: str
+    target: str
+    options: dict = field(default_factory=dict)
+    text: str = ""
+
+    @property
+    def path(self) -> Path:
+        return Path(self.target)
+
+    @property
+    def scene_id(self) -> str:
+        """A short, file-name-safe id: ``procedural-3`` or the file stem (plus options)."""
+        if self.scheme == "procedural":
+            base = f"procedural-{self.target}"
+        else:
+            name = Path(self.target).name
+            for suffix in (".semantic", ".basis"):
+                name = name.replace(suffix, "")
+            base = name.split(".")[0] if self.scheme != "procthor" else Path(self.target).stem
+        extras = [f"{k}{v}" for k, v in sorted(self.options.items()) if k not in ("up",)]
+        safe = "-".join([base, *extras]) if extras else base
+        return "".join(c if c.isalnum() or c in "-_" else "_" for c in safe)
+
+
+def parse_uri(text: str, base: Path | None = None) -> SceneURI:
+    """Parse a scene URI; relative paths are resolved against ``base``.
+
+    >>> parse_uri("procedural:3?rooms=8").options
+    {'rooms': '8'}
+    >>> parse_uri("procedural:3").scene_id
+    'procedural-3'
+    """
+    raw = text.strip()
+    if not raw:
+        raise InputError("empty scene URI")
+    body, _, query = raw.partition("?")
+    try:
+        options = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)))
+    except ValueError:
+        raise InputError(f"scene URI {raw!r}: options after '?' must be key=value pairs joined by '&'") from None
+    scheme, sep, rest = body.partition(":")
+    # A Windows drive letter or a plain path has no scheme of ours.
+    if sep and len(scheme) > 1 and "/" not in scheme:
+        if scheme not in SCHEMES:
+            raise InputError(
+                f"scene URI {raw!r}: unknown scheme {scheme!r}; expected one of {', '.join(SCHEMES)} "
+                f"or a file path ending in {', '.join(EXTENSION_SCHEMES)}"
+            )
+        target = rest
+    else:
+        scheme, target = "", body
+    if scheme == "procedural":
+        try:
+            int(target)
+        except ValueError:
+            raise InputError(f"scene URI {raw!r}: procedural seed must be an integer, got {target!r}") from None
+        return SceneURI("procedural", str(int(target)), options, raw)
+    path = Path(target).expanduser()
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    if not scheme:
+        suffix = path.suffix.lower()
+        if suffix not in EXTENSION_SCHEMES:
+            raise InputError(
+                f"scene URI {raw!r}: cannot tell the scene source from {suffix or 'no extension'!r}; "
+                f"expected {', '.join(EXTENSION_SCHEMES)} or a scheme ({', '.join(SCHEMES)}:)"
+            )
+        scheme = EXTENSION_SCHEMES[suffix]
+        if scheme == "mesh" and _hm3d_semantic_txt(path).exists():
+            scheme = "hm3d"
+    return SceneURI(scheme, str(path), options, raw)
+
+
+def _hm3d_semantic_txt(path: Path) -> Path:
+    stem = path.name.split(".")[0]
+    return path.with_name(f"{stem}.semantic.txt")
+
+
+def read_manifest(path: str | Path, data_root: str | Path | None = None) -> list[SceneURI]:
+    """Read a manifest file into parsed URIs (errors name the file and line)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"manifest {path}: no such file")
+    base = Path(data_root) if data_root is not None else path.resolve().parent
+    uris: list[SceneURI] = []
+    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        try:
+            uris.append(parse_uri(text, base=base))
+        except InputError as error:
+            raise InputError(f"manifest {path}, line {number}: {error}") from None
+    if not uris:
+        raise InputError(f"manifest {path}: no scene URIs (only blank lines or comments)")
+    ids = [u.scene_id for u in uris]
+    duplicates = sorted({i for i in ids if ids.count(i) > 1})
+    if duplicates:
+        raise InputError(f"manifest {path}: scene ids appear more than once: {', '.join(duplicates)}")
+    return uris
