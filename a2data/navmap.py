@@ -38,6 +38,9 @@ class NavMapConfig:
     """Least up-facing area (m²) for a height to count as a floor level."""
     floor_bin: float = 0.05
     """Histogram bin (m) for finding floor heights from up-facing area."""
+    min_floor_fraction: float = 0.2
+    """A level's up-facing area must be at least this fraction of the largest level's
+    (wall tops and table tops are not floors)."""
     min_level_separation: float = 1.0
     """Floors closer than this (m) are merged into one level (keep the lower one)."""
     up_normal_min: float = 0.9
@@ -46,6 +49,10 @@ class NavMapConfig:
     """Islands smaller than this (m²) are dropped from the navigable map."""
     margin: float = 0.25
     """Extra border (m) around the scene bounds in the grid."""
+    obstacle_margin_cells: float = 0.75
+    """Extra clearance, in cells, beyond the agent radius from blocked cell centres: a
+    rasterised surface lies within √½ cell of a blocked centre, so 0.75 keeps every
+    navigable centre at least the radius away from the true surface."""
 
     def __post_init__(self) -> None:
         if self.resolution <= 0:
@@ -156,3 +163,172 @@ class NavMap:
             f"{prefix}floor_y": np.array(self.floor_y),
             f"{prefix}islands": self.islands,
         }
+
+
+# --------------------------------------------------------------------------------------
+# Building
+# --------------------------------------------------------------------------------------
+
+_RAY_EPSILON = 0.02
+"""Offset (m) of clearance rays from the surface they start on, above float noise."""
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (m, 3) by right-hand winding and areas (m,) of triangles."""
+    tri = vertices[faces].astype(np.float64)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(cross, axis=1)
+    normals = cross / np.maximum(norm, 1e-12)[:, None]
+    return normals, 0.5 * norm
+
+
+def find_floor_levels(scene: Scene, config: NavMapConfig = NavMapConfig()) -> tuple[Level, ...]:
+    """Floor heights of a scene: its declared levels, else the heights with the most
+    up-facing surface area (at least ``min_floor_area`` m², ``min_level_separation`` apart).
+
+    Raises :class:`SceneError` when no surface qualifies.
+    """
+    if scene.levels:
+        return scene.levels
+    normals, areas = face_normals(scene.vertices, scene.faces)
+    up = normals[:, 1] > config.up_normal_min
+    if not up.any():
+        raise SceneError(f"scene {scene.uri or scene.scene_id}: no floor: the mesh has no up-facing surface")
+    heights = scene.vertices[scene.faces[up]][:, :, 1].mean(axis=1).astype(np.float64)
+    weights = areas[up]
+    lo = heights.min()
+    bins = np.floor((heights - lo) / config.floor_bin).astype(np.int64)
+    bin_area = np.bincount(bins, weights=weights)
+    # Area of a bin and its neighbours: a floor split across a bin edge still counts.
+    smoothed = bin_area + np.concatenate([[0], bin_area[:-1]]) + np.concatenate([bin_area[1:], [0]])
+    chosen: list[float] = []
+    least = max(config.min_floor_area, config.min_floor_fraction * smoothed.max())
+    for b in np.argsort(-smoothed, kind="stable"):
+        if smoothed[b] < least:
+            break
+        near = np.abs(bins - b) <= 1
+        floor_y = float(np.average(heights[near], weights=weights[near]))
+        if all(abs(floor_y - y) >= config.min_level_separation for y in chosen):
+            chosen.append(floor_y)
+    if not chosen:
+        raise SceneError(
+            f"scene {scene.uri or scene.scene_id}: no floor: no up-facing surface of at least "
+            f"{config.min_floor_area} m² at one height"
+        )
+    return tuple(Level(i, y) for i, y in enumerate(sorted(chosen)))
+
+
+def _rasterise_sections(mesh, heights: list[float], shape, x0: float, z0: float, res: float) -> np.ndarray:
+    """Cells crossed by the mesh's horizontal cross-sections at ``heights`` → (H, W) bool."""
+    import trimesh
+
+    blocked = np.zeros(shape, dtype=np.uint8)
+    shift = 4  # sub-pixel precision bits for cv2.polylines
+    for y in heights:
+        segments = trimesh.intersections.mesh_plane(mesh, plane_normal=[0.0, 1.0, 0.0], plane_origin=[0.0, y, 0.0])
+        if len(segments) == 0:
+            continue
+        # pixel coordinates (col, row) of the segment ends, cell centres at integers
+        px = (segments[:, :, 0] - x0) / res - 0.5
+        pz = (segments[:, :, 2] - z0) / res - 0.5
+        points = np.round(np.stack([px, pz], axis=-1) * (1 << shift)).astype(np.int32)
+        cv2.polylines(blocked, list(points.reshape(-1, 2, 1, 2)), False, 1, thickness=1, lineType=cv2.LINE_8, shift=shift)
+    return blocked.astype(bool)
+
+
+def build_navmap(
+    scene: Scene,
+    level: Level,
+    agent: AgentConfig = AgentConfig(),
+    config: NavMapConfig = NavMapConfig(),
+    raycaster=None,
+    mesh=None,
+) -> NavMap:
+    """The navigable map of one floor level (see the module docstring for the rules)."""
+    from .render import RayCaster
+
+    caster = raycaster if raycaster is not None else RayCaster(scene.vertices, scene.faces)
+    mesh = mesh if mesh is not None else scene.to_trimesh()
+    res = config.resolution
+    lo, hi = scene.bounds
+    x0 = float(np.floor((lo[0] - config.margin) / res) * res)
+    z0 = float(np.floor((lo[2] - config.margin) / res) * res)
+    width = int(np.ceil((hi[0] + config.margin - x0) / res))
+    height = int(np.ceil((hi[2] + config.margin - z0) / res))
+    rows, cols = np.mgrid[0:height, 0:width]
+    x = x0 + (cols.ravel() + 0.5) * res
+    z = z0 + (rows.ravel() + 0.5) * res
+    n = len(x)
+
+    # 1. Walking surface: first hit straight down from just above the highest climbable step.
+    top = level.floor_y + agent.max_climb + _RAY_EPSILON
+    origins = np.stack([x, np.full(n, top), z], axis=1)
+    down = np.tile([0.0, -1.0, 0.0], (n, 1))
+    t_down, prim_down = caster.cast(origins, down)
+    surface = top - t_down
+    has_floor = np.isfinite(t_down) & (np.abs(surface - level.floor_y) <= agent.max_climb)
+    # A first hit on a face seen from behind means the ray started inside a solid.
+    normals, _ = face_normals(scene.vertices, scene.faces)
+    hit = prim_down >= 0
+    inside_solid = np.zeros(n, dtype=bool)
+    inside_solid[hit] = normals[prim_down[hit], 1] < 0
+    floor_ok = has_floor & ~inside_solid
+
+    # 2. Vertical clearance for the agent's full height above that surface.
+    start_y = np.where(floor_ok, surface, level.floor_y) + _RAY_EPSILON
+    up_origins = np.stack([x, start_y, z], axis=1)
+    t_up, prim_up = caster.cast(up_origins, -down)
+    clear = t_up + _RAY_EPSILON >= agent.height
+    # Seen from inside a closed solid, the first face above faces up as well: this
+    # catches furniture whose bottom coincides with the floor's top.
+    hit = prim_up >= 0
+    inside_solid[hit] |= normals[prim_up[hit], 1] > 0
+    floor_ok &= ~inside_solid
+
+    free = (floor_ok & clear).reshape(height, width)
+    # 3. Cross-sections: thin walls that vertical rays slip past.
+    sections = _rasterise_sections(mesh, [level.floor_y + h for h in config.slice_heights], (height, width), x0, z0, res)
+    free &= ~sections
+
+    # 4. Agent radius: keep cells whose centre is farther than radius + margin from
+    #    every blocked cell centre (the obstacle surface lies within √½ cell of one).
+    dist_cells = cv2.distanceTransform(free.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    navigable = dist_cells * res > agent.radius + config.obstacle_margin_cells * res
+    navigable &= free
+
+    islands, areas = label_islands(navigable, res, config.min_island_area)
+    navigable = islands >= 0
+    surface_y = np.where(floor_ok, surface, np.nan).reshape(height, width).astype(np.float32)
+    return NavMap(level.index, float(level.floor_y), x0, z0, res, navigable, islands, areas, surface_y)
+
+
+def label_islands(navigable: np.ndarray, resolution: float, min_area: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """8-connected islands, labelled by decreasing area (0 = largest); cells of islands
+    below ``min_area`` m² get -1. Returns (labels (H, W) int32, areas (k,) float)."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(navigable.astype(np.uint8), connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * resolution**2
+    order = np.argsort(-areas, kind="stable")
+    keep = order[areas[order] >= min_area] if min_area > 0 else order
+    remap = np.full(count, -1, dtype=np.int32)
+    remap[keep + 1] = np.arange(len(keep), dtype=np.int32)
+    return remap[labels], areas[keep]
+
+
+def build_navmaps(
+    scene: Scene, agent: AgentConfig = AgentConfig(), config: NavMapConfig = NavMapConfig()
+) -> tuple[NavMap, ...]:
+    """One :class:`NavMap` per floor level of the scene (see :func:`find_floor_levels`)."""
+    from .render import RayCaster
+
+    levels = find_floor_levels(scene, config)
+    caster = RayCaster(scene.vertices, scene.faces)
+    mesh = scene.to_trimesh()
+    return tuple(build_navmap(scene, level, agent, config, caster, mesh) for level in levels)
+
+
+def save_navmaps(path, navmaps: tuple[NavMap, ...]) -> None:
+    """Write every level's grid with its origin, resolution and floor height to ``.npz``."""
+    arrays: dict[str, np.ndarray] = {"num_levels": np.array(len(navmaps))}
+    for navmap in navmaps:
+        arrays.update(navmap.to_npz_dict(prefix=f"level{navmap.level}_"))
+    np.savez_compressed(path, **arrays)

@@ -1,0 +1,102 @@
+import numpy as np
+import pytest
+
+from a2data.agent import AgentConfig
+from a2data.errors import SceneError
+from a2data.navmap import NavMapConfig, build_navmaps, find_floor_levels, label_islands, save_navmaps
+from a2data.scenes.model import Scene
+from scenes import box_room, two_rooms
+
+
+def _dist_to_boxes(xz, boxes):
+    """Distance from x-z points to the union of axis-aligned x-z rectangles."""
+    best = np.full(len(xz), np.inf)
+    for lo, hi in boxes:
+        dx = np.maximum(np.maximum(lo[0] - xz[:, 0], 0), xz[:, 0] - hi[0])
+        dz = np.maximum(np.maximum(lo[1] - xz[:, 1], 0), xz[:, 1] - hi[1])
+        best = np.minimum(best, np.hypot(dx, dz))
+    return best
+
+
+def test_empty_room_area_is_floor_shrunk_by_radius():
+    agent = AgentConfig()
+    navmap = build_navmaps(box_room(4.0, 3.0), agent)[0]
+    r, res = agent.radius, navmap.resolution
+    expected = (4.0 - 2 * r) * (3.0 - 2 * r)
+    # to a cell: each side may lose at most one more cell
+    lower = (4.0 - 2 * r - 2 * res) * (3.0 - 2 * r - 2 * res)
+    assert lower <= navmap.navigable_area <= expected + 1e-9
+    assert len(navmap.island_areas) == 1
+
+
+@pytest.mark.parametrize("resolution", [0.05, 0.1])
+def test_navigable_cells_keep_radius_from_walls_and_furniture(resolution):
+    agent = AgentConfig()
+    furniture = [((1.0, 0.0, 1.0), (1.7, 0.8, 1.4)), ((2.5, 0.0, 0.0), (3.2, 2.0, 0.6))]
+    scene = box_room(4.0, 3.0, boxes=tuple(furniture))
+    navmap = build_navmaps(scene, agent, NavMapConfig(resolution=resolution))[0]
+    xz = navmap.cells_to_xz(np.argwhere(navmap.navigable))
+    assert len(xz) > 0
+    inner = (xz[:, 0] - 0) >= agent.radius
+    inner &= (4.0 - xz[:, 0]) >= agent.radius
+    inner &= xz[:, 1] >= agent.radius
+    inner &= (3.0 - xz[:, 1]) >= agent.radius
+    assert inner.all(), "navigable cell within the radius of a wall"
+    footprints = [((lo[0], lo[2]), (hi[0], hi[2])) for lo, hi in furniture]
+    assert (_dist_to_boxes(xz, footprints) >= agent.radius).all()
+
+
+def test_table_with_clearance_below_blocks_and_low_step_does_not():
+    # a slab at 0.75 m blocks (not enough clearance), a 0.1 m platform is climbable
+    scene = box_room(4.0, 3.0, boxes=(((0.5, 0.7, 0.5), (1.5, 0.75, 1.5)), ((2.5, 0.0, 1.0), (3.5, 0.1, 2.0))))
+    navmap = build_navmaps(scene)[0]
+    assert not navmap.is_navigable(np.array([[1.0, 1.0]]))[0]
+    assert navmap.is_navigable(np.array([[3.0, 1.5]]))[0]
+    assert abs(navmap.height_at(np.array([[3.0, 1.5]]))[0] - 0.1) < 1e-3
+
+
+def test_zero_thickness_wall_splits_islands():
+    navmap = build_navmaps(box_room(4.0, 3.0, zero_thickness_wall_x=2.0))[0]
+    assert len(navmap.island_areas) == 2
+    left, right = navmap.island_of(np.array([[1.0, 1.5], [3.0, 1.5]]))
+    assert left != right and left >= 0 and right >= 0
+
+
+def test_doorway_connects_two_rooms():
+    navmap = build_navmaps(two_rooms())[0]
+    assert len(navmap.island_areas) == 1
+    narrow = build_navmaps(two_rooms(door_width=0.18))[0]
+    assert len(narrow.island_areas) == 2  # narrower than the agent's 0.2 m
+
+
+def test_floor_levels_from_up_facing_area():
+    scene = box_room()
+    bare = Scene(scene.scene_id, "test", scene.vertices, scene.faces, scene.face_object_ids)
+    levels = find_floor_levels(bare)
+    assert len(levels) == 1 and abs(levels[0].floor_y) < 1e-6
+
+
+def test_mesh_without_floor_is_a_scene_error():
+    wall = Scene("wall", "test", [[0, 0, 0], [0, 2, 0], [0, 2, 2]], [[0, 1, 2]], [-1])
+    with pytest.raises(SceneError, match="no floor"):
+        find_floor_levels(wall)
+
+
+def test_label_islands_orders_by_area():
+    grid = np.zeros((10, 10), bool)
+    grid[0:2, 0:2] = True
+    grid[5:10, 5:10] = True
+    labels, areas = label_islands(grid, 1.0)
+    assert areas.tolist() == [25.0, 4.0]
+    assert labels[6, 6] == 0 and labels[0, 0] == 1 and labels[3, 3] == -1
+    labels, areas = label_islands(grid, 1.0, min_area=5.0)
+    assert areas.tolist() == [25.0] and labels[0, 0] == -1
+
+
+def test_save_navmaps_npz(tmp_path):
+    navmaps = build_navmaps(box_room())
+    save_navmaps(tmp_path / "n.npz", navmaps)
+    data = np.load(tmp_path / "n.npz")
+    assert np.array_equal(data["level0_navigable"], navmaps[0].navigable)
+    assert data["level0_origin"].tolist() == [navmaps[0].x0, navmaps[0].z0]
+    assert float(data["level0_resolution"]) == navmaps[0].resolution
