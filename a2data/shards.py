@@ -1,0 +1,840 @@
+"""The on-disk dataset: layout, episode schema, Parquet shards and meta tables.
+
+Everything about where files live and what columns they hold is defined here,
+once. The layout (schema version :data:`SCHEMA_VERSION`)::
+
+    <out>/meta/info.json        schema + code version, agent/camera/sampling config, seed, totals
+    <out>/meta/scenes.parquet   one row per (scene, action): status, error, map figures, episodes
+    <out>/meta/shards.parquet   one row per shard: path, action, scene, index, rows, sha256, seed
+    <out>/data/<action>/<scene>/shard-00000.parquet
+
+A shard holds one row per episode (:data:`EPISODE_SCHEMA`). Every file is written
+under a hidden temporary name in its final folder, fsynced and renamed, so a
+reader never sees a half-written file under a final name. The same records give a
+byte-identical shard: the Parquet options are fixed (:class:`ParquetFormat`) and
+no timestamp is stored.
+
+Images are HF ``datasets``-style ``struct{bytes, path}`` and every Parquet file
+carries the ``huggingface`` schema metadata, so
+``datasets.load_dataset("parquet", data_files=...)`` decodes ``goal_image`` as a
+PIL image and the list columns with their lengths.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import itertools
+import json
+import os
+import re
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from a2data.agent import ACTION_NAMES
+from a2data.errors import DatasetError
+
+SCHEMA_VERSION = 1
+"""Version of this layout and of every schema below; bump on any incompatible change."""
+
+A2DATA_METADATA_KEY = b"a2data"
+"""Parquet schema-metadata key holding ``{"schema_version": ..., "table": ...}``."""
+HF_METADATA_KEY = b"huggingface"
+"""Parquet schema-metadata key read by HF ``datasets`` (``{"info": {"features": ...}}``)."""
+
+META_DIR = "meta"
+DATA_DIR = "data"
+INFO_NAME = "info.json"
+SCENES_NAME = "scenes.parquet"
+SHARDS_NAME = "shards.parquet"
+SHARD_NAME = "shard-{index:05d}.parquet"
+"""File name of shard ``index`` inside ``data/<action>/<scene>/``."""
+SHARD_NAME_PATTERN = re.compile(r"shard-(\d{5,})\.parquet")
+TEMP_NAME = ".{name}.tmp-{pid}-{serial}"
+"""Temporary name beside the final file: hidden, unique per process and write."""
+
+PATH_COMPONENT = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
+"""What an action name or scene id must look like to be a folder name."""
+
+SCENE_STATUSES = ("ok", "failed", "skipped")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+JPEG_SIGNATURE = b"\xff\xd8\xff"
+ROTATION_NORM_TOLERANCE = 1e-5
+"""Largest accepted | |q| - 1 | of a stored quaternion."""
+INT64_MAX = np.iinfo(np.int64).max
+INT32_MAX = np.iinfo(np.int32).max
+
+# ---------------------------------------------------------------------------
+# Schemas
+# ---------------------------------------------------------------------------
+
+POSITION = pa.list_(pa.float64(), 3)
+"""(3,) float64 world-frame point (+Y up)."""
+ROTATION = pa.list_(pa.float64(), 4)
+"""(4,) float64 quaternion ``[x, y, z, w]``."""
+IMAGE = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
+"""HF ``datasets`` Image storage: encoded bytes (PNG) and an optional path (null here)."""
+
+_EPISODE_FIELDS = [
+    pa.field("episode_id", pa.int64()),
+    pa.field("scene_id", pa.string()),
+    pa.field("action", pa.string()),
+    pa.field("level", pa.int32()),
+    pa.field("region_id", pa.int32()),
+    pa.field("region_label", pa.string()),
+    pa.field("entrance_ids", pa.list_(pa.int32())),
+    pa.field("start_position", POSITION),
+    pa.field("start_rotation", ROTATION),
+    pa.field("goal_position", POSITION),
+    pa.field("goal_rotation", ROTATION),
+    pa.field("goal_radius", pa.float64()),
+    pa.field("goal_image_position", POSITION),
+    pa.field("goal_image_rotation", ROTATION),
+    pa.field("goal_image", IMAGE),
+    pa.field("geodesic_distance", pa.float64()),
+    pa.field("euclidean_distance", pa.float64()),
+    pa.field("path", pa.list_(POSITION)),
+    pa.field("expert_actions", pa.list_(pa.int8())),
+    pa.field("seed", pa.int64()),
+]
+IMAGE_COLUMNS = ("goal_image",)
+"""Columns stored as HF images."""
+
+_SCENE_FIELDS = [
+    pa.field("scene_id", pa.string()),
+    pa.field("uri", pa.string()),
+    pa.field("source", pa.string()),
+    pa.field("action", pa.string()),
+    pa.field("status", pa.string()),
+    pa.field("error", pa.string()),
+    pa.field("navigable_area_m2", pa.float64()),
+    pa.field("num_regions", pa.int32()),
+    pa.field("num_entrances", pa.int32()),
+    pa.field("episodes", pa.int64()),
+]
+SCENES_KEY = ("scene_id", "action")
+"""Unique key of a scenes-table row; rows are stored sorted by it."""
+SCENES_OPTIONAL = ("error", "navigable_area_m2", "num_regions", "num_entrances", "episodes")
+"""Scenes-table columns that may be left out of a row (a failed scene has no map)."""
+
+_SHARD_FIELDS = [
+    pa.field("path", pa.string()),
+    pa.field("action", pa.string()),
+    pa.field("scene_id", pa.string()),
+    pa.field("shard_index", pa.int32()),
+    pa.field("rows", pa.int64()),
+    pa.field("sha256", pa.string()),
+    pa.field("seed", pa.int64()),
+]
+SHARDS_KEY = ("action", "scene_id", "shard_index")
+"""Unique key of a shards-table row; rows are stored sorted by it."""
+
+_HF_DTYPES = {
+    pa.bool_(): "bool", pa.int8(): "int8", pa.int16(): "int16", pa.int32(): "int32",
+    pa.int64(): "int64", pa.float32(): "float32", pa.float64(): "float64",
+    pa.string(): "string", pa.binary(): "binary",
+}
+
+
+def _hf_feature(arrow_type: pa.DataType, image: bool = False) -> dict:
+    """HF ``datasets`` feature JSON of one arrow type (``Sequence`` is read by datasets 2.x–5.x)."""
+    if image:
+        return {"_type": "Image"}
+    if pa.types.is_fixed_size_list(arrow_type):
+        return {"_type": "Sequence", "feature": _hf_feature(arrow_type.value_type), "length": arrow_type.list_size}
+    if pa.types.is_list(arrow_type):
+        return {"_type": "Sequence", "feature": _hf_feature(arrow_type.value_type)}
+    return {"_type": "Value", "dtype": _HF_DTYPES[arrow_type]}
+
+
+def _schema(table: str, columns: list[pa.Field], image_columns: Sequence[str] = ()) -> pa.Schema:
+    features = {f.name: _hf_feature(f.type, f.name in image_columns) for f in columns}
+    metadata = {
+        A2DATA_METADATA_KEY: json.dumps({"schema_version": SCHEMA_VERSION, "table": table}).encode(),
+        HF_METADATA_KEY: json.dumps({"info": {"features": features}}).encode(),
+    }
+    return pa.schema(columns, metadata=metadata)
+
+
+EPISODE_SCHEMA = _schema("episodes", _EPISODE_FIELDS, IMAGE_COLUMNS)
+"""One row per episode; the columns of every shard."""
+SCENES_SCHEMA = _schema("scenes", _SCENE_FIELDS)
+"""``meta/scenes.parquet``: one row per (scene, action)."""
+SHARDS_SCHEMA = _schema("shards", _SHARD_FIELDS)
+"""``meta/shards.parquet``: one row per shard."""
+
+
+@dataclass(frozen=True)
+class ParquetFormat:
+    """Fixed Parquet writer options: the same table always gives the same bytes."""
+
+    compression: str = "zstd"
+    """Codec of every column."""
+    compression_level: int = 3
+    """zstd level (3 = zstd's default: fast, images are PNG already)."""
+    row_group_size: int = 256
+    """Rows per row group: a reader decodes ~256 goal images at a time."""
+    data_page_size: int = 1 << 20
+    """Target data page size (bytes)."""
+    parquet_version: str = "2.6"
+    """Parquet format version written."""
+
+
+PARQUET_FORMAT = ParquetFormat()
+
+
+def _statistics_columns(schema: pa.Schema) -> list[str]:
+    """Scalar numeric/string columns get min/max statistics; images and lists none."""
+    return [f.name for f in schema if not pa.types.is_nested(f.type) and not pa.types.is_binary(f.type)]
+
+
+def _dictionary_columns(schema: pa.Schema) -> list[str]:
+    return [f.name for f in schema if pa.types.is_string(f.type)]
+
+
+def _write_parquet(table: pa.Table, path: Path, fmt: ParquetFormat) -> None:
+    pq.write_table(
+        table,
+        path,
+        row_group_size=fmt.row_group_size,
+        compression=fmt.compression,
+        compression_level=fmt.compression_level,
+        data_page_size=fmt.data_page_size,
+        version=fmt.parquet_version,
+        use_dictionary=_dictionary_columns(table.schema),
+        write_statistics=_statistics_columns(table.schema),
+        write_page_index=False,
+        store_schema=True,
+    )
+
+
+# ---------------------------------------------------------------------------
+# Layout
+# ---------------------------------------------------------------------------
+
+
+def _check_component(kind: str, value: str) -> None:
+    if not isinstance(value, str) or not PATH_COMPONENT.fullmatch(value):
+        raise ValueError(f"{kind} {value!r} is not a folder name (letters, digits, '-', '_', '.', not leading '.')")
+
+
+@dataclass(frozen=True)
+class DatasetLayout:
+    """Where every file of a dataset rooted at ``root`` lives."""
+
+    root: Path
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "root", Path(self.root))
+
+    @property
+    def meta_dir(self) -> Path:
+        return self.root / META_DIR
+
+    @property
+    def data_dir(self) -> Path:
+        return self.root / DATA_DIR
+
+    @property
+    def info_path(self) -> Path:
+        return self.meta_dir / INFO_NAME
+
+    @property
+    def scenes_path(self) -> Path:
+        return self.meta_dir / SCENES_NAME
+
+    @property
+    def shards_path(self) -> Path:
+        return self.meta_dir / SHARDS_NAME
+
+    def shard_dir(self, action: str, scene_id: str) -> Path:
+        _check_component("action", action)
+        _check_component("scene id", scene_id)
+        return self.data_dir / action / scene_id
+
+    def shard_path(self, action: str, scene_id: str, shard_index: int) -> Path:
+        if int(shard_index) < 0:
+            raise ValueError(f"shard index must be >= 0, got {shard_index}")
+        return self.shard_dir(action, scene_id) / SHARD_NAME.format(index=int(shard_index))
+
+    def relative(self, path: Path | str) -> str:
+        """``path`` relative to the root, POSIX separators (as stored in ``shards.parquet``)."""
+        path = Path(path)
+        if not path.is_absolute():
+            path = Path.cwd() / path
+        root = self.root if self.root.is_absolute() else Path.cwd() / self.root
+        try:
+            return path.relative_to(root).as_posix()
+        except ValueError:
+            raise ValueError(f"{path} is not inside the dataset at {self.root}") from None
+
+    def resolve(self, relative: str) -> Path:
+        """Inverse of :meth:`relative`."""
+        return self.root / Path(relative)
+
+    def parse_shard_path(self, path: Path | str) -> tuple[str, str, int]:
+        """``(action, scene_id, shard_index)`` of a shard path (absolute or relative to the root)."""
+        rel = Path(self.relative(path)) if Path(path).is_absolute() else Path(path)
+        parts = rel.parts
+        match = SHARD_NAME_PATTERN.fullmatch(parts[-1]) if parts else None
+        if len(parts) != 4 or parts[0] != DATA_DIR or match is None:
+            raise DatasetError(f"{path}: not a shard path ({DATA_DIR}/<action>/<scene>/{SHARD_NAME})")
+        return parts[1], parts[2], int(match.group(1))
+
+    def shard_files(self) -> list[Path]:
+        """Every final shard file under ``data/``, sorted (temporary files are hidden, so left out)."""
+        if not self.data_dir.is_dir():
+            return []
+        return sorted(p for p in self.data_dir.glob("*/*/shard-*.parquet") if SHARD_NAME_PATTERN.fullmatch(p.name))
+
+    def stale_temp_files(self) -> list[Path]:
+        """Temporary files left by an interrupted write (safe to delete when no build runs)."""
+        found = [*self.meta_dir.glob(".*.tmp-*"), *self.data_dir.glob("*/*/.*.tmp-*")]
+        return sorted(p for p in found if p.is_file())
+
+
+# ---------------------------------------------------------------------------
+# Atomic files
+# ---------------------------------------------------------------------------
+
+_serial = itertools.count()
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> str:
+    """Run ``write(tmp)`` on a hidden name beside ``path``, fsync, rename; return the sha256.
+
+    On any failure the temporary file is removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(TEMP_NAME.format(name=path.name, pid=os.getpid(), serial=next(_serial)))
+    try:
+        write(tmp)
+        _fsync_path(tmp)
+        digest = sha256_file(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_path(path.parent)
+    return digest
+
+
+def sha256_file(path: Path | str, chunk_bytes: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(chunk_bytes), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------
+# Episode records
+# ---------------------------------------------------------------------------
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_real(value: Any) -> bool:
+    return (_is_int(value) or isinstance(value, (float, np.floating))) and np.isfinite(value)
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class EpisodeRecord:
+    """One episode as stored: a row of :data:`EPISODE_SCHEMA` (same names, same order).
+
+    Arrays are copied to read-only numpy arrays; scalars to Python ints/floats.
+    Every bad field is reported in one ``ValueError``.
+    """
+
+    episode_id: int
+    """Dense index of the episode within its (scene, action), from 0."""
+    scene_id: str
+    action: str
+    """Action name (``goTo``, ``goPast``, ``goInto``, ``goThrough``, ``exit``)."""
+    level: int
+    """Floor level of the episode."""
+    region_id: int
+    """Region the action refers to, -1 if none (goTo, goPast)."""
+    region_label: str
+    """Label of ``region_id``, "" if none."""
+    entrance_ids: np.ndarray
+    """(k,) int32 entrances of the region the episode uses (goInto/exit: 1, goThrough: 2)."""
+    start_position: np.ndarray
+    """(3,) float64."""
+    start_rotation: np.ndarray
+    """(4,) float64 quaternion [x, y, z, w]."""
+    goal_position: np.ndarray
+    """(3,) float64: where success distance is measured."""
+    goal_rotation: np.ndarray
+    """(4,) float64: heading for angle success."""
+    goal_radius: float
+    """Success distance (m)."""
+    goal_image_position: np.ndarray
+    """(3,) float64 agent position (floor) the goal image is taken from."""
+    goal_image_rotation: np.ndarray
+    """(4,) float64 agent rotation of the goal image."""
+    goal_image: bytes
+    """Encoded goal image (PNG)."""
+    geodesic_distance: float
+    euclidean_distance: float
+    path: np.ndarray
+    """(n, 3) float64 path points from start to end, n >= 1."""
+    expert_actions: np.ndarray
+    """(m,) int8 action ids (``a2data.agent``) that the expert follower takes."""
+    seed: int
+    """Seed of the shard the episode was sampled in."""
+
+    def __post_init__(self) -> None:
+        problems: list[str] = []
+        for name, check in _RECORD_CHECKS.items():
+            try:
+                object.__setattr__(self, name, check(getattr(self, name)))
+            except (ValueError, TypeError) as e:
+                problems.append(f"{name}: {e}")
+        if problems:
+            where = f"scene {self.scene_id!r}, action {self.action!r}, episode {self.episode_id!r}"
+            raise ValueError(f"invalid EpisodeRecord ({where}): " + "; ".join(problems))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, EpisodeRecord):
+            return NotImplemented
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray):
+                if a.shape != b.shape or not np.array_equal(a, b):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (
+            f"EpisodeRecord(scene_id={self.scene_id!r}, action={self.action!r}, episode_id={self.episode_id}, "
+            f"geodesic_distance={self.geodesic_distance:.3f}, path={len(self.path)} points, "
+            f"expert_actions={len(self.expert_actions)}, goal_image={len(self.goal_image)} bytes)"
+        )
+
+
+def _int_check(lo: int, hi: int) -> Callable[[Any], int]:
+    def check(value: Any) -> int:
+        if not _is_int(value) or not lo <= value <= hi:
+            raise ValueError(f"expected an int in [{lo}, {hi}], got {value!r}")
+        return int(value)
+
+    return check
+
+
+def _real_check(lo: float, lo_inclusive: bool) -> Callable[[Any], float]:
+    def check(value: Any) -> float:
+        if not _is_real(value) or value < lo or (value == lo and not lo_inclusive):
+            raise ValueError(f"expected a finite float {'>=' if lo_inclusive else '>'} {lo}, got {value!r}")
+        return float(value)
+
+    return check
+
+
+def _name_check(value: Any) -> str:
+    if not isinstance(value, str) or not PATH_COMPONENT.fullmatch(value):
+        raise ValueError(f"expected a non-empty name of letters, digits, '-', '_', '.', got {value!r}")
+    return value
+
+
+def _str_check(value: Any) -> str:
+    if not isinstance(value, str):
+        raise ValueError(f"expected a str, got {type(value).__name__}")
+    return value
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.ascontiguousarray(array)
+    array.setflags(write=False)
+    return array
+
+
+def _vector_check(size: int, unit: bool = False) -> Callable[[Any], np.ndarray]:
+    def check(value: Any) -> np.ndarray:
+        v = np.array(value, dtype=np.float64)
+        if v.shape != (size,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"expected ({size},) finite floats, got shape {v.shape}")
+        if unit and abs(np.linalg.norm(v) - 1.0) > ROTATION_NORM_TOLERANCE:
+            raise ValueError(f"expected a unit quaternion [x, y, z, w], got norm {np.linalg.norm(v):.6f}")
+        return _frozen(v)
+
+    return check
+
+
+def _ids_check(value: Any) -> np.ndarray:
+    v = np.array(value).reshape(-1) if np.size(value) == 0 else np.array(value)
+    if v.ndim != 1 or (v.size and (v.dtype.kind not in "iu" or v.min() < 0 or v.max() > INT32_MAX)):
+        raise ValueError(f"expected (k,) ints in [0, {INT32_MAX}], got {v.dtype} shape {v.shape}")
+    return _frozen(v.astype(np.int32))
+
+
+def _path_check(value: Any) -> np.ndarray:
+    v = np.array(value, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 1 or not np.all(np.isfinite(v)):
+        raise ValueError(f"expected (n>=1, 3) finite floats, got shape {v.shape}")
+    return _frozen(v)
+
+
+def _actions_check(value: Any) -> np.ndarray:
+    v = np.array(value).reshape(-1) if np.size(value) == 0 else np.array(value)
+    if v.ndim != 1 or (v.size and (v.dtype.kind not in "iu" or v.min() < 0 or v.max() >= len(ACTION_NAMES))):
+        raise ValueError(f"expected (m,) action ids in [0, {len(ACTION_NAMES) - 1}], got {v.dtype} shape {v.shape}")
+    return _frozen(v.astype(np.int8))
+
+
+def _image_check(value: Any) -> bytes:
+    if not isinstance(value, (bytes, bytearray, memoryview)):
+        raise ValueError(f"expected encoded image bytes, got {type(value).__name__}")
+    value = bytes(value)
+    if not (value.startswith(PNG_SIGNATURE) or value.startswith(JPEG_SIGNATURE)):
+        raise ValueError(f"expected PNG (or JPEG) bytes, got {len(value)} bytes starting {value[:8]!r}")
+    return value
+
+
+_RECORD_CHECKS: dict[str, Callable[[Any], Any]] = {
+    "episode_id": _int_check(0, INT64_MAX),
+    "scene_id": _name_check,
+    "action": _name_check,
+    "level": _int_check(-INT32_MAX, INT32_MAX),
+    "region_id": _int_check(-1, INT32_MAX),
+    "region_label": _str_check,
+    "entrance_ids": _ids_check,
+    "start_position": _vector_check(3),
+    "start_rotation": _vector_check(4, unit=True),
+    "goal_position": _vector_check(3),
+    "goal_rotation": _vector_check(4, unit=True),
+    "goal_radius": _real_check(0.0, lo_inclusive=False),
+    "goal_image_position": _vector_check(3),
+    "goal_image_rotation": _vector_check(4, unit=True),
+    "goal_image": _image_check,
+    "geodesic_distance": _real_check(0.0, lo_inclusive=True),
+    "euclidean_distance": _real_check(0.0, lo_inclusive=True),
+    "path": _path_check,
+    "expert_actions": _actions_check,
+    "seed": _int_check(0, INT64_MAX),
+}
+assert tuple(_RECORD_CHECKS) == tuple(f.name for f in fields(EpisodeRecord)) == tuple(EPISODE_SCHEMA.names)
+
+
+# ---------------------------------------------------------------------------
+# Records <-> arrow
+# ---------------------------------------------------------------------------
+
+
+def _column_to_arrow(values: list, arrow_type: pa.DataType) -> pa.Array:
+    """One column from per-record values, vectorised over records."""
+    n = len(values)
+    if arrow_type == IMAGE:
+        return pa.StructArray.from_arrays(
+            [pa.array(values, pa.binary()), pa.nulls(n, pa.string())], fields=list(IMAGE)
+        )
+    if pa.types.is_fixed_size_list(arrow_type):
+        k = arrow_type.list_size
+        flat = np.stack(values).reshape(-1) if n else np.empty(0)
+        return pa.FixedSizeListArray.from_arrays(pa.array(flat, arrow_type.value_type), k)
+    if pa.types.is_list(arrow_type):
+        inner = arrow_type.value_type
+        lengths = np.fromiter((len(v) for v in values), dtype=np.int64, count=n)
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+        if pa.types.is_fixed_size_list(inner):
+            flat = np.concatenate([v.reshape(-1) for v in values]) if n else np.empty(0)
+            child = pa.FixedSizeListArray.from_arrays(pa.array(flat, inner.value_type), inner.list_size)
+        else:
+            child = pa.array(np.concatenate(values) if n else np.empty(0), inner)
+        return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), child)
+    return pa.array(values, arrow_type)
+
+
+def records_to_table(records: Sequence[EpisodeRecord]) -> pa.Table:
+    """Arrow table of :data:`EPISODE_SCHEMA` with one row per record, in order."""
+    columns = [
+        _column_to_arrow([getattr(r, f.name) for r in records], f.type) for f in EPISODE_SCHEMA
+    ]
+    return pa.Table.from_arrays(columns, schema=EPISODE_SCHEMA)
+
+
+def _column_from_arrow(column: pa.ChunkedArray | pa.Array, arrow_type: pa.DataType) -> list:
+    """Inverse of :func:`_column_to_arrow`: per-row Python/numpy values."""
+    array = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    if arrow_type == IMAGE:
+        return array.field("bytes").to_pylist()
+    if pa.types.is_fixed_size_list(arrow_type):
+        flat = array.flatten().to_numpy(zero_copy_only=False)
+        return list(flat.reshape(len(array), arrow_type.list_size))
+    if pa.types.is_list(arrow_type):
+        offsets = array.offsets.to_numpy()
+        inner = arrow_type.value_type
+        child = array.flatten()
+        if pa.types.is_fixed_size_list(inner):
+            flat = child.flatten().to_numpy(zero_copy_only=False).reshape(-1, inner.list_size)
+        else:
+            flat = child.to_numpy(zero_copy_only=False)
+        offsets = offsets - offsets[0]
+        return [flat[a:b] for a, b in zip(offsets[:-1], offsets[1:])]
+    return array.to_pylist()
+
+
+def iter_records(table: pa.Table, batch_rows: int = PARQUET_FORMAT.row_group_size) -> Iterator[EpisodeRecord]:
+    """Episode records of a table read with :func:`read_shard`, in row order.
+
+    Columns are converted ``batch_rows`` rows at a time, so memory stays bounded.
+    """
+    for batch in table.to_batches(max_chunksize=batch_rows):
+        columns = [_column_from_arrow(batch.column(f.name), f.type) for f in EPISODE_SCHEMA]
+        for values in zip(*columns):
+            yield EpisodeRecord(*values)
+
+
+# ---------------------------------------------------------------------------
+# Shards
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ShardInfo:
+    """A written shard: final ``path``, number of ``rows`` and ``sha256`` of the file bytes."""
+
+    path: Path
+    rows: int
+    sha256: str
+
+    def as_row(self, layout: DatasetLayout, action: str, scene_id: str, shard_index: int, seed: int) -> dict:
+        """The ``meta/shards.parquet`` row of this shard."""
+        return {
+            "path": layout.relative(self.path), "action": action, "scene_id": scene_id,
+            "shard_index": int(shard_index), "rows": int(self.rows), "sha256": self.sha256, "seed": int(seed),
+        }
+
+
+def write_shard(path: Path | str, records: Sequence[EpisodeRecord], fmt: ParquetFormat = PARQUET_FORMAT) -> ShardInfo:
+    """Write ``records`` (one scene, one action, one shard seed) atomically to ``path``.
+
+    The same records give byte-identical files. Episode ids must increase.
+    """
+    path = Path(path)
+    records = list(records)
+    for name in ("scene_id", "action", "seed"):
+        values = sorted({getattr(r, name) for r in records})
+        if len(values) > 1:
+            raise ValueError(f"shard {path}: records mix {name} values {values[:5]}")
+    ids = np.array([r.episode_id for r in records], dtype=np.int64)
+    if np.any(np.diff(ids) <= 0):
+        raise ValueError(f"shard {path}: episode ids must be strictly increasing")
+    table = records_to_table(records)
+    digest = _atomic_write(path, lambda tmp: _write_parquet(table, tmp, fmt))
+    return ShardInfo(path=path, rows=len(records), sha256=digest)
+
+
+def _schema_problems(schema: pa.Schema, expected: pa.Schema, table: str) -> list[str]:
+    """What is wrong with a file schema against ``expected`` (empty if it matches)."""
+    raw = (schema.metadata or {}).get(A2DATA_METADATA_KEY)
+    if raw is None:
+        return [f"no {A2DATA_METADATA_KEY.decode()!r} schema metadata (not written by a2data)"]
+    try:
+        meta = json.loads(raw)
+        version, kind = meta["schema_version"], meta.get("table")
+    except (ValueError, KeyError, TypeError):
+        return [f"unreadable {A2DATA_METADATA_KEY.decode()!r} schema metadata {raw[:80]!r}"]
+    if version != SCHEMA_VERSION:
+        return [f"schema version {version}, this a2data reads {SCHEMA_VERSION}"]
+    problems = [] if kind == table else [f"holds a {kind!r} table, expected {table!r}"]
+    for f in expected:
+        index = schema.get_field_index(f.name)
+        if index < 0:
+            problems.append(f"missing column {f.name!r} ({f.type})")
+        elif schema.field(index).type != f.type:
+            problems.append(f"column {f.name!r} is {schema.field(index).type}, expected {f.type}")
+    return problems
+
+
+def _read_table(path: Path, expected: pa.Schema, table: str) -> pa.Table:
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: no such file")
+    try:
+        data = pq.read_table(path)
+    except (pa.ArrowException, OSError) as e:
+        raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
+    problems = _schema_problems(data.schema, expected, table)
+    if problems:
+        raise DatasetError(f"{path}: " + "; ".join(problems))
+    return data
+
+
+def read_shard(path: Path | str) -> pa.Table:
+    """Read a shard, checking schema version and columns; raise :class:`DatasetError` naming the file."""
+    return _read_table(Path(path), EPISODE_SCHEMA, "episodes")
+
+
+def read_shard_records(path: Path | str) -> list[EpisodeRecord]:
+    """All episode records of one shard."""
+    path = Path(path)
+    try:
+        return list(iter_records(read_shard(path)))
+    except ValueError as e:
+        raise DatasetError(f"{path}: {e}") from None
+
+
+def verify_shard_against(shard_row: Mapping[str, Any], layout: DatasetLayout | Path | str) -> list[str]:
+    """Problems of the file a ``shards.parquet`` row describes (empty list: the file is intact).
+
+    Checks that it exists, its sha256, its schema and its row count (from the footer).
+    """
+    layout = layout if isinstance(layout, DatasetLayout) else DatasetLayout(Path(layout))
+    path = layout.resolve(shard_row["path"])
+    if not path.is_file():
+        return [f"{shard_row['path']}: missing"]
+    problems = []
+    digest = sha256_file(path)
+    if digest != shard_row["sha256"]:
+        problems.append(f"{shard_row['path']}: sha256 {digest[:12]}…, expected {shard_row['sha256'][:12]}…")
+    try:
+        footer = pq.ParquetFile(path).metadata
+        schema = pq.read_schema(path)
+    except (pa.ArrowException, OSError) as e:
+        return [*problems, f"{shard_row['path']}: not a readable Parquet file ({e})"]
+    problems += [f"{shard_row['path']}: {p}" for p in _schema_problems(schema, EPISODE_SCHEMA, "episodes")]
+    if footer.num_rows != shard_row["rows"]:
+        problems.append(f"{shard_row['path']}: {footer.num_rows} rows, expected {shard_row['rows']}")
+    return problems
+
+
+# ---------------------------------------------------------------------------
+# Meta: info.json, scenes.parquet, shards.parquet
+# ---------------------------------------------------------------------------
+
+
+def code_version() -> str:
+    """``a2data.__version__``, else the installed ``a2nav-toolkit`` version, else ``0+unknown``."""
+    import a2data
+
+    version = getattr(a2data, "__version__", None)
+    if version:
+        return str(version)
+    try:
+        return importlib.metadata.version("a2nav-toolkit")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return value.as_posix()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def write_info(layout: DatasetLayout, info: Mapping[str, Any]) -> dict:
+    """Write ``meta/info.json`` atomically; stamps ``schema_version`` and (unless given) ``code_version``.
+
+    Returns the dict written. Keys are sorted so equal dicts give equal bytes.
+    """
+    info = dict(info)
+    if info.setdefault("schema_version", SCHEMA_VERSION) != SCHEMA_VERSION:
+        raise ValueError(f"info schema_version {info['schema_version']} != {SCHEMA_VERSION}")
+    info.setdefault("code_version", code_version())
+    text = json.dumps(info, indent=2, sort_keys=True, default=_json_default) + "\n"
+    _atomic_write(layout.info_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    return info
+
+
+def read_info(layout: DatasetLayout) -> dict:
+    """``meta/info.json``; :class:`DatasetError` if missing, unreadable or of another schema version."""
+    path = layout.info_path
+    if not path.is_file():
+        raise DatasetError(f"no dataset at {layout.root} ({META_DIR}/{INFO_NAME} missing)")
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(info, dict) or "schema_version" not in info:
+        raise DatasetError(f"{path}: expected a JSON object with a 'schema_version' key")
+    if info["schema_version"] != SCHEMA_VERSION:
+        raise DatasetError(
+            f"dataset at {layout.root} has schema version {info['schema_version']}, this a2data writes {SCHEMA_VERSION}"
+        )
+    return info
+
+
+def merge_rows(old: Iterable[Mapping], new: Iterable[Mapping], key: Sequence[str]) -> list[dict]:
+    """Rows of ``old`` and ``new`` with one row per ``key``; ``new`` wins; sorted by ``key``."""
+    merged = {tuple(r[k] for k in key): dict(r) for r in old}
+    merged.update((tuple(r[k] for k in key), dict(r)) for r in new)
+    return [merged[k] for k in sorted(merged)]
+
+
+def _rows_table(rows: Iterable[Mapping], schema: pa.Schema, key: Sequence[str], optional: Sequence[str] = ()) -> pa.Table:
+    names = set(schema.names)
+    rows = [dict(r) for r in rows]
+    for i, row in enumerate(rows):
+        missing = names - set(optional) - set(row)
+        unknown = set(row) - names
+        if missing or unknown:
+            raise ValueError(f"row {i} {row}: missing {sorted(missing)}, unknown {sorted(unknown)}")
+    keys = [tuple(r[k] for k in key) for r in rows]
+    if len(set(keys)) != len(keys):
+        duplicates = sorted({k for k in keys if keys.count(k) > 1})
+        raise ValueError(f"rows repeat the key {tuple(key)}: {duplicates[:5]}")
+    rows = [rows[i] for i in sorted(range(len(rows)), key=keys.__getitem__)]
+    return pa.Table.from_pylist(rows, schema=schema)
+
+
+def write_scenes_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: ParquetFormat = PARQUET_FORMAT) -> None:
+    """Write ``meta/scenes.parquet`` (the full list of rows) atomically, sorted by (scene_id, action).
+
+    A row needs ``scene_id, uri, source, action, status``; ``error`` defaults to ""
+    and the map figures to null (a failed scene has none).
+    """
+    rows = [{"error": "", **r} for r in rows]
+    bad = [r for r in rows if r.get("status") not in SCENE_STATUSES]
+    if bad:
+        raise ValueError(f"scene status must be one of {SCENE_STATUSES}, got {bad[0].get('status')!r} in {bad[0]}")
+    table = _rows_table(rows, SCENES_SCHEMA, SCENES_KEY, SCENES_OPTIONAL)
+    _atomic_write(layout.scenes_path, lambda tmp: _write_parquet(table, tmp, fmt))
+
+
+def write_shards_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: ParquetFormat = PARQUET_FORMAT) -> None:
+    """Write ``meta/shards.parquet`` (the full list of rows, see :meth:`ShardInfo.as_row`) atomically."""
+    table = _rows_table(rows, SHARDS_SCHEMA, SHARDS_KEY)
+    _atomic_write(layout.shards_path, lambda tmp: _write_parquet(table, tmp, fmt))
+
+
+def _read_rows(path: Path, schema: pa.Schema, table: str, missing_ok: bool) -> list[dict]:
+    if missing_ok and not path.exists():
+        return []
+    data = _read_table(path, schema, table)
+    return data.select(schema.names).to_pylist()
+
+
+def read_scenes_table(layout: DatasetLayout, missing_ok: bool = False) -> list[dict]:
+    """Rows of ``meta/scenes.parquet`` (``[]`` if absent and ``missing_ok``)."""
+    return _read_rows(layout.scenes_path, SCENES_SCHEMA, "scenes", missing_ok)
+
+
+def read_shards_table(layout: DatasetLayout, missing_ok: bool = False) -> list[dict]:
+    """Rows of ``meta/shards.parquet`` (``[]`` if absent and ``missing_ok``)."""
+    return _read_rows(layout.shards_path, SHARDS_SCHEMA, "shards", missing_ok)
