@@ -1,0 +1,47 @@
+"""``a2data`` command line: one sub-command per module in this package.
+
+User errors (:class:`~a2data.errors.InputError`) print one line and exit 2; the
+traceback is kept for bugs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = {
+    "scene": "Load a scene, print its levels, regions and entrances, draw its top-down map.",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    parser = argparse.ArgumentParser(prog="a2data", description="A²Nav action-aware navigation data toolkit.")
+    parser.add_argument("--version", action="version", version=f"a2data {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, help_text in COMMANDS.items():
+        module = importlib.import_module(f".{name}", __name__)
+        module.add_arguments(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ..errors import InputError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    module = importlib.import_module(f".{args.command}", __name__)
+    try:
+        return int(module.run(args) or 0)
+    except InputError as error:
+        print(f"a2data {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"a2data {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
