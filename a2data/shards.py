@@ -69,9 +69,7 @@ ROTATION_NORM_TOLERANCE = 1e-5
 INT64_MAX = np.iinfo(np.int64).max
 INT32_MAX = np.iinfo(np.int32).max
 
-# ---------------------------------------------------------------------------
-# Schemas
-# ---------------------------------------------------------------------------
+# --- Schemas ---
 
 POSITION = pa.list_(pa.float64(), 3)
 """(3,) float64 world-frame point (+Y up)."""
@@ -213,9 +211,7 @@ def _write_parquet(table: pa.Table, path: Path, fmt: ParquetFormat) -> None:
     )
 
 
-# ---------------------------------------------------------------------------
-# Layout
-# ---------------------------------------------------------------------------
+# --- Layout ---
 
 
 def _check_component(kind: str, value: str) -> None:
@@ -298,9 +294,7 @@ class DatasetLayout:
         return sorted(p for p in found if p.is_file())
 
 
-# ---------------------------------------------------------------------------
-# Atomic files
-# ---------------------------------------------------------------------------
+# --- Atomic files ---
 
 _serial = itertools.count()
 
@@ -342,9 +336,7 @@ def sha256_file(path: Path | str, chunk_bytes: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-# ---------------------------------------------------------------------------
-# Episode records
-# ---------------------------------------------------------------------------
+# --- Episode records ---
 
 
 def _is_int(value: Any) -> bool:
@@ -482,11 +474,14 @@ def _vector_check(size: int, unit: bool = False) -> Callable[[Any], np.ndarray]:
     return check
 
 
-def _ids_check(value: Any) -> np.ndarray:
-    v = np.array(value).reshape(-1) if np.size(value) == 0 else np.array(value)
-    if v.ndim != 1 or (v.size and (v.dtype.kind not in "iu" or v.min() < 0 or v.max() > INT32_MAX)):
-        raise ValueError(f"expected (k,) ints in [0, {INT32_MAX}], got {v.dtype} shape {v.shape}")
-    return _frozen(v.astype(np.int32))
+def _int_vector_check(lo: int, hi: int, dtype: type, what: str) -> Callable[[Any], np.ndarray]:
+    def check(value: Any) -> np.ndarray:
+        v = np.array(value).reshape(-1) if np.size(value) == 0 else np.array(value)
+        if v.ndim != 1 or (v.size and (v.dtype.kind not in "iu" or v.min() < lo or v.max() > hi)):
+            raise ValueError(f"expected (k,) {what} in [{lo}, {hi}], got {v.dtype} shape {v.shape}")
+        return _frozen(v.astype(dtype))
+
+    return check
 
 
 def _path_check(value: Any) -> np.ndarray:
@@ -494,13 +489,6 @@ def _path_check(value: Any) -> np.ndarray:
     if v.ndim != 2 or v.shape[1] != 3 or len(v) < 1 or not np.all(np.isfinite(v)):
         raise ValueError(f"expected (n>=1, 3) finite floats, got shape {v.shape}")
     return _frozen(v)
-
-
-def _actions_check(value: Any) -> np.ndarray:
-    v = np.array(value).reshape(-1) if np.size(value) == 0 else np.array(value)
-    if v.ndim != 1 or (v.size and (v.dtype.kind not in "iu" or v.min() < 0 or v.max() >= len(ACTION_NAMES))):
-        raise ValueError(f"expected (m,) action ids in [0, {len(ACTION_NAMES) - 1}], got {v.dtype} shape {v.shape}")
-    return _frozen(v.astype(np.int8))
 
 
 def _image_check(value: Any) -> bytes:
@@ -519,7 +507,7 @@ _RECORD_CHECKS: dict[str, Callable[[Any], Any]] = {
     "level": _int_check(-INT32_MAX, INT32_MAX),
     "region_id": _int_check(-1, INT32_MAX),
     "region_label": _str_check,
-    "entrance_ids": _ids_check,
+    "entrance_ids": _int_vector_check(0, INT32_MAX, np.int32, "entrance ids"),
     "start_position": _vector_check(3),
     "start_rotation": _vector_check(4, unit=True),
     "goal_position": _vector_check(3),
@@ -531,15 +519,13 @@ _RECORD_CHECKS: dict[str, Callable[[Any], Any]] = {
     "geodesic_distance": _real_check(0.0, lo_inclusive=True),
     "euclidean_distance": _real_check(0.0, lo_inclusive=True),
     "path": _path_check,
-    "expert_actions": _actions_check,
+    "expert_actions": _int_vector_check(0, len(ACTION_NAMES) - 1, np.int8, "action ids"),
     "seed": _int_check(0, INT64_MAX),
 }
 assert tuple(_RECORD_CHECKS) == tuple(f.name for f in fields(EpisodeRecord)) == tuple(EPISODE_SCHEMA.names)
 
 
-# ---------------------------------------------------------------------------
-# Records <-> arrow
-# ---------------------------------------------------------------------------
+# --- Records <-> arrow ---
 
 
 def _column_to_arrow(values: list, arrow_type: pa.DataType) -> pa.Array:
@@ -606,9 +592,7 @@ def iter_records(table: pa.Table, batch_rows: int = PARQUET_FORMAT.row_group_siz
             yield EpisodeRecord(*values)
 
 
-# ---------------------------------------------------------------------------
-# Shards
-# ---------------------------------------------------------------------------
+# --- Shards ---
 
 
 @dataclass(frozen=True)
@@ -720,9 +704,7 @@ def verify_shard_against(shard_row: Mapping[str, Any], layout: DatasetLayout | P
     return problems
 
 
-# ---------------------------------------------------------------------------
-# Meta: info.json, scenes.parquet, shards.parquet
-# ---------------------------------------------------------------------------
+# --- Meta: info.json, scenes.parquet, shards.parquet ---
 
 
 def code_version() -> str:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -172,7 +171,7 @@ def test_failed_write_leaves_no_file_and_keeps_the_old_one(layout, records, monk
     assert layout.stale_temp_files() == []
 
 
-def _rewrite(src: Path, dst: Path, table: pa.Table) -> Path:
+def _rewrite(dst: Path, table: pa.Table) -> Path:
     pq.write_table(table, dst)
     return dst
 
@@ -181,18 +180,18 @@ def test_schema_problems_name_the_file(tmp_path, records):
     good = write_shard(tmp_path / "good.parquet", records).path
     table = pq.read_table(good)
 
-    plain = _rewrite(good, tmp_path / "plain.parquet", table.replace_schema_metadata(None))
+    plain = _rewrite(tmp_path / "plain.parquet", table.replace_schema_metadata(None))
     with pytest.raises(DatasetError, match=rf"{plain}.*not written by a2data"):
         read_shard(plain)
 
-    missing = _rewrite(good, tmp_path / "missing.parquet", table.drop_columns(["goal_radius"]))
+    missing = _rewrite(tmp_path / "missing.parquet", table.drop_columns(["goal_radius"]))
     with pytest.raises(DatasetError, match=rf"{missing}.*missing column 'goal_radius'"):
         read_shard(missing)
 
     cast = table.set_column(
         table.schema.get_field_index("level"), "level", table.column("level").cast(pa.int64())
     )
-    wrong = _rewrite(good, tmp_path / "wrong.parquet", cast)
+    wrong = _rewrite(tmp_path / "wrong.parquet", cast)
     with pytest.raises(DatasetError, match=rf"{wrong}.*column 'level' is int64, expected int32"):
         read_shard(wrong)
 
@@ -210,7 +209,7 @@ def test_other_schema_version_is_refused(tmp_path, layout, records):
     table = pq.read_table(good)
     meta = dict(table.schema.metadata)
     meta[b"a2data"] = json.dumps({"schema_version": SCHEMA_VERSION + 1, "table": "episodes"}).encode()
-    newer = _rewrite(good, tmp_path / "newer.parquet", table.replace_schema_metadata(meta))
+    newer = _rewrite(tmp_path / "newer.parquet", table.replace_schema_metadata(meta))
     with pytest.raises(DatasetError, match=rf"{newer}.*schema version {SCHEMA_VERSION + 1}"):
         read_shard(newer)
 
@@ -220,8 +219,8 @@ def test_other_schema_version_is_refused(tmp_path, layout, records):
         read_info(layout)
 
 
-def test_huggingface_datasets_decodes_the_goal_image(tmp_path, records):
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+def test_huggingface_datasets_decodes_the_goal_image(tmp_path, records, monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     import datasets
     from PIL import Image
 
