@@ -1,0 +1,393 @@
+"""Ray-cast rendering of a :class:`~a2data.scenes.Scene` with Embree (embreex).
+
+One camera ray per pixel through a pinhole camera (OpenGL convention: the camera
+looks along −Z, +Y up, +X right); image row 0 is the top of the image and column 0
+its left. The per-pixel ray directions are built once per camera and have a
+camera-frame z component of exactly −1, so Embree's hit parameter ``tfar`` *is* the
+z-depth along the optical axis, with no per-ray normalisation.
+
+:class:`RayCaster` is the thin cache over one Embree scene that everything else
+queries (the renderer, the navigable-map builder's clearance rays);
+:class:`Renderer` adds the camera rays and the colour lookup. Many poses go to
+Embree in one call. embreex traces rays one at a time on the calling thread
+(``rtcIntersect1`` in a loop), so rendering uses exactly one core; Embree's own
+worker threads only build the BVH when the scene is first queried.
+
+Colour of a hit, following the precedence in :class:`~a2data.scenes.Scene`:
+texture (nearest texel, wrap-around, glTF ``v`` up) times the interpolated vertex
+colours / 255 when the scene has them (glTF ``COLOR_0``), else interpolated vertex
+colours, else the face colour, else :attr:`RenderConfig.default_color`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .agent import AgentConfig
+from .agent import world_from_camera as agent_world_from_camera
+from .errors import InputError
+from .scenes.model import Scene
+
+#: Embree's primID for a ray that hit nothing.
+MISS = -1
+
+SHADING_MODES = ("none", "lambert")
+
+#: How far the 3×3 block of a pose may be from orthonormal (max |RᵀR − I|).
+ROTATION_TOLERANCE = 1e-4
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """How hits become pixels."""
+
+    background: tuple[int, int, int] = (0, 0, 0)
+    """RGB of pixels whose ray hits nothing."""
+    shading: str = "none"
+    """``"none"``: the scene colours are shown as they are (they already carry baked
+    shading); ``"lambert"``: colours are scaled by a headlight term
+    ``ambient + (1 − ambient)·|cos(angle between ray and face normal)|``."""
+    ambient: float = 0.35
+    """Light that reaches faces seen edge-on under ``"lambert"`` shading (0–1)."""
+    default_color: tuple[int, int, int] = (160, 160, 160)
+    """RGB of faces without texture, vertex colours or face colours."""
+    max_rays_per_call: int = 1 << 20
+    """Largest number of rays handed to Embree at once; bigger pose batches are split
+    so the temporary ray arrays stay bounded (each ray costs about 60 bytes)."""
+    robust: bool = False
+    """Build the Embree scene with ``RTC_SCENE_FLAG_ROBUST`` (avoids optimisations
+    that lose accuracy; about 25 % slower). Embree's triangle test is watertight
+    without it: 16 M rays in closed test houses leaked no pixel either way."""
+
+    def __post_init__(self) -> None:
+        for name in ("background", "default_color"):
+            value = tuple(int(c) for c in getattr(self, name))
+            if len(value) != 3 or not all(0 <= c <= 255 for c in value):
+                raise InputError(f"RenderConfig.{name}: expected three integers in 0..255, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+        if self.shading not in SHADING_MODES:
+            raise InputError(f"RenderConfig.shading: expected one of {SHADING_MODES}, got {self.shading!r}")
+        if not 0.0 <= self.ambient <= 1.0:
+            raise InputError(f"RenderConfig.ambient: expected a value in [0, 1], got {self.ambient}")
+        if self.max_rays_per_call <= 0:
+            raise InputError(f"RenderConfig.max_rays_per_call: expected > 0, got {self.max_rays_per_call}")
+
+
+@dataclass(frozen=True)
+class RenderOutput:
+    """Images of ``n`` poses.
+
+    rgb : (n, H, W, 3) uint8.
+    depth : (n, H, W) float32 — z-depth along the optical axis (m), 0 where nothing was hit.
+    object_ids : (n, H, W) int32 — ``scene.face_object_ids`` of the hit face, −1 where nothing was hit.
+    hit : (n, H, W) bool — the pixel's ray hit a face.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    object_ids: np.ndarray
+    hit: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.rgb)
+
+
+@dataclass(frozen=True)
+class Hits:
+    """Raw Embree hits of ``k`` rays.
+
+    distance : (k,) float32 — ray parameter of the hit in units of the direction's
+    length (undefined on a miss: test ``prim_ids``).
+    prim_ids : (k,) int32 — hit face index, −1 on a miss.
+    u, v : (k,) float32 — barycentric coordinates of the hit:
+    ``p = (1 − u − v)·p0 + u·p1 + v·p2``.
+    """
+
+    distance: np.ndarray
+    prim_ids: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+
+
+class RayCaster:
+    """First-hit ray queries against one triangle mesh, over a cached Embree scene.
+
+    vertices : (n, 3) float, faces : (m, 3) int. A mesh without faces is allowed:
+    every ray misses.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, robust: bool = False) -> None:
+        vertices = np.asarray(vertices, dtype=np.float32)
+        faces = np.asarray(faces, dtype=np.int32)
+        if vertices.ndim != 2 or vertices.shape[1] != 3:
+            raise InputError(f"RayCaster vertices: expected shape (n, 3), got {vertices.shape}")
+        if faces.ndim != 2 or faces.shape[1] != 3:
+            raise InputError(f"RayCaster faces: expected shape (m, 3), got {faces.shape}")
+        self.face_count = len(faces)
+        self._scene = None
+        if self.face_count:
+            from embreex import rtcore_scene as rtcs
+            from embreex.mesh_construction import TriangleMesh
+
+            self._scene = rtcs.EmbreeScene(robust=robust)
+            # A triangle soup (m, 3, 3): primID is then the row of ``faces``.
+            TriangleMesh(self._scene, np.ascontiguousarray(vertices[faces]))
+
+    def intersect(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
+        """First hits of rays ``origins + t·directions``, t > 0.
+
+        origins : (k, 3) float; directions : (k, 3) or (1, 3) float (one direction for
+        every ray), any non-zero length.
+        """
+        origins = _rays(origins, "origins")
+        directions = _rays(directions, "directions")
+        if len(directions) not in (1, len(origins)):
+            raise InputError(f"directions: expected 1 or {len(origins)} rows, got {len(directions)}")
+        k = len(origins)
+        if self._scene is None or k == 0:
+            return Hits(
+                np.full(k, np.inf, np.float32), np.full(k, MISS, np.int32), np.zeros(k, np.float32), np.zeros(k, np.float32)
+            )
+        result = self._scene.run(origins, directions, output=1)
+        prim_ids = result["primID"]
+        return Hits(result["tfar"], prim_ids, result["u"], result["v"])
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Metric distance to the first hit and the hit face of each ray.
+
+        origins : (k, 3) float; directions : (k, 3) or (1, 3) float, any non-zero length.
+        Returns ``distance`` (k,) float32 in metres (inf on a miss) and ``prim_ids``
+        (k,) int32 (−1 on a miss).
+
+        >>> import trimesh
+        >>> box = trimesh.creation.box((2.0, 2.0, 2.0))
+        >>> d, f = RayCaster(box.vertices, box.faces).cast([[0, 0, 0], [0, 5, 0]], [[0, -2, 0], [0, 2, 0]])
+        >>> d.tolist(), bool(f[0] >= 0), int(f[1])
+        ([1.0, inf], True, -1)
+        >>> RayCaster(box.vertices, box.faces).cast(np.zeros((0, 3)), np.zeros((0, 3)))[0].shape
+        (0,)
+        """
+        directions = _rays(directions, "directions")
+        if len(directions) and not np.all(np.any(directions != 0, axis=1)):
+            raise InputError("directions: every ray needs a non-zero direction")
+        hits = self.intersect(origins, directions)
+        length = np.linalg.norm(directions, axis=1).astype(np.float32)
+        distance = np.where(hits.prim_ids == MISS, np.float32(np.inf), hits.distance * length)
+        return distance, hits.prim_ids
+
+
+def _rays(array: np.ndarray, name: str) -> np.ndarray:
+    """(k, 3) float32 C-contiguous copy-if-needed of a ray array (what embreex takes)."""
+    rays = np.ascontiguousarray(np.asarray(array, dtype=np.float32))
+    if rays.ndim != 2 or rays.shape[1] != 3:
+        raise InputError(f"{name}: expected shape (k, 3), got {rays.shape}")
+    return rays
+
+
+def camera_ray_directions(agent: AgentConfig) -> np.ndarray:
+    """(H·W, 3) float32 camera-frame ray through each pixel centre, row-major, row 0 at
+    the top; each has z = −1, so the hit parameter of a ray is its z-depth.
+
+    Pixel (r, c) looks along ``((c + ½ − W/2)/f, −(r + ½ − H/2)/f, −1)``.
+    """
+    f = agent.focal_length_px
+    cols = (np.arange(agent.image_width) + 0.5 - agent.image_width / 2) / f
+    rows = -(np.arange(agent.image_height) + 0.5 - agent.image_height / 2) / f
+    x, y = np.meshgrid(cols, rows)
+    directions = np.stack([x, y, -np.ones_like(x)], axis=-1).reshape(-1, 3)
+    return np.ascontiguousarray(directions, dtype=np.float32)
+
+
+class _Shader:
+    """Per-face colour tables of a scene, built once; turns hits into RGB.
+
+    Every table has one extra last row for "no hit", so Embree's primID −1 indexes
+    it directly and misses need no mask: background colour, object id −1.
+    """
+
+    def __init__(self, scene: Scene, config: RenderConfig) -> None:
+        m = len(scene.faces)
+        self.config = config
+        if scene.face_colors is not None:
+            flat = scene.face_colors.astype(np.float32)
+        else:
+            flat = np.tile(np.asarray(config.default_color, np.float32), (m, 1))
+        # Vertex colours interpolated over faces; a face whose three corners agree
+        # is flat and skips the interpolation.
+        self.corner_colors = None
+        interpolated = np.zeros(m, bool)
+        if scene.vertex_colors is not None:
+            corners = scene.vertex_colors[scene.faces].astype(np.float32)  # (m, 3, 3)
+            self.corner_colors = corners
+            interpolated = np.any(corners != corners[:, :1], axis=(1, 2))
+            flat = corners[:, 0].copy()
+        material = scene.face_material if scene.face_material is not None and scene.uv is not None else None
+        textured = material >= 0 if material is not None else np.zeros(m, bool)
+        # kind: 0 flat colour, 1 interpolated vertex colours, 2 + t texture t.
+        kind = np.where(interpolated, 1, 0).astype(np.int16)
+        if material is not None:
+            kind = np.where(textured, 2 + material.astype(np.int16), kind)
+        self.kind = np.append(kind, np.int16(0))  # (m + 1,), miss row flat
+        self.any_varying = bool(np.any(kind != 0))
+        background = np.asarray(config.background, np.float32)[None]
+        self.flat = np.concatenate([flat, background])  # (m + 1, 3) float32
+        flat_u8 = np.clip(np.rint(self.flat), 0, 255).astype(np.uint8)
+        # One 3-byte item per face: a 1-D take of these is ~4× faster than indexing rows.
+        self.flat_rgb = np.ascontiguousarray(flat_u8).view("V3").reshape(-1)  # (m + 1,)
+        self.object_ids = np.append(scene.face_object_ids, np.int32(MISS))  # (m + 1,)
+        self.corner_uv = scene.uv[scene.faces] if material is not None else None  # (m, 3, 2)
+        self.textures = scene.textures
+        self.present_textures = tuple(int(t) for t in np.unique(material[textured])) if material is not None else ()
+        self.normals = None
+        if config.shading == "lambert":
+            tri = scene.vertices.astype(np.float64)[scene.faces]
+            normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            norm = np.linalg.norm(normals, axis=1, keepdims=True)
+            self.normals = (normals / np.where(norm > 0, norm, 1)).astype(np.float32)
+
+    def shade(self, prim_ids: np.ndarray, u: np.ndarray, v: np.ndarray, directions: np.ndarray, out: np.ndarray) -> None:
+        """Write into ``out`` (k, 3) uint8 (C-contiguous) the colours of rays that hit
+        faces ``prim_ids`` (k,) (−1: miss, background) at barycentrics ``u``, ``v``
+        (k,); ``directions`` (k, 3) world ray directions (only read by ``lambert``)."""
+        np.take(self.flat_rgb, prim_ids, out=out.view("V3").reshape(-1))
+        if not self.any_varying and self.normals is None:
+            return
+        colors = self.flat[prim_ids]  # (k, 3) float32, fancy indexing copies
+        if self.any_varying:
+            kind = self.kind[prim_ids]
+            varying = np.flatnonzero(kind != 0)
+            faces, kind = prim_ids[varying], kind[varying]
+            weights = np.stack([1.0 - u[varying] - v[varying], u[varying], v[varying]], axis=1)  # (s, 3)
+            part = colors[varying]
+            if self.corner_colors is not None:
+                part = np.einsum("kc,kcj->kj", weights, self.corner_colors[faces])
+            for t in self.present_textures:
+                sel = np.flatnonzero(kind == 2 + t)
+                if not len(sel):
+                    continue
+                uv = np.einsum("kc,kcj->kj", weights[sel], self.corner_uv[faces[sel]])
+                texture = self.textures[t]
+                h, w = texture.shape[:2]
+                # glTF: v points up the image, row 0 at the top; nearest texel, wrap.
+                cols = np.floor(uv[:, 0] * w).astype(np.int64) % w
+                rows = np.floor((1.0 - uv[:, 1]) * h).astype(np.int64) % h
+                texel = texture[rows, cols].astype(np.float32)
+                if self.corner_colors is not None:
+                    texel *= part[sel] / 255.0  # glTF COLOR_0 multiplies the base colour
+                part[sel] = texel
+            colors[varying] = part
+        if self.normals is not None:
+            hit = np.flatnonzero(prim_ids != MISS)
+            d = directions[hit]
+            cosine = np.abs(np.einsum("kj,kj->k", self.normals[prim_ids[hit]], d)) / np.linalg.norm(d, axis=1)
+            colors[hit] *= (self.config.ambient + (1.0 - self.config.ambient) * cosine)[:, None]
+        out[:] = np.clip(np.rint(colors), 0, 255)
+
+
+class Renderer:
+    """RGB, depth and object-id images of a scene seen by the agent's camera.
+
+    The Embree scene, the per-face colour tables and the camera-frame ray directions
+    are built once; :meth:`render` traces every pose of a batch in one Embree call
+    (split by :attr:`RenderConfig.max_rays_per_call`).
+    """
+
+    def __init__(self, scene: Scene, agent: AgentConfig = AgentConfig(), config: RenderConfig = RenderConfig()) -> None:
+        self.scene = scene
+        self.agent = agent
+        self.config = config
+        self.caster = RayCaster(scene.vertices, scene.faces, robust=config.robust)
+        self.directions_in_camera = camera_ray_directions(agent)  # (H·W, 3)
+        self._shader = _Shader(scene, config)
+
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        """(H, W) of the rendered images."""
+        return self.agent.image_height, self.agent.image_width
+
+    def cast_rays(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """See :meth:`RayCaster.cast`: metric distance (k,) float32, inf on a miss, and
+        hit face (k,) int32, −1 on a miss."""
+        return self.caster.cast(origins, directions)
+
+    def render_agent(self, positions: np.ndarray, yaws: np.ndarray) -> RenderOutput:
+        """Images of an agent with feet at ``positions`` (n, 3) and headings ``yaws`` (n,)
+        rad (yaw 0 looks along −Z); the camera sits ``agent.camera_height`` above the feet."""
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
+        if len(yaws) != len(positions):
+            raise InputError(f"render_agent: {len(positions)} positions but {len(yaws)} yaws")
+        poses = np.empty((len(positions), 4, 4))
+        for i, (position, yaw) in enumerate(zip(positions, yaws)):
+            poses[i] = agent_world_from_camera(position, float(yaw), self.agent.camera_height)
+        return self.render(poses)
+
+    def render(self, world_from_camera: np.ndarray) -> RenderOutput:
+        """Images of camera poses ``world_from_camera`` (n, 4, 4) or (4, 4) (rigid,
+        OpenGL convention); a single pose still gives a batch of one."""
+        poses = np.asarray(world_from_camera, dtype=np.float64)
+        if poses.shape == (4, 4):
+            poses = poses[None]
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+            raise InputError(f"world_from_camera: expected shape (n, 4, 4) or (4, 4), got {poses.shape}")
+        rotations = poses[:, :3, :3]
+        gram = np.einsum("nji,njk->nik", rotations, rotations)
+        if not np.allclose(gram, np.eye(3), atol=ROTATION_TOLERANCE):
+            raise InputError("world_from_camera: the 3×3 block of every pose must be a rotation (no scale or shear)")
+        h, w = self.image_shape
+        n, pixels = len(poses), h * w
+        rgb = np.empty((n, pixels, 3), np.uint8)
+        depth = np.empty((n, pixels), np.float32)
+        ids = np.empty((n, pixels), np.int32)
+        hit = np.empty((n, pixels), bool)
+        step = max(1, self.config.max_rays_per_call // pixels)
+        for start in range(0, n, step):
+            chunk = slice(start, min(n, start + step))
+            self._render_chunk(poses[chunk], rgb[chunk], depth[chunk], ids[chunk], hit[chunk])
+        return RenderOutput(rgb.reshape(n, h, w, 3), depth.reshape(n, h, w), ids.reshape(n, h, w), hit.reshape(n, h, w))
+
+    def _render_chunk(self, poses, rgb, depth, ids, hit) -> None:
+        """Fill the (c, H·W, …) output views of poses (c, 4, 4) from one Embree call."""
+        pixels = self.directions_in_camera.shape[0]
+        rotations = poses[:, :3, :3].astype(np.float32)
+        # (c·H·W, 3): d_world = R · d_camera, batched as d_camera @ Rᵀ.
+        directions = np.matmul(self.directions_in_camera, rotations.transpose(0, 2, 1)).reshape(-1, 3)
+        origins = np.repeat(poses[:, :3, 3].astype(np.float32), pixels, axis=0)
+        hits = self.caster.intersect(origins, directions)
+        prim_ids = hits.prim_ids
+        hit_flat = hit.reshape(-1)
+        np.not_equal(prim_ids, MISS, out=hit_flat)
+        # tfar is the z-depth because camera rays have z = −1 (see module docstring).
+        depth_flat = depth.reshape(-1)
+        depth_flat[:] = 0
+        np.copyto(depth_flat, hits.distance, where=hit_flat)
+        np.take(self._shader.object_ids, prim_ids, out=ids.reshape(-1))
+        self._shader.shade(prim_ids, hits.u, hits.v, directions, out=rgb.reshape(-1, 3))
+
+
+def encode_png(rgb: np.ndarray) -> bytes:
+    """PNG bytes of an RGB image (H, W, 3) uint8; the same image always gives the same bytes.
+
+    >>> image = np.zeros((2, 3, 3), np.uint8); image[0, 0] = (255, 0, 0)
+    >>> bool(np.array_equal(decode_png(encode_png(image)), image))
+    True
+    """
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise InputError(f"encode_png: expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise InputError(f"encode_png: OpenCV could not encode an image of shape {rgb.shape}")
+    return data.tobytes()
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """(H, W, 3) uint8 RGB image of PNG bytes (grey or alpha PNGs become RGB)."""
+    buffer = np.frombuffer(data, dtype=np.uint8)
+    bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR) if len(buffer) else None
+    if bgr is None:
+        raise InputError(f"decode_png: {len(data)} bytes are not a readable PNG image")
+    return np.ascontiguousarray(bgr[..., ::-1])
