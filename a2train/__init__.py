@@ -1,0 +1,12 @@
+"""a2train: fine-tuning and evaluating ZSON-style image-goal navigators on a2data scenes.
+
+Modules: :mod:`a2train.policy` (the ZSON actor-critic), :mod:`a2train.reward`
+(ZSON ``SimpleReward``, success, SPL), :mod:`a2train.ppo` (rollout storage,
+GAE, PPO/DD-PPO update), :mod:`a2train.augment` (colour jitter, random shift),
+:mod:`a2train.checkpoint` (habitat-compatible ``.pt`` files).
+
+Importing the package is cheap; torch is imported by the submodules that need it.
+a2data never imports a2train.
+"""
+
+__all__ = ["policy", "reward", "ppo", "augment", "checkpoint"]

@@ -1,0 +1,195 @@
+"""Policy checkpoints: ``.pt`` files habitat-baselines and ZSON can read, and that
+read theirs.
+
+Our file is a dict ``{"state_dict", "config", "model_args", "optimizer", "step",
+"update"}`` whose ``state_dict`` keys carry habitat's ``actor_critic.`` prefix
+(habitat saves the PPO agent, which owns the policy as ``actor_critic``). A
+habitat/ZSON file has ``{"state_dict": {"actor_critic.net....": tensor}, "config": ...}``
+and sometimes ``"extra_state"``; it has no ``model_args``, so the caller names the
+architecture (``PolicyConfig.zson()`` by default).
+
+Key translation on load (:func:`policy_state_dict`): strip ``actor_critic.`` and a
+DDP ``module.`` prefix; map habitat-baselines' own ResNet layout
+(``backbone.conv1.0``, ``layerN.i.convs.k``) and the ``running_mean_and_var`` name
+onto ZSON's ``resnet_gn`` layout used by :mod:`a2train.policy`; drop frozen CLIP
+towers (``net.clip.*``) that ZSON's eval-time policy carries.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from a2data.errors import InputError
+from a2train.policy import PolicyConfig, ZSONPolicy
+
+#: Prefix habitat puts on every policy key (the PPO agent's attribute name).
+POLICY_PREFIX = "actor_critic."
+#: Prefix of a DistributedDataParallel-wrapped module.
+DDP_PREFIX = "module."
+#: Keys of frozen modules a ZSON eval policy carries and we do not model.
+IGNORED_PREFIXES = ("net.clip.",)
+#: Version of our file layout, written as ``format_version``.
+FORMAT_VERSION = 1
+
+# habitat-baselines resnet.py Sequential indices → ZSON resnet_gn names.
+_HABITAT_STEM = {"conv1.0.": "conv1.", "conv1.1.": "bn1."}
+# Bottleneck and BasicBlock branches share indices (ReLUs at 2 and 5 hold no weights).
+_HABITAT_BRANCH = {"0": "conv1", "1": "bn1", "3": "conv2", "4": "bn2", "6": "conv3", "7": "bn3"}
+_BRANCH_RE = re.compile(r"^(net\.visual_encoder\.backbone\.layer\d+\.\d+\.)convs\.(\d+)\.(.*)$")
+
+
+class CheckpointError(InputError):
+    """A checkpoint file is unreadable or does not fit the policy."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A loaded checkpoint, keys translated to :class:`ZSONPolicy` names."""
+
+    state_dict: dict[str, torch.Tensor]
+    """Policy parameters and buffers, no ``actor_critic.`` prefix."""
+    config: Any
+    """The run config stored with it (our dict, or habitat's config object)."""
+    model_args: PolicyConfig | None
+    """Architecture it was saved with; None for a habitat/ZSON file."""
+    optimizer: dict | None
+    """Optimizer state, when saved."""
+    step: int
+    """Environment steps trained."""
+    update: int
+    """PPO updates done."""
+    path: Path
+    """The file it came from."""
+
+
+def _plain(value: Any) -> Any:
+    """Dataclasses (configs) to dicts so a file loads without our classes."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return value.to_dict() if hasattr(value, "to_dict") else dataclasses.asdict(value)
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def save_checkpoint(path: str | os.PathLike, policy: ZSONPolicy, config: Any = None,
+                    optimizer: torch.optim.Optimizer | None = None, step: int = 0, update: int = 0) -> Path:
+    """Write ``path`` atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format_version": FORMAT_VERSION,
+        "state_dict": {POLICY_PREFIX + k: v.detach().cpu() for k, v in policy.state_dict().items()},
+        "config": _plain(config) if config is not None else {},
+        "model_args": policy.cfg.to_dict(),
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "step": int(step),
+        "update": int(update),
+    }
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _translate_key(key: str) -> str:
+    if key.startswith(DDP_PREFIX):
+        key = key[len(DDP_PREFIX):]
+    key = key.replace("net.visual_encoder.running_mean_and_var.", "net.visual_encoder.normalize.")
+    for old, new in _HABITAT_STEM.items():
+        key = key.replace("net.visual_encoder.backbone." + old, "net.visual_encoder.backbone." + new)
+    m = _BRANCH_RE.match(key)
+    if m:
+        if m.group(2) in _HABITAT_BRANCH:
+            key = f"{m.group(1)}{_HABITAT_BRANCH[m.group(2)]}.{m.group(3)}"
+    return key
+
+
+def policy_state_dict(raw: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Habitat/ZSON/our checkpoint ``state_dict`` → :class:`ZSONPolicy` keys.
+
+    Keys outside ``actor_critic.`` (when the file uses that prefix) are not policy
+    weights and are dropped, as are :data:`IGNORED_PREFIXES`.
+    """
+    prefixed = any(k.startswith(POLICY_PREFIX) for k in raw)
+    out = {}
+    for key, value in raw.items():
+        if prefixed:
+            if not key.startswith(POLICY_PREFIX):
+                continue
+            key = key[len(POLICY_PREFIX):]
+        key = _translate_key(key)
+        if key.startswith(IGNORED_PREFIXES):
+            continue
+        out[key] = value
+    return out
+
+
+def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
+    """Read ours or a habitat/ZSON checkpoint (weights only, nothing executed)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:  # torch raises many types for a corrupt file
+        raise CheckpointError(f"{path}: not a readable torch checkpoint ({exc})") from exc
+    if not isinstance(payload, dict) or not isinstance(payload.get("state_dict"), dict):
+        raise CheckpointError(f"{path}: expected a dict with a 'state_dict' entry (habitat layout)")
+    model_args = payload.get("model_args")
+    cfg = PolicyConfig.from_dict(model_args) if isinstance(model_args, dict) else None
+    return Checkpoint(
+        state_dict=policy_state_dict(payload["state_dict"]),
+        config=payload.get("config"),
+        model_args=cfg,
+        optimizer=payload.get("optimizer"),
+        step=int(payload.get("step", 0) or 0),
+        update=int(payload.get("update", 0) or 0),
+        path=path,
+    )
+
+
+def load_into(policy: ZSONPolicy, state_dict: dict[str, torch.Tensor], source: str = "checkpoint",
+              strict: bool = True) -> None:
+    """Load with one error listing every missing, unexpected and mis-shaped key."""
+    own = policy.state_dict()
+    missing = sorted(set(own) - set(state_dict))
+    unexpected = sorted(set(state_dict) - set(own))
+    shapes = sorted(f"{k}: file {tuple(state_dict[k].shape)} vs policy {tuple(own[k].shape)}"
+                    for k in set(own) & set(state_dict) if state_dict[k].shape != own[k].shape)
+    if shapes or (strict and (missing or unexpected)):
+        parts = []
+        for label, keys in (("missing", missing), ("unexpected", unexpected), ("shape mismatch", shapes)):
+            if keys:
+                parts.append(f"{label} ({len(keys)}): " + ", ".join(keys[:8]) + (" ..." if len(keys) > 8 else ""))
+        raise CheckpointError(f"{source}: does not fit the policy: " + "; ".join(parts))
+    policy.load_state_dict(state_dict, strict=strict)
+
+
+def load_policy(path: str | os.PathLike, cfg: PolicyConfig | None = None, strict: bool = True,
+                map_location: str | torch.device = "cpu") -> tuple[ZSONPolicy, Checkpoint]:
+    """Build the policy a checkpoint describes and load its weights.
+
+    ``cfg`` overrides the stored ``model_args``; a habitat/ZSON file (no model
+    args) defaults to :meth:`PolicyConfig.zson`.
+    """
+    ckpt = read_checkpoint(path, map_location)
+    cfg = cfg or ckpt.model_args or PolicyConfig.zson()
+    policy = ZSONPolicy(cfg)
+    load_into(policy, ckpt.state_dict, source=str(path), strict=strict)
+    return policy, ckpt
