@@ -128,6 +128,7 @@ _SHARD_FIELDS = [
     pa.field("rows", pa.int64()),
     pa.field("sha256", pa.string()),
     pa.field("seed", pa.int64()),
+    pa.field("rejections", pa.string()),  # JSON {reason: count} of the sampling run
 ]
 SHARDS_KEY = ("action", "scene_id", "shard_index")
 """Unique key of a shards-table row; rows are stored sorted by it."""
@@ -603,11 +604,15 @@ class ShardInfo:
     rows: int
     sha256: str
 
-    def as_row(self, layout: DatasetLayout, action: str, scene_id: str, shard_index: int, seed: int) -> dict:
-        """The ``meta/shards.parquet`` row of this shard."""
+    def as_row(
+        self, layout: DatasetLayout, action: str, scene_id: str, shard_index: int, seed: int,
+        rejections: Mapping[str, int] | None = None,
+    ) -> dict:
+        """The ``meta/shards.parquet`` row of this shard (``rejections``: reason → count)."""
         return {
             "path": layout.relative(self.path), "action": action, "scene_id": scene_id,
             "shard_index": int(shard_index), "rows": int(self.rows), "sha256": self.sha256, "seed": int(seed),
+            "rejections": json.dumps(dict(sorted((rejections or {}).items()))),
         }
 
 

@@ -12,6 +12,7 @@ import sys
 
 COMMANDS = {
     "scene": "Load a scene, print its levels, regions and entrances, draw its top-down map.",
+    "build": "Sample action-specific episodes from the scenes of a manifest into Parquet shards.",
 }
 
 

@@ -1,0 +1,48 @@
+"""``a2data build --action ACTION --scenes MANIFEST``: the main job."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..build import EXECUTORS, BuildConfig, build
+from ..sampling import ACTIONS
+
+_DEFAULTS = BuildConfig(action="goTo", scenes=Path("."))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    d = _DEFAULTS
+    parser.add_argument("--action", required=True, metavar="ACTION", help=f"one of {', '.join(ACTIONS)}")
+    parser.add_argument("--scenes", required=True, type=Path, metavar="MANIFEST", help="text file of scene URIs")
+    parser.add_argument("--out", type=Path, default=d.out, help="dataset directory (default %(default)s)")
+    parser.add_argument("--episodes-per-scene", type=int, default=d.episodes_per_scene, metavar="N",
+                        help="episodes per scene (default %(default)s; the paper uses 9000)")
+    parser.add_argument("--shard-size", type=int, default=d.shard_size, metavar="K", help="episodes per shard (default %(default)s)")
+    parser.add_argument("--workers", type=int, default=d.workers, metavar="W", help="worker processes, 0 = one per core (default)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="global seed (default %(default)s)")
+    parser.add_argument("--resume", action="store_true", help="keep the intact shards of an interrupted build and redo the rest")
+    parser.add_argument("--overwrite", action="store_true", help="replace this action's episodes in --out")
+    parser.add_argument("--executor", choices=EXECUTORS, default=d.executor, help="local process pool or Ray (default %(default)s)")
+    parser.add_argument("--ray-address", default=None, help="Ray cluster address, e.g. auto (default: start a local Ray)")
+    parser.add_argument("--data-root", type=Path, default=None, help="resolve relative manifest entries against this folder")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = BuildConfig(
+        action=args.action,
+        scenes=args.scenes,
+        out=args.out,
+        episodes_per_scene=args.episodes_per_scene,
+        shard_size=args.shard_size,
+        workers=args.workers,
+        seed=args.seed,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        executor=args.executor,
+        ray_address=args.ray_address,
+        data_root=args.data_root,
+        progress=not args.no_progress,
+    )
+    return build(config)

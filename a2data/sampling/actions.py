@@ -1,0 +1,213 @@
+"""The five action samplers (DESIGN table). Each only decides start, goal and the goal
+image pose; :mod:`a2data.sampling.core` checks, renders and records.
+
+| action    | path                                   | goal image                          | goal heading      |
+|-----------|----------------------------------------|-------------------------------------|-------------------|
+| goTo      | random start → random goal, 1–30 m      | at the goal, random yaw             | the image's       |
+| goPast    | two points, > 1.5 m                     | mid-path, travel direction ± 45°    | final heading     |
+| goInto    | ≤ 1.5 m from an entrance, outside → in  | at the goal, random yaw             | the image's       |
+| goThrough | entrance A → entrance B, through R      | mid-path, travel direction          | final heading     |
+| exit      | inside R → ≤ 1.5 m from an entrance     | at the start, random yaw            | final heading     |
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from ..errors import SamplingError
+from ..expert import ExpertConfig
+from .core import (
+    ACTIONS,
+    REGION_ACTIONS,
+    Proposal,
+    Rejected,
+    SamplingConfig,
+    SceneContext,
+    complete,
+    final_heading,
+    island_cells,
+    jittered_yaws,
+    plan,
+    point_at_arc_length,
+    random_point,
+    random_yaws,
+)
+
+
+def _pick_level(context: SceneContext, rng: np.random.Generator):
+    """A level chosen with probability proportional to its navigable area."""
+    areas = np.array([len(level.cells) for level in context.levels], dtype=np.float64)
+    return context.levels[int(rng.choice(len(areas), p=areas / areas.sum()))]
+
+
+def propose_goto(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
+    level = _pick_level(context, rng)
+    start = random_point(level.navmap, level.cells, rng)
+    goal = random_point(level.navmap, island_cells(level, start), rng)
+    path = plan(level, start, goal, config, config.min_geodesic)
+    return Proposal(level, path, float(rng.uniform(-np.pi, np.pi)), None, goal, random_yaws(rng, config.view_attempts), True)
+
+
+def propose_gopast(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
+    level = _pick_level(context, rng)
+    start = random_point(level.navmap, level.cells, rng)
+    end = random_point(level.navmap, island_cells(level, start), rng)
+    path = plan(level, start, end, config, config.gopast_min_geodesic)
+    middle, travel_yaw = point_at_arc_length(path, 0.5)
+    yaws = jittered_yaws(rng, travel_yaw, config.gopast_yaw_jitter_deg, config.view_attempts)
+    return Proposal(level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), middle, yaws, False)
+
+
+def _pick_region(context: SceneContext, rng: np.random.Generator, min_entrances: int):
+    eligible = [r for r in context.regions if len(r.entrances) >= min_entrances]
+    if not eligible:
+        raise Rejected("no_eligible_region")
+    return eligible[int(rng.integers(len(eligible)))]
+
+
+def _inside(region_ctx, level, xz: np.ndarray) -> np.ndarray:
+    cells = level.navmap.xz_to_cells(np.atleast_2d(xz))
+    h, w = region_ctx.mask.shape
+    ok = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    result = np.zeros(len(cells), dtype=bool)
+    result[ok] = region_ctx.mask[cells[ok, 0], cells[ok, 1]]
+    return result
+
+
+def propose_gointo(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
+    region_ctx = _pick_region(context, rng, 1)
+    level = context.level(region_ctx.level)
+    k = int(rng.integers(len(region_ctx.entrances)))
+    start = random_point(level.navmap, region_ctx.outside_near[k], rng)
+    goal = random_point(level.navmap, region_ctx.inside_cells, rng)
+    path = plan(level, start, goal, config, config.min_geodesic)
+    return Proposal(
+        level, path, float(rng.uniform(-np.pi, np.pi)), None, goal, random_yaws(rng, config.view_attempts), True,
+        region_ctx.region, (region_ctx.entrances[k].id,),
+    )
+
+
+def propose_exit(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
+    region_ctx = _pick_region(context, rng, 1)
+    level = context.level(region_ctx.level)
+    k = int(rng.integers(len(region_ctx.entrances)))
+    start = random_point(level.navmap, region_ctx.inside_cells, rng)
+    goal = random_point(level.navmap, region_ctx.outside_near[k], rng)
+    path = plan(level, start, goal, config, config.min_geodesic)
+    return Proposal(
+        level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), start,
+        random_yaws(rng, config.view_attempts), False, region_ctx.region, (region_ctx.entrances[k].id,),
+    )
+
+
+def crosses_region(region_ctx, level, path, entrance_a, entrance_b, config: SamplingConfig) -> bool:
+    """The path enters the region near entrance A and leaves it near entrance B."""
+    points = path.points
+    seg = np.diff(points, axis=0)
+    steps = np.maximum(np.ceil(np.linalg.norm(seg, axis=1) / level.navmap.resolution), 1).astype(int)
+    samples = np.concatenate(
+        [points[i] + seg[i] * np.linspace(0, 1, s, endpoint=False)[:, None] for i, s in enumerate(steps)] + [points[-1:]]
+    )
+    inside = _inside(region_ctx, level, samples)
+    if not inside.any():
+        return False
+    first, last = samples[np.argmax(inside)], samples[len(inside) - 1 - np.argmax(inside[::-1])]
+    tol = config.through_entrance_tolerance
+    return (
+        np.linalg.norm(first - entrance_a.center[[0, 2]]) <= tol
+        and np.linalg.norm(last - entrance_b.center[[0, 2]]) <= tol
+    )
+
+
+def propose_gothrough(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
+    region_ctx = _pick_region(context, rng, 2)
+    level = context.level(region_ctx.level)
+    a, b = rng.choice(len(region_ctx.entrances), size=2, replace=False)
+    entrance_a, entrance_b = region_ctx.entrances[a], region_ctx.entrances[b]
+    start = random_point(level.navmap, region_ctx.outside_near[a], rng)
+    end = random_point(level.navmap, region_ctx.outside_near[b], rng)
+    path = plan(level, start, end, config, config.min_geodesic)
+    if not crosses_region(region_ctx, level, path, entrance_a, entrance_b, config):
+        raise Rejected("path_misses_region")
+    middle, travel_yaw = point_at_arc_length(path, 0.5)
+    yaws = jittered_yaws(rng, travel_yaw, config.gothrough_yaw_jitter_deg, config.view_attempts)
+    return Proposal(
+        level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), middle, yaws, False,
+        region_ctx.region, (entrance_a.id, entrance_b.id),
+    )
+
+
+PROPOSERS = {
+    "goTo": propose_goto,
+    "goPast": propose_gopast,
+    "goInto": propose_gointo,
+    "goThrough": propose_gothrough,
+    "exit": propose_exit,
+}
+assert tuple(PROPOSERS) == ACTIONS
+
+
+def check_action(action: str) -> str:
+    """The action name, or an error listing the valid ones."""
+    if action not in PROPOSERS:
+        from ..errors import InputError
+
+        raise InputError(f"unknown action {action!r}; expected one of {', '.join(ACTIONS)}")
+    return action
+
+
+def eligibility_problem(context: SceneContext, action: str) -> str | None:
+    """Why a scene cannot give episodes of ``action`` at all (skip it), or None."""
+    if not context.levels:
+        return "no navigable floor"
+    if action not in REGION_ACTIONS:
+        return None
+    if not context.scene.regions:
+        return f"no regions ({action} needs regions with entrances)"
+    need = 2 if action == "goThrough" else 1
+    if not any(len(r.entrances) >= need for r in context.regions):
+        return f"no region with {need} or more entrances ({action} needs them)"
+    return None
+
+
+def sample_episodes(
+    context: SceneContext,
+    action: str,
+    count: int,
+    first_episode_id: int,
+    seed: int,
+    config: SamplingConfig = SamplingConfig(),
+    expert_config: ExpertConfig = ExpertConfig(),
+    progress=None,
+) -> tuple[list, Counter]:
+    """``count`` episodes of ``action`` with ids from ``first_episode_id``, all randomness
+    from ``seed``. Returns (records, rejection counts). ``progress(n)`` is called per
+    accepted episode when given. Raises :class:`SamplingError` past the proposal budget."""
+    propose = PROPOSERS[check_action(action)]
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    stats: Counter = Counter()
+    records = []
+    budget = count * config.max_proposals_per_episode
+    proposals = 0
+    while len(records) < count:
+        if proposals >= budget:
+            top = ", ".join(f"{k} {v}" for k, v in stats.most_common(4))
+            raise SamplingError(
+                f"scene {context.scene.scene_id}: only {len(records)} of {count} {action} episodes after "
+                f"{proposals} proposals (rejections: {top})"
+            )
+        proposals += 1
+        try:
+            proposal = propose(context, config, rng)
+            record = complete(
+                context, proposal, config, expert_config, rng, stats, first_episode_id + len(records), action, seed
+            )
+        except Rejected as rejection:
+            stats[rejection.reason] += 1
+            continue
+        records.append(record)
+        if progress is not None:
+            progress(1)
+    return records, stats

@@ -1,0 +1,354 @@
+"""The one core every action sampler shares: scene context, point sampling, paths,
+goal views, the expert and the episode record.
+
+A sampler proposes ``(start, goal, image pose, goal heading)`` for its action; the
+core checks it (same floor, same island, geodesic range, near-straight rule),
+renders and checks the goal view, runs the expert and builds the record. Each
+rejection raises :class:`Rejected` with a named reason that the caller counts.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..agent import AgentConfig, yaw_from_direction, yaw_to_quaternion
+from ..entrances import Entrance, EntranceConfig, find_entrances, region_mask
+from ..expert import ExpertConfig, follow_path
+from ..navmap import NavMap, NavMapConfig, build_navmaps
+from ..paths import Path, PathConfig, PathFinder
+from ..render import RenderConfig, Renderer, encode_png
+from ..scenes.model import Region, Scene
+from ..shards import EpisodeRecord
+
+ACTIONS = ("goTo", "goPast", "goInto", "goThrough", "exit")
+"""The A²Nav actions, in the paper's order."""
+REGION_ACTIONS = ("goInto", "goThrough", "exit")
+"""Actions that need regions with entrances."""
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """Every number of the episode samplers (DESIGN table, habitat PointNav rules)."""
+
+    min_geodesic: float = 1.0
+    """Shortest geodesic start–goal distance (m) of goTo, goInto, goThrough and exit."""
+    max_geodesic: float = 30.0
+    """Longest geodesic start–goal distance (m) of every action."""
+    gopast_min_geodesic: float = 1.5
+    """goPast: the path is longer than this (m)."""
+    gopast_yaw_jitter_deg: float = 45.0
+    """goPast: the goal image faces the direction of travel ± U(−j, j) degrees."""
+    gothrough_yaw_jitter_deg: float = 0.0
+    """goThrough: jitter of the goal image heading around the direction of travel."""
+    entrance_radius: float = 1.5
+    """goInto / goThrough / exit: start or goal lies within this x-z distance (m) of the entrance."""
+    through_entrance_tolerance: float = 1.0
+    """goThrough: the path enters the region within this distance (m) of entrance A and
+    leaves it within this distance of entrance B."""
+    max_floor_delta: float = 0.5
+    """Start and goal heights differ by at most this (m): the same floor."""
+    reject_near_straight: bool = False
+    """Apply habitat's near-straight rule: drop episodes with geodesic/euclidean below
+    ``near_straight_ratio`` except with probability ``near_straight_keep_prob``."""
+    near_straight_ratio: float = 1.1
+    """habitat's ``geodesic_to_euclid_ratio``."""
+    near_straight_keep_prob: float = 0.02
+    """habitat's ``geodesic_to_euclid_min_ratio_prob``."""
+    view_near_depth: float = 0.5
+    """A goal-view pixel nearer than this (m) counts as 'near wall'."""
+    view_max_near_fraction: float = 0.5
+    """Reject goal views whose near-wall pixels exceed this fraction."""
+    view_max_empty_fraction: float = 0.5
+    """Reject goal views whose rays hit nothing for more than this fraction."""
+    view_attempts: int = 4
+    """Random goal-image headings tried before the proposal is rejected (random-yaw actions)."""
+    max_proposals_per_episode: int = 200
+    """A shard gives up when it needs more proposals than this per episode on average."""
+    min_region_area: float = 0.5
+    """Regions with less navigable area inside (m²) are not used by region actions."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.min_geodesic < self.max_geodesic:
+            raise ValueError("SamplingConfig: need 0 <= min_geodesic < max_geodesic")
+        if self.view_attempts < 1 or self.max_proposals_per_episode < 1:
+            raise ValueError("SamplingConfig: view_attempts and max_proposals_per_episode must be >= 1")
+
+
+_JITTER = 0.45
+"""Sampled points lie within ±0.45 cell of a cell centre: inside the cell, off the grid lattice."""
+
+
+class Rejected(Exception):
+    """A proposal failed a check; ``reason`` names which."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+# --------------------------------------------------------------------------------------
+# Scene context: everything per scene, built once and shared by all episodes
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LevelContext:
+    """Per level: the map, its path finder, and the navigable cells (flat indices)."""
+
+    navmap: NavMap
+    pathfinder: PathFinder
+    cells: np.ndarray
+    """(k, 2) int (row, col) of all navigable cells."""
+
+
+@dataclass(frozen=True)
+class RegionContext:
+    """A region usable by region actions on its level."""
+
+    region: Region
+    level: int
+    mask: np.ndarray
+    """(H, W) bool: the region as the entrances saw it."""
+    inside_cells: np.ndarray
+    """(k, 2) int navigable cells inside the region."""
+    entrances: tuple[Entrance, ...]
+    outside_near: tuple[np.ndarray, ...]
+    """Per entrance: (k, 2) navigable cells outside the region within ``entrance_radius``
+    of its centre, on the entrance's island."""
+
+
+@dataclass(frozen=True)
+class SceneContext:
+    scene: Scene
+    agent: AgentConfig
+    levels: tuple[LevelContext, ...]
+    entrances: tuple[Entrance, ...]
+    regions: tuple[RegionContext, ...]
+    renderer: Renderer = field(repr=False)
+
+    def level(self, index: int) -> LevelContext:
+        for level in self.levels:
+            if level.navmap.level == index:
+                return level
+        raise KeyError(index)
+
+    @property
+    def navigable_area(self) -> float:
+        return float(sum(level.navmap.navigable_area for level in self.levels))
+
+
+def prepare_scene(
+    scene: Scene,
+    agent: AgentConfig = AgentConfig(),
+    navmap_config: NavMapConfig = NavMapConfig(),
+    entrance_config: EntranceConfig = EntranceConfig(),
+    path_config: PathConfig = PathConfig(),
+    render_config: RenderConfig = RenderConfig(),
+    sampling: SamplingConfig = SamplingConfig(),
+) -> SceneContext:
+    """Navigable maps, entrances, path finders, region masks and the renderer of a scene."""
+    navmaps = build_navmaps(scene, agent, navmap_config)
+    entrances = find_entrances(scene, navmaps, entrance_config)
+    levels = tuple(LevelContext(m, PathFinder(m, path_config), np.argwhere(m.navigable)) for m in navmaps if m.navigable.any())
+    by_level = {level.navmap.level: level for level in levels}
+    regions = []
+    for region in sorted(scene.regions, key=lambda r: r.id):
+        level = by_level.get(region.level)
+        if level is None:
+            continue
+        navmap = level.navmap
+        use_polygon = entrance_config.mode in ("auto", "polygon") and region.floor_polygon is not None
+        mask = region_mask(region, navmap, use_polygon)
+        inside = np.argwhere(mask & navmap.navigable)
+        own = tuple(e for e in entrances if e.region_id == region.id)
+        if len(inside) * navmap.resolution**2 < sampling.min_region_area or not own:
+            continue
+        outside_cells = np.argwhere(navmap.navigable & ~mask)
+        outside_xz = navmap.cells_to_xz(outside_cells)
+        near = []
+        for entrance in own:
+            island = navmap.islands[entrance.cells[0, 0], entrance.cells[0, 1]]
+            # cell centres far enough in that a point jittered inside the cell stays in range
+            reach = sampling.entrance_radius - _JITTER * navmap.resolution * np.sqrt(2)
+            close = np.linalg.norm(outside_xz - entrance.center[[0, 2]], axis=1) <= reach
+            close &= navmap.islands[outside_cells[:, 0], outside_cells[:, 1]] == island
+            near.append(outside_cells[close])
+        regions.append(RegionContext(region, region.level, mask, inside, own, tuple(near)))
+    return SceneContext(scene, agent, levels, entrances, tuple(regions), Renderer(scene, agent, render_config))
+
+
+# --------------------------------------------------------------------------------------
+# Shared steps
+# --------------------------------------------------------------------------------------
+
+
+def random_point(navmap: NavMap, cells: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A uniform random x-z point inside a random one of ``cells`` (k, 2)."""
+    if len(cells) == 0:
+        raise Rejected("no_candidate_cells")
+    cell = cells[rng.integers(len(cells))]
+    jitter = rng.uniform(-_JITTER, _JITTER, size=2) * navmap.resolution
+    return navmap.cells_to_xz(cell) + jitter
+
+
+def island_cells(level: LevelContext, xz: np.ndarray) -> np.ndarray:
+    """Navigable cells on the island of point ``xz``."""
+    island = level.navmap.island_of(xz[None])[0]
+    cells = level.cells
+    return cells[level.navmap.islands[cells[:, 0], cells[:, 1]] == island]
+
+
+def plan(level: LevelContext, start: np.ndarray, goal: np.ndarray, config: SamplingConfig, min_geodesic: float) -> Path:
+    """The shortest path with habitat's checks: same floor and island, geodesic range."""
+    navmap = level.navmap
+    heights = navmap.height_at(np.stack([start, goal]))
+    if abs(heights[0] - heights[1]) > config.max_floor_delta:
+        raise Rejected("floor_change")
+    islands = navmap.island_of(np.stack([start, goal]))
+    if islands[0] < 0 or islands[0] != islands[1]:
+        raise Rejected("different_island")
+    path = level.pathfinder.shortest_path(start, goal)
+    if path is None:
+        raise Rejected("unreachable")
+    if path.length < min_geodesic:
+        raise Rejected("too_short")
+    if path.length > config.max_geodesic:
+        raise Rejected("too_long")
+    return path
+
+
+def near_straight_check(path: Path, config: SamplingConfig, rng: np.random.Generator) -> None:
+    if not config.reject_near_straight:
+        return
+    euclid = float(np.linalg.norm(path.points[-1] - path.points[0]))
+    ratio = path.length / max(euclid, 1e-9)
+    if ratio < config.near_straight_ratio and rng.random() > config.near_straight_keep_prob:
+        raise Rejected("near_straight")
+
+
+def point_at_arc_length(path: Path, fraction: float) -> tuple[np.ndarray, float]:
+    """The x-z point at ``fraction`` of the path's arc length and the travel yaw there."""
+    seg = np.diff(path.points, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    cumulative = np.concatenate([[0.0], np.cumsum(lengths)])
+    target = fraction * cumulative[-1]
+    i = int(np.clip(np.searchsorted(cumulative, target, side="right") - 1, 0, len(seg) - 1))
+    t = (target - cumulative[i]) / max(lengths[i], 1e-12)
+    point = path.points[i] + t * seg[i]
+    return point, float(yaw_from_direction(seg[i, 0], seg[i, 1]))
+
+
+def final_heading(path: Path) -> float:
+    """Travel yaw along the last segment of the path."""
+    d = path.points[-1] - path.points[-2]
+    return float(yaw_from_direction(d[0], d[1]))
+
+
+def view_rejection(output, index: int, config: SamplingConfig) -> str | None:
+    """Why a rendered goal view is unusable (mostly a near wall or nothing), or None."""
+    depth = output.depth[index]
+    hit = output.hit[index]
+    if 1.0 - hit.mean() > config.view_max_empty_fraction:
+        return "view_empty"
+    if (hit & (depth < config.view_near_depth)).mean() > config.view_max_near_fraction:
+        return "view_near_wall"
+    return None
+
+
+def render_goal_view(
+    context: SceneContext, level: LevelContext, xz: np.ndarray, yaws: np.ndarray, config: SamplingConfig, stats: Counter
+) -> tuple[float, bytes]:
+    """Render candidate headings at ``xz`` in one call; the first usable one wins.
+
+    Returns (yaw, PNG bytes); rejections of earlier headings are counted in ``stats``.
+    """
+    y = float(level.navmap.height_at(xz[None])[0])
+    positions = np.tile([xz[0], y, xz[1]], (len(yaws), 1))
+    output = context.renderer.render_agent(positions, yaws)
+    reason = "view_empty"
+    for i, yaw in enumerate(yaws):
+        reason = view_rejection(output, i, config)
+        if reason is None:
+            return float(yaw), encode_png(output.rgb[i])
+        stats[reason] += 1
+    raise Rejected(reason)
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """What an action sampler decides; the core does the rest."""
+
+    level: LevelContext
+    path: Path
+    start_yaw: float
+    goal_yaw: float | None
+    """Heading the expert turns to before STOP and the goal rotation (None: keep the
+    image heading, decided when the view is rendered)."""
+    image_xz: np.ndarray
+    image_yaws: np.ndarray
+    """Candidate goal-image headings, tried in order."""
+    goal_heading_is_image: bool
+    """Angle success is measured against the goal image heading (goTo, goInto)."""
+    region: Region | None = None
+    entrance_ids: tuple[int, ...] = ()
+
+
+def complete(
+    context: SceneContext,
+    proposal: Proposal,
+    config: SamplingConfig,
+    expert_config: ExpertConfig,
+    rng: np.random.Generator,
+    stats: Counter,
+    episode_id: int,
+    action: str,
+    seed: int,
+) -> EpisodeRecord:
+    """Goal view, expert and record for an accepted proposal (may still reject)."""
+    near_straight_check(proposal.path, config, rng)
+    level = proposal.level
+    navmap = level.navmap
+    image_yaw, png = render_goal_view(context, level, proposal.image_xz, proposal.image_yaws, config, stats)
+    goal_yaw = image_yaw if proposal.goal_heading_is_image else proposal.goal_yaw
+    expert = follow_path(navmap, level.pathfinder, proposal.path, proposal.start_yaw, goal_yaw, context.agent, expert_config)
+    if expert is None:
+        raise Rejected("expert_failed")
+    xz = proposal.path.points
+    path3 = np.column_stack([xz[:, 0], navmap.height_at(xz), xz[:, 1]])
+    image_y = float(navmap.height_at(proposal.image_xz[None])[0])
+    return EpisodeRecord(
+        episode_id=episode_id,
+        scene_id=context.scene.scene_id,
+        action=action,
+        level=navmap.level,
+        region_id=proposal.region.id if proposal.region is not None else -1,
+        region_label=proposal.region.label if proposal.region is not None else "",
+        entrance_ids=np.asarray(proposal.entrance_ids, dtype=np.int32),
+        start_position=path3[0],
+        start_rotation=yaw_to_quaternion(proposal.start_yaw),
+        goal_position=path3[-1],
+        goal_rotation=yaw_to_quaternion(goal_yaw),
+        goal_radius=context.agent.success_distance,
+        goal_image_position=np.array([proposal.image_xz[0], image_y, proposal.image_xz[1]]),
+        goal_image_rotation=yaw_to_quaternion(image_yaw),
+        goal_image=png,
+        geodesic_distance=proposal.path.length,
+        euclidean_distance=float(np.linalg.norm(path3[-1] - path3[0])),
+        path=path3,
+        expert_actions=expert.actions,
+        seed=seed,
+    )
+
+
+def random_yaws(rng: np.random.Generator, count: int) -> np.ndarray:
+    return rng.uniform(-math.pi, math.pi, size=count)
+
+
+def jittered_yaws(rng: np.random.Generator, base: float, jitter_deg: float, count: int) -> np.ndarray:
+    if jitter_deg <= 0:
+        return np.array([base])
+    return base + np.radians(rng.uniform(-jitter_deg, jitter_deg, size=count))
