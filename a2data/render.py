@@ -36,6 +36,10 @@ MISS = -1
 
 SHADING_MODES = ("none", "lambert")
 
+#: Below this fraction of textured / vertex-interpolated hits, only those are
+#: recomputed on top of the flat colours; above it, every hit is (fewer gathers).
+SPARSE_SHADING_FRACTION = 0.5
+
 #: How far the 3×3 block of a pose may be from orthonormal (max |RᵀR − I|).
 ROTATION_TOLERANCE = 1e-4
 
@@ -54,9 +58,10 @@ class RenderConfig:
     """Light that reaches faces seen edge-on under ``"lambert"`` shading (0–1)."""
     default_color: tuple[int, int, int] = (160, 160, 160)
     """RGB of faces without texture, vertex colours or face colours."""
-    max_rays_per_call: int = 1 << 20
-    """Largest number of rays handed to Embree at once; bigger pose batches are split
-    so the temporary ray arrays stay bounded (each ray costs about 60 bytes)."""
+    max_rays_per_call: int = 1 << 16
+    """Largest number of rays handed to Embree at once (whole poses; at least one).
+    Bigger batches are split: 4 poses at 128×128 keep the ray arrays (≈ 60 bytes a
+    ray) in cache and measured ~10 % faster than 32 poses in one call."""
     robust: bool = False
     """Build the Embree scene with ``RTC_SCENE_FLAG_ROBUST`` (avoids optimisations
     that lose accuracy; about 25 % slower). Embree's triangle test is watertight
@@ -201,90 +206,125 @@ def camera_ray_directions(agent: AgentConfig) -> np.ndarray:
     return np.ascontiguousarray(directions, dtype=np.float32)
 
 
+def _corner_tables(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-face corner attributes (m, 3, d) → ``(a0, a1 − a0, a2 − a0)``, each (m, d)
+    float32 C-contiguous: the form :func:`_interpolate` gathers fastest."""
+    corners = corners.astype(np.float32)
+    return (
+        np.ascontiguousarray(corners[:, 0]),
+        np.ascontiguousarray(corners[:, 1] - corners[:, 0]),
+        np.ascontiguousarray(corners[:, 2] - corners[:, 0]),
+    )
+
+
+def _interpolate(tables: tuple[np.ndarray, np.ndarray, np.ndarray], faces: np.ndarray, u, v) -> np.ndarray:
+    """(k, d) barycentric interpolation ``(1 − u − v)·a0 + u·a1 + v·a2 = a0 + u·(a1 − a0)
+    + v·(a2 − a0)`` on ``faces`` (k,) at ``u``, ``v`` (k,), from :func:`_corner_tables`."""
+    base, edge1, edge2 = tables
+    out = np.take(base, faces, axis=0)
+    out += u[:, None] * np.take(edge1, faces, axis=0)
+    out += v[:, None] * np.take(edge2, faces, axis=0)
+    return out
+
+
 class _Shader:
     """Per-face colour tables of a scene, built once; turns hits into RGB.
 
     Every table has one extra last row for "no hit", so Embree's primID −1 indexes
-    it directly and misses need no mask: background colour, object id −1.
+    it directly and misses need no mask: background colour, object id −1, flat.
     """
 
     def __init__(self, scene: Scene, config: RenderConfig) -> None:
         m = len(scene.faces)
         self.config = config
+        background = np.asarray(config.background, np.float32)
         if scene.face_colors is not None:
             flat = scene.face_colors.astype(np.float32)
         else:
             flat = np.tile(np.asarray(config.default_color, np.float32), (m, 1))
-        # Vertex colours interpolated over faces; a face whose three corners agree
-        # is flat and skips the interpolation.
-        self.corner_colors = None
-        interpolated = np.zeros(m, bool)
+        # kind per face: 0 flat colour, 1 interpolated vertex colours, 2 + t texture t.
+        kind = np.zeros(m, np.int16)
+        self.corner_colors = None  # _corner_tables of (m + 1, 3, 3) corner colours
         if scene.vertex_colors is not None:
             corners = scene.vertex_colors[scene.faces].astype(np.float32)  # (m, 3, 3)
-            self.corner_colors = corners
-            interpolated = np.any(corners != corners[:, :1], axis=(1, 2))
             flat = corners[:, 0].copy()
-        material = scene.face_material if scene.face_material is not None and scene.uv is not None else None
-        textured = material >= 0 if material is not None else np.zeros(m, bool)
-        # kind: 0 flat colour, 1 interpolated vertex colours, 2 + t texture t.
-        kind = np.where(interpolated, 1, 0).astype(np.int16)
-        if material is not None:
-            kind = np.where(textured, 2 + material.astype(np.int16), kind)
-        self.kind = np.append(kind, np.int16(0))  # (m + 1,), miss row flat
-        self.any_varying = bool(np.any(kind != 0))
-        background = np.asarray(config.background, np.float32)[None]
-        self.flat = np.concatenate([flat, background])  # (m + 1, 3) float32
-        flat_u8 = np.clip(np.rint(self.flat), 0, 255).astype(np.uint8)
-        # One 3-byte item per face: a 1-D take of these is ~4× faster than indexing rows.
-        self.flat_rgb = np.ascontiguousarray(flat_u8).view("V3").reshape(-1)  # (m + 1,)
-        self.object_ids = np.append(scene.face_object_ids, np.int32(MISS))  # (m + 1,)
-        self.corner_uv = scene.uv[scene.faces] if material is not None else None  # (m, 3, 2)
+            # A face whose three corners agree is flat and skips the interpolation.
+            kind[np.any(corners != corners[:, :1], axis=(1, 2))] = 1
+            miss = np.tile(background, (1, 3, 1))
+            self.corner_colors = _corner_tables(np.concatenate([corners, miss]))
+        self.corner_uv = None  # _corner_tables of (m + 1, 3, 2) corner uvs
+        self.present_textures: tuple[int, ...] = ()
+        if scene.face_material is not None and scene.uv is not None and len(scene.textures):
+            textured = scene.face_material >= 0
+            kind[textured] = 2 + scene.face_material[textured]
+            self.corner_uv = _corner_tables(np.concatenate([scene.uv[scene.faces], np.zeros((1, 3, 2), np.float32)]))
+            self.present_textures = tuple(int(t) for t in np.unique(scene.face_material[textured]))
         self.textures = scene.textures
-        self.present_textures = tuple(int(t) for t in np.unique(material[textured])) if material is not None else ()
-        self.normals = None
+        self.kind = np.append(kind, np.int16(0))  # (m + 1,)
+        self.any_varying = bool(np.any(kind != 0))
+        self.flat = np.concatenate([flat, background[None]])  # (m + 1, 3) float32
+        # One 3-byte item per face: a 1-D take of these is ~4× faster than indexing rows.
+        self.flat_rgb = np.ascontiguousarray(_to_uint8(self.flat)).view("V3").reshape(-1)  # (m + 1,)
+        self.object_ids = np.append(scene.face_object_ids, np.int32(MISS))  # (m + 1,)
+        self.normals = None  # (m + 1, 3) float32 unit face normals, for "lambert"
         if config.shading == "lambert":
             tri = scene.vertices.astype(np.float64)[scene.faces]
             normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
             norm = np.linalg.norm(normals, axis=1, keepdims=True)
-            self.normals = (normals / np.where(norm > 0, norm, 1)).astype(np.float32)
+            normals = normals / np.where(norm > 0, norm, 1)
+            self.normals = np.concatenate([normals, np.zeros((1, 3))]).astype(np.float32)
 
     def shade(self, prim_ids: np.ndarray, u: np.ndarray, v: np.ndarray, directions: np.ndarray, out: np.ndarray) -> None:
         """Write into ``out`` (k, 3) uint8 (C-contiguous) the colours of rays that hit
         faces ``prim_ids`` (k,) (−1: miss, background) at barycentrics ``u``, ``v``
         (k,); ``directions`` (k, 3) world ray directions (only read by ``lambert``)."""
-        np.take(self.flat_rgb, prim_ids, out=out.view("V3").reshape(-1))
-        if not self.any_varying and self.normals is None:
-            return
-        colors = self.flat[prim_ids]  # (k, 3) float32, fancy indexing copies
-        if self.any_varying:
-            kind = self.kind[prim_ids]
-            varying = np.flatnonzero(kind != 0)
-            faces, kind = prim_ids[varying], kind[varying]
-            weights = np.stack([1.0 - u[varying] - v[varying], u[varying], v[varying]], axis=1)  # (s, 3)
-            part = colors[varying]
-            if self.corner_colors is not None:
-                part = np.einsum("kc,kcj->kj", weights, self.corner_colors[faces])
-            for t in self.present_textures:
-                sel = np.flatnonzero(kind == 2 + t)
-                if not len(sel):
-                    continue
-                uv = np.einsum("kc,kcj->kj", weights[sel], self.corner_uv[faces[sel]])
-                texture = self.textures[t]
-                h, w = texture.shape[:2]
-                # glTF: v points up the image, row 0 at the top; nearest texel, wrap.
-                cols = np.floor(uv[:, 0] * w).astype(np.int64) % w
-                rows = np.floor((1.0 - uv[:, 1]) * h).astype(np.int64) % h
-                texel = texture[rows, cols].astype(np.float32)
-                if self.corner_colors is not None:
-                    texel *= part[sel] / 255.0  # glTF COLOR_0 multiplies the base colour
-                part[sel] = texel
-            colors[varying] = part
+        kind = self.kind[prim_ids] if self.any_varying else None
+        if self.normals is None:
+            varying = np.flatnonzero(kind) if kind is not None else ()
+            if len(varying) < SPARSE_SHADING_FRACTION * len(prim_ids):
+                # Mostly flat faces: copy their colours, then fix the few others.
+                np.take(self.flat_rgb, prim_ids, out=out.view("V3").reshape(-1))
+                if len(varying):
+                    out[varying] = _to_uint8(self._colors(prim_ids[varying], u[varying], v[varying], kind[varying]))
+                return
+        colors = self._colors(prim_ids, u, v, kind)
         if self.normals is not None:
-            hit = np.flatnonzero(prim_ids != MISS)
-            d = directions[hit]
-            cosine = np.abs(np.einsum("kj,kj->k", self.normals[prim_ids[hit]], d)) / np.linalg.norm(d, axis=1)
-            colors[hit] *= (self.config.ambient + (1.0 - self.config.ambient) * cosine)[:, None]
-        out[:] = np.clip(np.rint(colors), 0, 255)
+            d = directions
+            cosine = np.abs(np.einsum("kj,kj->k", self.normals[prim_ids], d)) / np.linalg.norm(d, axis=1)
+            light = self.config.ambient + (1.0 - self.config.ambient) * cosine
+            light[prim_ids == MISS] = 1.0  # the background is not lit
+            colors *= light[:, None]
+        out[:] = _to_uint8(colors)
+
+    def _colors(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray, kind: np.ndarray | None) -> np.ndarray:
+        """(s, 3) float32 colours of hits on ``faces`` (s,) (−1: miss) of ``kind`` (s,)
+        (None: all flat) at barycentrics ``u``, ``v`` (s,)."""
+        if kind is None:
+            return self.flat[faces]
+        if self.corner_colors is not None:
+            colors = _interpolate(self.corner_colors, faces, u, v)
+        else:
+            colors = self.flat[faces]
+        for t in self.present_textures:
+            sel = np.flatnonzero(kind == 2 + t)
+            if not len(sel):
+                continue
+            uv = _interpolate(self.corner_uv, faces[sel], u[sel], v[sel])
+            texture = self.textures[t]
+            h, w = texture.shape[:2]
+            # glTF: v points up the image, row 0 at the top; nearest texel, wrap.
+            cols = np.floor(uv[:, 0] * w).astype(np.int64) % w
+            rows = np.floor((1.0 - uv[:, 1]) * h).astype(np.int64) % h
+            texel = texture[rows, cols].astype(np.float32)
+            if self.corner_colors is not None:
+                texel *= colors[sel] * np.float32(1 / 255)  # glTF COLOR_0 multiplies the base colour
+            colors[sel] = texel
+        return colors
+
+
+def _to_uint8(colors: np.ndarray) -> np.ndarray:
+    """(k, 3) float colours in [0, 255] → uint8, rounded to nearest."""
+    return np.clip(np.rint(colors), 0, 255).astype(np.uint8)
 
 
 class Renderer:

@@ -38,16 +38,25 @@ from a2data.scenes.model import Level, Region, Scene  # noqa: E402
 
 
 def synthetic_house(rooms: int = 3, room_size: float = 4.0, wall_height: float = 2.7, seed: int = 0) -> Scene:
-    """A rooms×rooms grid of rooms with doorways and box furniture, flat face colours."""
+    """A rooms×rooms grid of rooms with doorways and furniture (boxes, cylinders,
+    spheres), flat face colours."""
     rng = np.random.default_rng(seed)
     thickness, door = 0.1, 1.0
     parts, colors, ids = [], [], []
 
-    def add(extents, center, color, object_id=-1):
-        box = trimesh.creation.box(extents, trimesh.transformations.translation_matrix(center))
-        parts.append(box)
-        colors.append(np.tile(color, (len(box.faces), 1)))
-        ids.append(np.full(len(box.faces), object_id))
+    def add(extents, center, color, object_id=-1, shape="box"):
+        at = trimesh.transformations.translation_matrix(center)
+        if shape == "cylinder":  # a round table or a lamp: many thin triangles
+            mesh = trimesh.creation.cylinder(radius=min(extents[0], extents[2]) / 2, height=extents[1], sections=48)
+            mesh.apply_transform(at @ trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0)))
+        elif shape == "sphere":
+            mesh = trimesh.creation.icosphere(subdivisions=3, radius=min(extents) / 2)
+            mesh.apply_transform(at)
+        else:
+            mesh = trimesh.creation.box(extents, at)
+        parts.append(mesh)
+        colors.append(np.tile(color, (len(mesh.faces), 1)))
+        ids.append(np.full(len(mesh.faces), object_id))
 
     span = rooms * room_size
     add((span, thickness, span), (span / 2, -thickness / 2, span / 2), (120, 100, 80))
@@ -67,10 +76,10 @@ def synthetic_house(rooms: int = 3, room_size: float = 4.0, wall_height: float =
         for q in range(rooms):
             x0, z0 = q * room_size, r * room_size
             regions.append(Region(len(regions), "room", 0, (x0, 0, z0), (x0 + room_size, wall_height, z0 + room_size)))
-            for _ in range(4):
+            for shape in ("box", "box", "box", "cylinder", "cylinder", "sphere"):
                 size = rng.uniform(0.4, 1.2, 3)
                 x, z = rng.uniform(0.6, room_size - 0.6, 2)
-                add(size, (x0 + x, size[1] / 2, z0 + z), rng.integers(30, 255, 3), object_id)
+                add(size, (x0 + x, size[1] / 2, z0 + z), rng.integers(30, 255, 3), object_id, shape)
                 object_id += 1
     mesh = trimesh.util.concatenate(parts)
     return Scene(
@@ -93,6 +102,25 @@ def load_benchmark_scene(uri: str) -> Scene:
     except Exception as error:  # the generator may not exist yet: say so, measure anyway
         print(f"NOTE: could not load {uri!r} ({type(error).__name__}: {error}); using a synthetic 3×3-room house")
         return synthetic_house()
+
+
+def with_vertex_colors(scene: Scene, rng: np.random.Generator) -> Scene:
+    """The scene with per-vertex colours (face colour × a random per-vertex shade), as
+    a loader with baked lighting gives; every face then takes the interpolation path."""
+    vertices = scene.vertices[scene.faces].reshape(-1, 3)  # unshared corners
+    faces = np.arange(len(vertices)).reshape(-1, 3)
+    shade = rng.uniform(0.6, 1.0, (len(vertices), 1))
+    colors = np.repeat(scene.face_colors, 3, axis=0) * shade
+    return Scene(
+        scene.scene_id + "+vertex-colors",
+        scene.source,
+        vertices,
+        faces,
+        scene.face_object_ids,
+        vertex_colors=colors.astype(np.uint8),
+        regions=scene.regions,
+        levels=scene.levels,
+    )
 
 
 def random_poses(scene: Scene, count: int, rng: np.random.Generator, margin: float = 0.5):
@@ -154,6 +182,13 @@ def main() -> None:
         print(f"embree  batch {batch:>2}: {rates[batch]:8.1f} images/s per core ({agent.image_width}×{agent.image_height})")
     out = renderer.render_agent(positions[:32], yaws[:32])
     print(f"hit fraction: {out.hit.mean():.3f}")
+    if scene.face_colors is not None and scene.vertex_colors is None and scene.face_material is None:
+        shaded = Renderer(with_vertex_colors(scene, rng), agent)
+        shaded.render_agent(positions[:1], yaws[:1])
+        t0 = time.perf_counter()
+        for start in range(0, args.images, 32):
+            shaded.render_agent(positions[start : start + 32], yaws[start : start + 32])
+        print(f"embree  batch 32: {args.images / (time.perf_counter() - t0):8.1f} images/s per core, same scene with interpolated vertex colours")
 
     # Reference: trimesh's numpy intersector on identical rays, face colours.
     from a2data.agent import world_from_camera

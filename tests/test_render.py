@@ -231,6 +231,35 @@ def test_vertex_colors_are_interpolated_barycentrically():
     assert len(np.unique(out.rgb[0][hit], axis=0)) > 50  # really interpolated, not flat
 
 
+@pytest.mark.parametrize("quad_half", [0.3, 1.9])
+def test_mixed_scene_flat_walls_and_textured_quad(quad_half):
+    """Flat walls and a textured quad in one scene; a small quad takes the sparse
+    shading path, a quad filling the view the dense one: same rules either way."""
+    room = box_room()
+    vertices, faces = quad(z=-1.0, half=quad_half, y_center=AGENT.camera_height)
+    m = len(room.faces)
+    scene = Scene(
+        "mixed",
+        "test",
+        np.concatenate([room.vertices, vertices]),
+        np.concatenate([room.faces, faces + len(room.vertices)]),
+        np.concatenate([room.face_object_ids, [7, 7]]),
+        face_colors=np.concatenate([room.face_colors, [[0, 0, 0]] * 2]),
+        uv=np.concatenate([np.zeros((len(room.vertices), 2)), [[0, 0], [1, 0], [1, 1], [0, 1]]]),
+        face_material=np.concatenate([np.full(m, -1), [0, 0]]),
+        textures=(checker_texture(),),
+    )
+    out = Renderer(scene, AGENT).render_agent(np.zeros((1, 3)), np.zeros(1))
+    ids, rgb = out.object_ids[0], out.rgb[0]
+    on_quad = ids == 7
+    assert 0 < on_quad.sum() and (on_quad.mean() < 0.5) == (quad_half < 1)
+    for _, _, color, object_id in WALLS.values():
+        assert np.all(rgb[ids == object_id] == color)
+    texels = {tuple(c) for c in checker_texture().reshape(-1, 3)}
+    assert {tuple(c) for c in rgb[on_quad]} <= texels
+    np.testing.assert_allclose(out.depth[0][on_quad], 1.0, rtol=1e-5)
+
+
 def test_faces_without_colour_get_default_grey():
     vertices, faces = quad(z=-2.0, half=1.0, y_center=AGENT.camera_height)
     scene = Scene("grey", "test", vertices, faces, [-1, -1])
