@@ -418,15 +418,18 @@ def transfer_face_ids(
     target_vertices: np.ndarray,
     target_faces: np.ndarray,
     max_distance: float,
+    candidates: int = 8,
 ) -> np.ndarray:
-    """Per-face ids (k,) for the target mesh from the nearest source face centroid.
+    """Per-face ids (k,) for the target mesh from the nearest source triangle.
 
     Used when an annotated mesh (HM3D ``.semantic.glb``, Matterport ``_semantic.ply``)
-    shares the geometry, not the triangulation, of the render mesh. Faces whose
-    nearest source centroid is farther than ``max_distance`` get -1.
-    When both meshes have identical faces and vertices the ids are copied.
+    shares the surfaces, not the triangulation, of the render mesh. Each target face
+    centroid looks at the ``candidates`` source faces with the nearest centroids
+    and takes the id of the one whose triangle is closest (exact point-triangle
+    distance); farther than ``max_distance`` gives -1. Identical meshes copy the ids.
     """
     from scipy.spatial import cKDTree
+    from trimesh.triangles import closest_point
 
     source_ids = np.asarray(source_ids, np.int32)
     if len(target_faces) == 0:
@@ -437,6 +440,15 @@ def transfer_face_ids(
     if same_faces and np.shape(source_vertices) == np.shape(target_vertices):
         if np.allclose(source_vertices, target_vertices):
             return source_ids.copy()
-    tree = cKDTree(face_centroids(source_vertices, source_faces))
-    distance, nearest = tree.query(face_centroids(target_vertices, target_faces), k=1)
-    return np.where(distance <= max_distance, source_ids[nearest], -1).astype(np.int32)
+    triangles = np.asarray(source_vertices, np.float64)[np.asarray(source_faces)]
+    queries = face_centroids(target_vertices, target_faces)
+    k = min(candidates, len(source_faces))
+    _, nearest = cKDTree(triangles.mean(axis=1)).query(queries, k=k)
+    nearest = nearest.reshape(len(queries), k)
+    distance = np.empty(nearest.shape)
+    for j in range(k):
+        points = closest_point(triangles[nearest[:, j]], queries)
+        distance[:, j] = np.linalg.norm(points - queries, axis=1)
+    best = np.argmin(distance, axis=1)
+    rows = np.arange(len(queries))
+    return np.where(distance[rows, best] <= max_distance, source_ids[nearest[rows, best]], -1).astype(np.int32)
