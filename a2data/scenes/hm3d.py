@@ -156,7 +156,9 @@ def match_face_colors(
     ids = np.full(len(face_rgb), -1, np.int32)
     if not entries:
         return ids
-    unique, inverse = np.unique(face_rgb, axis=0, return_inverse=True)
+    packed = (face_rgb[:, 0] << 16) | (face_rgb[:, 1] << 8) | face_rgb[:, 2]  # 1-D unique is much faster
+    unique_packed, inverse = np.unique(packed, return_inverse=True)
+    unique = np.stack([unique_packed >> 16, (unique_packed >> 8) & 0xFF, unique_packed & 0xFF], axis=1)
     palette = np.array([e.color for e in entries], np.float64)
     distance, nearest = cKDTree(palette).query(unique.astype(np.float64), k=1, p=np.inf)
     matched = distance <= tolerance
@@ -240,10 +242,17 @@ def semantic_objects_and_regions(
     """Objects (boxes of their faces), derived regions and levels (see the module docstring)."""
     centroids, areas, normal_y = _face_geometry(semantic.vertices, semantic.faces)
     corners = semantic.vertices.astype(np.float64)[semantic.faces]
+    # Faces grouped by object id once (sorted), instead of one full scan per object.
+    order = np.argsort(face_ids, kind="stable")
+    sorted_ids = face_ids[order]
+
+    def faces_of(object_id: int) -> np.ndarray:
+        return order[np.searchsorted(sorted_ids, object_id, "left") : np.searchsorted(sorted_ids, object_id, "right")]
+
     objects = []
     by_region: dict[int, list[int]] = {}
     for entry in entries:
-        faces = np.flatnonzero(face_ids == entry.object_id)
+        faces = faces_of(entry.object_id)
         points = corners[faces].reshape(-1, 3)
         objects.append(SceneObject(entry.object_id, entry.category, points.min(axis=0), points.max(axis=0), entry.region_id))
         if entry.region_id >= 0:
@@ -251,7 +260,7 @@ def semantic_objects_and_regions(
     region_ids = sorted(by_region)
     boxes, floors, polygons = [], [], []
     for region in region_ids:
-        faces = np.flatnonzero(np.isin(face_ids, by_region[region]))
+        faces = np.sort(np.concatenate([faces_of(object_id) for object_id in by_region[region]]))
         points = corners[faces].reshape(-1, 3)
         boxes.append((points.min(axis=0), points.max(axis=0)))
         up = faces[(normal_y[faces] > config.up_normal_min) & (areas[faces] > 0)]
