@@ -1,0 +1,157 @@
+"""Shortest paths on synthetic navigable grids: validity, optimality, reachability."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from a2data.paths import Path, PathConfig, PathFinder
+from navgrids import (
+    RES,
+    empty_room,
+    grid_dijkstra_length,
+    islands,
+    multi_room,
+    navmap_from_grid,
+    pillar_room,
+    random_free_points,
+    two_rooms,
+    u_corridor,
+)
+
+
+def cell_xz(row: float, col: float) -> np.ndarray:
+    """x-z of a point given in (fractional) cell coordinates: (col·res, row·res)."""
+    return np.array([col * RES, row * RES])
+
+
+def assert_valid(navmap, path: Path, start, goal) -> None:
+    assert path.points.shape[1] == 2 and len(path.points) >= 2
+    np.testing.assert_array_equal(path.points[0], start)
+    np.testing.assert_array_equal(path.points[-1], goal)
+    for a, b in zip(path.points[:-1], path.points[1:]):
+        assert navmap.segment_free(a, b), (a, b)
+    # dense sampling, 20 points per cell length
+    for a, b in zip(path.points[:-1], path.points[1:]):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / (RES / 20))), 2)
+        t = np.linspace(0, 1, n)[:, None]
+        assert navmap.is_navigable(a + (b - a) * t).all(), (a, b)
+    assert path.length == pytest.approx(np.linalg.norm(np.diff(path.points, axis=0), axis=1).sum())
+
+
+@pytest.mark.parametrize(
+    "grid",
+    [empty_room(), two_rooms(), pillar_room(), u_corridor(), multi_room(np.random.default_rng(7), 120, 160, 3)],
+    ids=["empty", "doorway", "pillar", "u", "house"],
+)
+def test_paths_stay_on_navigable_cells(grid):
+    navmap = navmap_from_grid(grid)
+    finder = PathFinder(navmap)
+    rng = np.random.default_rng(0)
+    points = random_free_points(navmap, rng, 120)
+    for start, goal in zip(points[:60], points[60:]):
+        path = finder.shortest_path(start, goal)
+        assert path is not None
+        assert_valid(navmap, path, start, goal)
+
+
+def test_empty_room_is_the_straight_line():
+    navmap = navmap_from_grid(empty_room())
+    finder = PathFinder(navmap)
+    points = random_free_points(navmap, np.random.default_rng(1), 100)
+    for start, goal in zip(points[:50], points[50:]):
+        path = finder.shortest_path(start, goal)
+        straight = np.linalg.norm(goal - start)
+        assert path.length <= straight * 1.01 + 1e-12
+        assert len(path.points) == 2
+
+
+def test_around_a_pillar_matches_the_analytic_length():
+    # pillar occupies cells rows 30..49, cols 30..49: its square spans [30, 50] in cell units
+    navmap = navmap_from_grid(pillar_room(80, 80, (30, 50, 30, 50)))
+    finder = PathFinder(navmap)
+    start, goal = cell_xz(40.0, 10.0), cell_xz(40.0, 70.0)
+    corners = [cell_xz(30.0, 30.0), cell_xz(30.0, 50.0)]
+    analytic = np.linalg.norm(corners[0] - start) + np.linalg.norm(corners[1] - corners[0]) + np.linalg.norm(goal - corners[1])
+    path = finder.shortest_path(start, goal)
+    assert_valid(navmap, path, start, goal)
+    assert analytic - 1e-9 <= path.length <= analytic * 1.02
+
+
+def test_through_a_doorway_matches_the_analytic_length():
+    # wall over cols 49..51, doorway rows 25..34: the jamb corner the path bends at is (row 25, col 49|52)
+    navmap = navmap_from_grid(two_rooms(60, 100, 50, (25, 35)))
+    finder = PathFinder(navmap)
+    start, goal = cell_xz(10.0, 20.0), cell_xz(12.0, 85.0)
+    jambs = [cell_xz(25.0, 49.0), cell_xz(25.0, 52.0)]
+    analytic = np.linalg.norm(jambs[0] - start) + np.linalg.norm(jambs[1] - jambs[0]) + np.linalg.norm(goal - jambs[1])
+    path = finder.shortest_path(start, goal)
+    assert_valid(navmap, path, start, goal)
+    assert analytic - 1e-9 <= path.length <= analytic * 1.02
+
+
+def test_u_corridor_is_no_longer_than_a_fine_grid_dijkstra():
+    navmap = navmap_from_grid(u_corridor())
+    finder = PathFinder(navmap)
+    start, goal = cell_xz(5.0, 8.0), cell_xz(5.0, 72.0)
+    reference = grid_dijkstra_length(navmap, start, goal, connectivity=16)
+    path = finder.shortest_path(start, goal)
+    assert_valid(navmap, path, start, goal)
+    # 16-connected moves overestimate by at most ~2.7 %; the path must not be longer
+    assert reference / 1.03 <= path.length <= reference
+
+
+def test_unreachable_gives_none_and_inf():
+    navmap = navmap_from_grid(islands())
+    finder = PathFinder(navmap)
+    left, right = cell_xz(20.0, 20.0), cell_xz(20.0, 70.0)
+    assert navmap.island_of(np.stack([left, right])).tolist() in ([0, 1], [1, 0])
+    assert finder.shortest_path(left, right) is None
+    off_map, blocked = np.array([-5.0, -5.0]), cell_xz(20.0, 45.0)
+    assert finder.shortest_path(left, off_map) is None
+    assert finder.shortest_path(blocked, left) is None
+    distances = finder.geodesic_distance(left, np.stack([right, off_map, blocked, left + 0.1]))
+    assert np.isinf(distances[:3]).all()
+    assert distances[3] == pytest.approx(np.hypot(0.1, 0.1))
+    assert np.isinf(finder.geodesic_distance(blocked, np.stack([left]))).all()
+    assert finder.geodesic_distance(left, np.zeros((0, 2))).shape == (0,)
+
+
+def test_batched_distances_equal_single_queries():
+    navmap = navmap_from_grid(multi_room(np.random.default_rng(3), 120, 160, 3))
+    finder = PathFinder(navmap)
+    rng = np.random.default_rng(4)
+    starts = random_free_points(navmap, rng, 5)
+    goals = random_free_points(navmap, rng, 40)
+    for start in starts:
+        batched = finder.geodesic_distance(start, goals)
+        single = np.array([finder.shortest_path(start, g).length for g in goals])
+        np.testing.assert_allclose(batched, single, rtol=1e-12, atol=1e-12)
+
+
+def test_narrow_passage_falls_back_to_the_grid():
+    # a 2-cell gap disappears under a 2-cell wall margin: the graph cannot pass, the fallback can
+    grid = two_rooms(60, 100, 50, (29, 31))
+    navmap = navmap_from_grid(grid)
+    finder = PathFinder(navmap, PathConfig(wall_margin=0.1))
+    start, goal = cell_xz(10.0, 20.0), cell_xz(50.0, 80.0)
+    path = finder.shortest_path(start, goal)
+    assert path is not None and finder.fallback_count == 1
+    assert_valid(navmap, path, start, goal)
+    assert path.length <= grid_dijkstra_length(navmap, start, goal, connectivity=8)
+    assert finder.geodesic_distance(start, goal[None])[0] == pytest.approx(path.length)
+
+
+def test_graph_paths_are_close_to_the_grid_reference_in_a_house():
+    navmap = navmap_from_grid(multi_room(np.random.default_rng(11), 100, 140, 3))
+    finder = PathFinder(navmap)
+    rng = np.random.default_rng(5)
+    points = random_free_points(navmap, rng, 24)
+    ratios = []
+    for start, goal in zip(points[:12], points[12:]):
+        if np.linalg.norm(goal - start) < 1.0:
+            continue
+        ratios.append(finder.shortest_path(start, goal).length / grid_dijkstra_length(navmap, start, goal))
+    # the 16-connected reference overestimates by up to ~2.7 %; the graph path pays a few cm
+    # of wall margin where an end lies close to an obstacle corner
+    assert ratios and np.median(ratios) <= 1.0 and max(ratios) <= 1.03 and min(ratios) >= 0.95
