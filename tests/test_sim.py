@@ -12,7 +12,7 @@ from a2data.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig,
 from a2data.navmap import NavMap
 from a2data.paths import PathFinder
 from a2data.sim import LEFT, RIGHT, Simulator, apply_action, forward_step, turn
-from navgrids import RES, empty_room, navmap_from_grid, two_rooms
+from navgrids import empty_room, navmap_from_grid, two_rooms
 
 AGENT = AgentConfig()
 
@@ -145,4 +145,3 @@ def test_simulator_without_renderer_or_pathfinder():
     assert sim.geodesic_distance(np.array([1.0, 2.0])) == pytest.approx(np.hypot(0.0, 2.0 - 0.75))
     with pytest.raises(ValueError, match="position"):
         sim.reset(np.zeros(4), 0.0)
-    assert RES == navmap.resolution

@@ -1,0 +1,88 @@
+"""The expert follower: reaches the goal, replays exactly in the Simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from a2data.agent import STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle
+from a2data.expert import ExpertConfig, follow_path
+from a2data.paths import PathFinder
+from a2data.sim import Simulator
+from navgrids import empty_room, multi_room, navmap_from_grid, random_free_points, u_corridor
+
+AGENT = AgentConfig()
+CONFIG = ExpertConfig()
+
+
+def replay(navmap, result):
+    sim = Simulator(navmap, AGENT)
+    sim.reset(result.positions[0], result.yaws[0])
+    for k, action in enumerate(result.actions):
+        state = sim.step(int(action)).state
+        assert np.array_equal(state.position, result.positions[k + 1])
+        assert state.yaw == result.yaws[k + 1]
+    return sim.state
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_expert_reaches_random_goals_and_replays_exactly(seed):
+    navmap = navmap_from_grid(multi_room(np.random.default_rng(seed), 120, 160, 3))
+    finder = PathFinder(navmap)
+    rng = np.random.default_rng(100 + seed)
+    points = random_free_points(navmap, rng, 80)
+    results = 0
+    for k, (start, goal) in enumerate(zip(points[:40], points[40:])):
+        path = finder.shortest_path(start, goal)
+        goal_yaw = float(rng.uniform(-math.pi, math.pi)) if k % 2 else None
+        result = follow_path(navmap, finder, path, float(rng.uniform(-math.pi, math.pi)), goal_yaw, AGENT, CONFIG)
+        if result is None:
+            continue
+        results += 1
+        assert result.actions.dtype == np.int8 and result.actions[-1] == STOP
+        assert (result.actions[:-1] != STOP).all()
+        assert len(result.actions) <= AGENT.max_steps
+        assert result.positions.shape == (len(result.actions) + 1, 3) and result.yaws.shape == (len(result.actions) + 1,)
+        np.testing.assert_array_equal(result.positions[0, [0, 2]], start)
+        assert navmap.is_navigable(result.positions[:, [0, 2]]).all()
+        final = replay(navmap, result)
+        assert np.array_equal(final.position, result.final_position) and final.yaw == result.final_yaw
+        assert np.linalg.norm(result.final_position[[0, 2]] - goal) <= CONFIG.goal_tolerance
+        if goal_yaw is not None:
+            assert abs(wrap_angle(goal_yaw - result.final_yaw)) <= math.radians(CONFIG.heading_tolerance_deg) + 1e-9
+    assert results >= 38  # the follower may give up on a rare pinch, the caller rejects those
+
+
+def test_expert_in_a_u_corridor_follows_the_bend():
+    navmap = navmap_from_grid(u_corridor())
+    finder = PathFinder(navmap)
+    start, goal = np.array([0.4, 0.3]), np.array([3.6, 0.3])
+    path = finder.shortest_path(start, goal)
+    result = follow_path(navmap, finder, path, 0.0, None, AGENT, CONFIG)
+    assert result is not None
+    # it walks about the path length, not much more
+    forward_moves = int((result.actions == 1).sum())
+    assert forward_moves * AGENT.forward_step <= path.length * 1.3 + AGENT.forward_step
+    replay(navmap, result)
+
+
+def test_already_at_the_goal_only_turns_then_stops():
+    navmap = navmap_from_grid(empty_room())
+    finder = PathFinder(navmap)
+    point = np.array([1.0, 1.0])
+    path = finder.shortest_path(point, point + 0.05)
+    result = follow_path(navmap, finder, path, 0.0, math.pi / 2, AGENT, CONFIG)
+    assert result.actions.tolist() == [TURN_LEFT, TURN_LEFT, TURN_LEFT, STOP]
+    result = follow_path(navmap, finder, path, 0.0, -math.pi / 2 + 0.1, AGENT, CONFIG)
+    assert result.actions.tolist() == [TURN_RIGHT, TURN_RIGHT, TURN_RIGHT, STOP]
+    assert follow_path(navmap, finder, path, 0.0, None, AGENT, CONFIG).actions.tolist() == [STOP]
+
+
+def test_gives_up_beyond_max_steps():
+    navmap = navmap_from_grid(empty_room())
+    finder = PathFinder(navmap)
+    path = finder.shortest_path(np.array([0.5, 0.5]), np.array([3.5, 2.5]))
+    assert follow_path(navmap, finder, path, 0.0, None, AgentConfig(max_steps=5), CONFIG) is None
+    assert follow_path(navmap, finder, path, 0.0, None, AGENT, CONFIG) is not None
