@@ -13,14 +13,21 @@ DDP ``module.`` prefix; map habitat-baselines' own ResNet layout
 (``backbone.conv1.0``, ``layerN.i.convs.k``) and the ``running_mean_and_var`` name
 onto ZSON's ``resnet_gn`` layout used by :mod:`a2train.policy`; drop frozen CLIP
 towers (``net.clip.*``) that ZSON's eval-time policy carries.
+
+Our files load with torch's safe ``weights_only`` unpickler; a habitat file
+pickles its yacs/OmegaConf config object and is read with a full unpickle in
+which classes missing here become :class:`ForeignObject` (so no habitat install
+is needed). Load checkpoints only from sources you trust.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import re
 import tempfile
+import types
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -140,14 +147,62 @@ def policy_state_dict(raw: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return out
 
 
+class ForeignObject(dict):
+    """Stand-in for a pickled object whose class is not importable here (habitat's
+    yacs ``Config``, OmegaConf ``DictConfig``...): keeps its items, attributes and
+    constructor arguments so the rest of the file loads."""
+
+    foreign_name = ""
+
+    def __new__(cls, *args, **kwargs):
+        return super().__new__(cls)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__()
+        self.args, self.kwargs = args, kwargs
+
+    def __setstate__(self, state):
+        if isinstance(state, dict):
+            self.__dict__.update(state)
+        else:
+            self.__dict__["state"] = state
+
+    def __repr__(self) -> str:
+        return f"<foreign {self.foreign_name} {dict.__repr__(self)}>"
+
+
+class _ForeignUnpickler(pickle.Unpickler):
+    def find_class(self, module: str, name: str):
+        try:
+            return super().find_class(module, name)
+        except (ImportError, AttributeError):
+            return type(name, (ForeignObject,), {"foreign_name": f"{module}.{name}"})
+
+
+#: ``pickle_module`` for ``torch.load`` that tolerates missing classes.
+_FOREIGN_PICKLE = types.SimpleNamespace(Unpickler=_ForeignUnpickler, load=lambda f, **kw: _ForeignUnpickler(f, **kw).load(),
+                                        __name__="a2train_foreign_pickle")
+
+
 def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
-    """Read ours or a habitat/ZSON checkpoint (weights only, nothing executed)."""
+    """Read ours or a habitat/ZSON checkpoint.
+
+    Tries torch's safe ``weights_only`` loader first; a habitat file pickles its
+    config object, so it falls back to a full unpickle in which classes that are
+    not importable here (habitat, yacs, omegaconf) become :class:`ForeignObject`.
+    Only load checkpoints from sources you trust.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:  # torch raises many types for a corrupt file
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError:
+        try:
+            payload = torch.load(path, map_location=map_location, weights_only=False, pickle_module=_FOREIGN_PICKLE)
+        except Exception as exc:  # torch raises many types for a corrupt file
+            raise CheckpointError(f"{path}: not a readable torch checkpoint ({exc})") from exc
+    except Exception as exc:
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({exc})") from exc
     if not isinstance(payload, dict) or not isinstance(payload.get("state_dict"), dict):
         raise CheckpointError(f"{path}: expected a dict with a 'state_dict' entry (habitat layout)")

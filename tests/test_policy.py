@@ -237,3 +237,26 @@ def test_random_shift_moves_content_by_offset():
     assert torch.equal(y[1, :, 2:, :-2], x[1, :, :-2, 2:])
     assert torch.equal(y[1, :, 0], y[1, :, 2])  # replicated border
     np.testing.assert_array_equal(random_shift(x, offsets, pad=0).numpy(), x.numpy())
+
+
+def test_habitat_config_object_without_habitat_installed(small_cfg, tmp_path, monkeypatch):
+    """habitat pickles its yacs Config; the file must load where habitat is absent."""
+    import sys
+    import types
+
+    fake = types.ModuleType("habitat_config_standin")
+
+    class Config(dict):
+        pass
+
+    Config.__module__, Config.__qualname__ = fake.__name__, "Config"
+    fake.Config = Config
+    monkeypatch.setitem(sys.modules, fake.__name__, fake)
+    policy = ZSONPolicy(small_cfg)
+    path = tmp_path / "with_config_object.pth"
+    torch.save({"state_dict": {"actor_critic." + k: v for k, v in policy.state_dict().items()},
+                "config": Config(RL=Config(POLICY=Config(name="ZSONPolicy")))}, path)
+    monkeypatch.delitem(sys.modules, fake.__name__)
+    loaded, ckpt = load_policy(path, cfg=small_cfg)
+    assert ckpt.config["RL"]["POLICY"]["name"] == "ZSONPolicy"
+    assert all(torch.equal(loaded.state_dict()[k], v) for k, v in policy.state_dict().items())
