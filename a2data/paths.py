@@ -135,8 +135,9 @@ class _Grid:
         h, w = self.padded.shape
         col = np.floor((x - self.x0) / self.resolution)
         row = np.floor((z - self.z0) / self.resolution)
-        col = np.clip(col + 1, 0, w - 1).astype(np.intp)
-        row = np.clip(row + 1, 0, h - 1).astype(np.intp)
+        # np.minimum/np.maximum: np.clip's Python wrapper costs more than the work here
+        col = np.minimum(np.maximum(col + 1, 0), w - 1).astype(np.intp)
+        row = np.minimum(np.maximum(row + 1, 0), h - 1).astype(np.intp)
         return self.padded[row, col]
 
 
@@ -202,8 +203,8 @@ def _supercover_free(grid: _Grid, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     blocked = np.zeros(len(a), np.int64)
 
     def count_blocked(seg: np.ndarray, row: np.ndarray, col: np.ndarray) -> None:
-        r = np.clip(row.astype(np.int64) + 1, 0, h - 1)
-        c = np.clip(col.astype(np.int64) + 1, 0, w - 1)
+        r = np.minimum(np.maximum(row + 1, 0), h - 1).astype(np.intp)
+        c = np.minimum(np.maximum(col + 1, 0), w - 1).astype(np.intp)
         blocked[:] += np.bincount(seg[~grid.padded[r, c]], minlength=len(a))
 
     ends = np.arange(len(a))
