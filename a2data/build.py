@@ -100,8 +100,8 @@ class BuildConfig:
         return self.workers or os.cpu_count() or 1
 
     def sampling_settings(self) -> dict:
-        """What decides the episodes (recorded in info.json, compared on resume)."""
-        return {
+        """What decides the episodes (recorded in info.json, compared on resume), as JSON types."""
+        return json.loads(json.dumps({
             "episodes_per_scene": self.episodes_per_scene,
             "shard_size": self.shard_size,
             "seed": self.seed,
@@ -111,7 +111,7 @@ class BuildConfig:
             "render": asdict(self.render),
             "sampling": asdict(self.sampling),
             "expert": asdict(self.expert),
-        }
+        }))
 
 
 @dataclass(frozen=True)
@@ -295,7 +295,7 @@ def _prepare_out(config: BuildConfig, layout: DatasetLayout) -> dict | None:
             f"dataset at {root} already holds {config.action} episodes; pass --resume to continue that build "
             f"or --overwrite to replace them"
         )
-    if info.get("agent") and info["agent"] != asdict(config.agent):
+    if info.get("agent") and info["agent"] != json.loads(json.dumps(asdict(config.agent))):
         raise DatasetError(f"dataset at {root} was built with another agent configuration; use another --out")
     if config.resume and ours and ours.get("settings") != config.sampling_settings():
         raise DatasetError(

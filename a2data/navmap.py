@@ -45,8 +45,9 @@ class NavMapConfig:
     """Floors closer than this (m) are merged into one level (keep the lower one)."""
     up_normal_min: float = 0.9
     """A face is up-facing when its normal's y component exceeds this."""
-    min_island_area: float = 0.0
-    """Islands smaller than this (m²) are dropped from the navigable map."""
+    min_island_area: float = 0.2
+    """Islands smaller than this (m²) are dropped from the navigable map: specks between
+    furniture where no episode fits."""
     margin: float = 0.25
     """Extra border (m) around the scene bounds in the grid."""
     obstacle_margin_cells: float = 0.75
