@@ -152,7 +152,8 @@ def _ddppo_worker(rank: int, world: int, port: int, out_dir: str) -> None:
 
 
 def test_ddppo_ranks_stay_in_sync(tmp_path):
-    mp.spawn(_ddppo_worker, args=(2, _free_port(), str(tmp_path)), nprocs=2, join=True)
+    # fork: the children reuse the imported torch instead of re-importing it (seconds per rank)
+    mp.start_processes(_ddppo_worker, args=(2, _free_port(), str(tmp_path)), nprocs=2, join=True, start_method="fork")
     r0, r1 = (torch.load(tmp_path / f"rank{r}.pt") for r in (0, 1))
     assert not torch.equal(r0["init"], r1["init"])  # they did start apart
     torch.testing.assert_close(r0["final"], r1["final"], rtol=0, atol=1e-6)
