@@ -227,11 +227,17 @@ def _interpolate(tables: tuple[np.ndarray, np.ndarray, np.ndarray], faces: np.nd
     return out
 
 
+#: Face kinds of :class:`_Shader`.
+FLAT, INTERPOLATED, TEXTURED = 0, 1, 2
+
+
 class _Shader:
     """Per-face colour tables of a scene, built once; turns hits into RGB.
 
-    Every table has one extra last row for "no hit", so Embree's primID −1 indexes
-    it directly and misses need no mask: background colour, object id −1, flat.
+    Every per-face table has one extra last row for "no hit", so Embree's primID −1
+    indexes it directly and misses need no mask: background colour, object id −1,
+    flat. Colours move as 3-byte items (``V3`` views) where no arithmetic is needed:
+    a 1-D gather of those is ~4× faster than gathering (k, 3) rows.
     """
 
     def __init__(self, scene: Scene, config: RenderConfig) -> None:
@@ -242,28 +248,38 @@ class _Shader:
             flat = scene.face_colors.astype(np.float32)
         else:
             flat = np.tile(np.asarray(config.default_color, np.float32), (m, 1))
-        # kind per face: 0 flat colour, 1 interpolated vertex colours, 2 + t texture t.
-        kind = np.zeros(m, np.int16)
+        kind = np.full(m, FLAT, np.int8)
         self.corner_colors = None  # _corner_tables of (m + 1, 3, 3) corner colours
         if scene.vertex_colors is not None:
             corners = scene.vertex_colors[scene.faces].astype(np.float32)  # (m, 3, 3)
             flat = corners[:, 0].copy()
             # A face whose three corners agree is flat and skips the interpolation.
-            kind[np.any(corners != corners[:, :1], axis=(1, 2))] = 1
+            kind[np.any(corners != corners[:, :1], axis=(1, 2))] = INTERPOLATED
             miss = np.tile(background, (1, 3, 1))
             self.corner_colors = _corner_tables(np.concatenate([corners, miss]))
-        self.corner_uv = None  # _corner_tables of (m + 1, 3, 2) corner uvs
-        self.present_textures: tuple[int, ...] = ()
-        if scene.face_material is not None and scene.uv is not None and len(scene.textures):
+        self.has_textures = scene.face_material is not None and scene.uv is not None and len(scene.textures) > 0
+        if self.has_textures:
             textured = scene.face_material >= 0
-            kind[textured] = 2 + scene.face_material[textured]
-            self.corner_uv = _corner_tables(np.concatenate([scene.uv[scene.faces], np.zeros((1, 3, 2), np.float32)]))
-            self.present_textures = tuple(int(t) for t in np.unique(scene.face_material[textured]))
-        self.textures = scene.textures
-        self.kind = np.append(kind, np.int16(0))  # (m + 1,)
-        self.any_varying = bool(np.any(kind != 0))
+            kind[textured] = TEXTURED
+            # All textures as one texel array, texture t from row offset[t]: every
+            # textured hit is looked up in one gather, however many textures.
+            texels = np.ascontiguousarray(np.concatenate([t.reshape(-1, 3) for t in scene.textures]))
+            self.texels = texels.view("V3").reshape(-1)  # (Σ h·w,)
+            shapes = np.array([t.shape[:2] for t in scene.textures], np.int64)  # (t, 2) h, w
+            offsets = np.concatenate([[0], np.cumsum(shapes.prod(axis=1))[:-1]])
+            material = np.append(np.where(textured, scene.face_material, 0), 0)  # (m + 1,)
+            self.texel_offset = offsets[material]  # (m + 1,) int64
+            self.texture_height = shapes[material, 0].astype(np.int32)  # (m + 1,)
+            self.texture_width = shapes[material, 1].astype(np.int32)
+            # Corner uvs in texel units (column, row) of the face's texture; glTF v
+            # points up the image and row 0 is the top, hence row = (1 − v)·h.
+            uv = np.concatenate([scene.uv[scene.faces], np.zeros((1, 3, 2), np.float32)]).astype(np.float64)
+            columns = uv[..., 0] * self.texture_width[:, None]
+            rows = (1.0 - uv[..., 1]) * self.texture_height[:, None]
+            self.corner_texel = _corner_tables(np.stack([columns, rows], axis=-1))
+        self.kind = np.append(kind, np.int8(FLAT))  # (m + 1,)
+        self.any_varying = bool(np.any(kind != FLAT))
         self.flat = np.concatenate([flat, background[None]])  # (m + 1, 3) float32
-        # One 3-byte item per face: a 1-D take of these is ~4× faster than indexing rows.
         self.flat_rgb = np.ascontiguousarray(_to_uint8(self.flat)).view("V3").reshape(-1)  # (m + 1,)
         self.object_ids = np.append(scene.face_object_ids, np.int32(MISS))  # (m + 1,)
         self.normals = None  # (m + 1, 3) float32 unit face normals, for "lambert"
@@ -278,48 +294,59 @@ class _Shader:
         """Write into ``out`` (k, 3) uint8 (C-contiguous) the colours of rays that hit
         faces ``prim_ids`` (k,) (−1: miss, background) at barycentrics ``u``, ``v``
         (k,); ``directions`` (k, 3) world ray directions (only read by ``lambert``)."""
-        kind = self.kind[prim_ids] if self.any_varying else None
+        out_rgb = out.view("V3").reshape(-1)
         if self.normals is None:
-            varying = np.flatnonzero(kind) if kind is not None else ()
-            if len(varying) < SPARSE_SHADING_FRACTION * len(prim_ids):
-                # Mostly flat faces: copy their colours, then fix the few others.
-                np.take(self.flat_rgb, prim_ids, out=out.view("V3").reshape(-1))
-                if len(varying):
-                    out[varying] = _to_uint8(self._colors(prim_ids[varying], u[varying], v[varying], kind[varying]))
+            np.take(self.flat_rgb, prim_ids, out=out_rgb)
+            if not self.any_varying:
                 return
-        colors = self._colors(prim_ids, u, v, kind)
+            kind = self.kind[prim_ids]
+            if self.corner_colors is None:
+                # Textures alone need no arithmetic on colours: copy texels as bytes.
+                textured = np.flatnonzero(kind)
+                if len(textured):
+                    out_rgb[textured] = self.texels[self._texel_index(prim_ids[textured], u[textured], v[textured])]
+                return
+            varying = np.flatnonzero(kind)
+            if len(varying) < SPARSE_SHADING_FRACTION * len(prim_ids):
+                if len(varying):
+                    faces = prim_ids[varying]
+                    out[varying] = _to_uint8(self._colors(faces, u[varying], v[varying], kind[varying]))
+                return
+        # Dense: every ray (lambert, or mostly textured / interpolated hits).
+        colors = self._colors(prim_ids, u, v, self.kind[prim_ids])
         if self.normals is not None:
             d = directions
-            cosine = np.abs(np.einsum("kj,kj->k", self.normals[prim_ids], d)) / np.linalg.norm(d, axis=1)
+            cosine = np.abs(np.einsum("kj,kj->k", np.take(self.normals, prim_ids, axis=0), d)) / np.linalg.norm(d, axis=1)
             light = self.config.ambient + (1.0 - self.config.ambient) * cosine
             light[prim_ids == MISS] = 1.0  # the background is not lit
             colors *= light[:, None]
         out[:] = _to_uint8(colors)
 
-    def _colors(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray, kind: np.ndarray | None) -> np.ndarray:
+    def _colors(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray, kind: np.ndarray) -> np.ndarray:
         """(s, 3) float32 colours of hits on ``faces`` (s,) (−1: miss) of ``kind`` (s,)
-        (None: all flat) at barycentrics ``u``, ``v`` (s,)."""
-        if kind is None:
-            return self.flat[faces]
+        at barycentrics ``u``, ``v`` (s,)."""
         if self.corner_colors is not None:
             colors = _interpolate(self.corner_colors, faces, u, v)
         else:
-            colors = self.flat[faces]
-        for t in self.present_textures:
-            sel = np.flatnonzero(kind == 2 + t)
-            if not len(sel):
-                continue
-            uv = _interpolate(self.corner_uv, faces[sel], u[sel], v[sel])
-            texture = self.textures[t]
-            h, w = texture.shape[:2]
-            # glTF: v points up the image, row 0 at the top; nearest texel, wrap.
-            cols = np.floor(uv[:, 0] * w).astype(np.int64) % w
-            rows = np.floor((1.0 - uv[:, 1]) * h).astype(np.int64) % h
-            texel = texture[rows, cols].astype(np.float32)
-            if self.corner_colors is not None:
-                texel *= colors[sel] * np.float32(1 / 255)  # glTF COLOR_0 multiplies the base colour
-            colors[sel] = texel
+            colors = np.take(self.flat, faces, axis=0)
+        if self.has_textures:
+            textured = np.flatnonzero(kind == TEXTURED)
+            if len(textured):
+                index = self._texel_index(faces[textured], u[textured], v[textured])
+                texel = self.texels[index].view(np.uint8).reshape(-1, 3).astype(np.float32)
+                if self.corner_colors is not None:
+                    texel *= colors[textured] * np.float32(1 / 255)  # glTF COLOR_0 multiplies the base colour
+                colors[textured] = texel
         return colors
+
+    def _texel_index(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(s,) index into ``texels`` of the nearest texel under hits on textured
+        ``faces`` (s,) at barycentrics ``u``, ``v`` (s,)."""
+        texel = _interpolate(self.corner_texel, faces, u, v)  # (s, 2) column, row
+        h, w = self.texture_height[faces], self.texture_width[faces]
+        cols = np.floor(texel[:, 0]).astype(np.int32) % w  # nearest texel, wrap-around
+        rows = np.floor(texel[:, 1]).astype(np.int32) % h
+        return self.texel_offset[faces] + rows * w + cols
 
 
 def _to_uint8(colors: np.ndarray) -> np.ndarray:

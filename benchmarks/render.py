@@ -8,6 +8,10 @@ ray casting uses one core anyway; pinning also keeps Embree's worker threads (BV
 build, once per scene) and any BLAS threads on that core, so the figures are
 honest per-core numbers on a shared machine.
 
+Two figures per line: images per wall-clock second, and images per CPU-second of
+this process (``time.process_time``); on a shared machine the second is the one to
+trust (the first drops when other processes take the core).
+
 The reference renderer is ``trimesh.ray.ray_triangle.RayMeshIntersector`` (pure
 numpy) on exactly the same rays, with colour from the face colours; the benchmark
 checks both give the same image before it prints the ratio.
@@ -35,6 +39,10 @@ import trimesh  # noqa: E402
 from a2data.agent import AgentConfig  # noqa: E402
 from a2data.render import Renderer, RenderConfig, camera_ray_directions  # noqa: E402
 from a2data.scenes.model import Level, Region, Scene  # noqa: E402
+
+
+#: Depths of the two renderers agree to float32 precision at this tolerance (m).
+DEPTH_AGREEMENT = 1e-4
 
 
 def synthetic_house(rooms: int = 3, room_size: float = 4.0, wall_height: float = 2.7, seed: int = 0) -> Scene:
@@ -151,6 +159,20 @@ def trimesh_render(mesh: trimesh.Trimesh, face_colors: np.ndarray, directions_in
     return rgb, depth
 
 
+def images_per_second(renderer: Renderer, positions, yaws, batch: int) -> tuple[float, float]:
+    """(images per wall-clock second, images per CPU second of this process) rendering
+    every pose in batches of ``batch``."""
+    renderer.render_agent(positions[:1], yaws[:1])  # warm: BVH, caches
+    wall, cpu = time.perf_counter(), time.process_time()
+    for start in range(0, len(positions), batch):
+        renderer.render_agent(positions[start : start + batch], yaws[start : start + batch])
+    return len(positions) / (time.perf_counter() - wall), len(positions) / (time.process_time() - cpu)
+
+
+def report(rate: tuple[float, float]) -> str:
+    return f"{rate[0]:8.1f} images/s wall, {rate[1]:8.1f} images per CPU-second"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", default="procedural:0")
@@ -170,46 +192,43 @@ def main() -> None:
     renderer.render_agent(positions[:1], yaws[:1])  # Embree builds its BVH on the first query
     print(f"scene setup + BVH build: {time.perf_counter() - t0:.3f} s")
 
-    poses = renderer.render_agent(positions[:1], yaws[:1])  # warm
+    size = f"{agent.image_width}×{agent.image_height}"
     rates = {}
     for batch in (1, 32):
-        done, t0 = 0, time.perf_counter()
-        while done < args.images:
-            k = min(batch, args.images - done)
-            renderer.render_agent(positions[done : done + k], yaws[done : done + k])
-            done += k
-        rates[batch] = args.images / (time.perf_counter() - t0)
-        print(f"embree  batch {batch:>2}: {rates[batch]:8.1f} images/s per core ({agent.image_width}×{agent.image_height})")
+        rates[batch] = images_per_second(renderer, positions, yaws, batch)
+        print(f"embree  batch {batch:>2}: {report(rates[batch])} ({size})")
     out = renderer.render_agent(positions[:32], yaws[:32])
     print(f"hit fraction: {out.hit.mean():.3f}")
-    if scene.face_colors is not None and scene.vertex_colors is None and scene.face_material is None:
+    if scene.face_colors is not None:
         shaded = Renderer(with_vertex_colors(scene, rng), agent)
-        shaded.render_agent(positions[:1], yaws[:1])
-        t0 = time.perf_counter()
-        for start in range(0, args.images, 32):
-            shaded.render_agent(positions[start : start + 32], yaws[start : start + 32])
-        print(f"embree  batch 32: {args.images / (time.perf_counter() - t0):8.1f} images/s per core, same scene with interpolated vertex colours")
+        rate = images_per_second(shaded, positions, yaws, 32)
+        print(f"embree  batch 32: {report(rate)}, same geometry with interpolated vertex colours instead")
 
     # Reference: trimesh's numpy intersector on identical rays, face colours.
     from a2data.agent import world_from_camera
 
     mesh = trimesh.Trimesh(scene.vertices.astype(np.float64), scene.faces, process=False)
+    _ = mesh.triangles_tree  # trimesh's r-tree is built once, outside the timing
     face_colors = scene.face_colors if scene.face_colors is not None else np.full((len(scene.faces), 3), 160, np.uint8)
     directions = camera_ray_directions(agent)
     k = args.trimesh_images
-    t0 = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for i in range(k):
         pose = world_from_camera(positions[i], float(yaws[i]), agent.camera_height)
         rgb, depth = trimesh_render(mesh, face_colors, directions, pose, renderer.config.background)
-    trimesh_rate = k / (time.perf_counter() - t0)
+    trimesh_rate = (k / (time.perf_counter() - wall), k / (time.process_time() - cpu))
     embree = renderer.render_agent(positions[k - 1 : k], yaws[k - 1 : k])
-    same_rgb = np.mean(np.all(embree.rgb.reshape(-1, 3) == rgb, axis=1))
-    depth_err = np.median(np.abs(embree.depth.reshape(-1) - depth))
-    print(f"trimesh batch  1: {trimesh_rate:8.2f} images/s per core (RayMeshIntersector, same rays)")
-    print(f"agreement with trimesh: {same_rgb:.4f} of pixels same colour, median |Δdepth| {depth_err:.2e} m")
-    print(f"ratio embree/trimesh: batch 1 {rates[1] / trimesh_rate:.1f}×, batch 32 {rates[32] / trimesh_rate:.1f}×")
-    del poses
-
+    same_depth = np.mean(np.abs(embree.depth.reshape(-1) - depth) < DEPTH_AGREEMENT)
+    print(f"trimesh batch  1: {report(trimesh_rate)} (RayMeshIntersector, same rays)")
+    print(f"agreement with trimesh: {same_depth:.4f} of pixels with |Δdepth| < {DEPTH_AGREEMENT} m", end="")
+    if scene.vertex_colors is None and scene.face_material is None:
+        print(f", {np.mean(np.all(embree.rgb.reshape(-1, 3) == rgb, axis=1)):.4f} same colour")
+    else:
+        print(" (colours differ by design: the reference uses face colours only)")
+    print(
+        f"ratio embree/trimesh (CPU time): batch 1 {rates[1][1] / trimesh_rate[1]:.1f}×, "
+        f"batch 32 {rates[32][1] / trimesh_rate[1]:.1f}×"
+    )
 
 if __name__ == "__main__":
     main()

@@ -211,10 +211,26 @@ def test_texture_is_modulated_by_vertex_colors():
     np.testing.assert_array_equal(tinted.rgb[0][hit], expected)
 
 
-def test_vertex_colors_are_interpolated_barycentrically():
-    corners = np.array([[-1.5, 0.0, -2.0], [1.5, 0.0, -2.0], [0.0, 2.5, -2.0]])
+@pytest.mark.parametrize("in_room", [False, True])
+def test_vertex_colors_are_interpolated_barycentrically(in_room):
+    """A vertex-coloured triangle alone (every hit interpolated) or small inside the
+    box room whose walls carry flat vertex colours (few hits interpolated)."""
+    scale = 0.4 if in_room else 1.0
+    corners = np.array([[-1.5, 0.0, -2.0], [1.5, 0.0, -2.0], [0.0, 2.5, -2.0]]) * [scale, scale, 0.9]
+    corners[:, 1] += AGENT.camera_height - 1.25 * scale
     colors = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255]], np.uint8)
     scene = Scene("tri", "test", corners, [[0, 1, 2]], [3], vertex_colors=colors)
+    if in_room:
+        room = box_room()
+        wall_vertices = room.vertices[room.faces].reshape(-1, 3)  # unshared: one colour per wall
+        scene = Scene(
+            "room+tri",
+            "test",
+            np.concatenate([corners, wall_vertices]),
+            np.concatenate([[[0, 1, 2]], 3 + np.arange(len(wall_vertices)).reshape(-1, 3)]),
+            np.concatenate([[3], room.face_object_ids]),
+            vertex_colors=np.concatenate([colors, np.repeat(room.face_colors, 3, axis=0)]),
+        )
     renderer = Renderer(scene, AGENT)
     pose = world_from_camera(np.zeros(3), 0.0, AGENT.camera_height)
     out = renderer.render(pose)
@@ -227,8 +243,12 @@ def test_vertex_colors_are_interpolated_barycentrically():
     wu, wv = np.linalg.solve(matrix, (points - a).T)
     weights = np.stack([1 - wu - wv, wu, wv], axis=1)
     expected = weights @ colors.astype(float)
-    assert np.abs(out.rgb[0][hit].astype(float) - expected).max() <= 1.0
-    assert len(np.unique(out.rgb[0][hit], axis=0)) > 50  # really interpolated, not flat
+    on_triangle = out.object_ids[0][hit] == 3
+    assert 0 < on_triangle.sum() and (on_triangle.mean() < 0.5) == in_room
+    assert np.abs(out.rgb[0][hit][on_triangle].astype(float) - expected[on_triangle]).max() <= 1.0
+    assert len(np.unique(out.rgb[0][hit][on_triangle], axis=0)) > 50  # really interpolated, not flat
+    for _, _, color, object_id in WALLS.values():
+        assert np.all(out.rgb[0][out.object_ids[0] == object_id] == color)
 
 
 @pytest.mark.parametrize("quad_half", [0.3, 1.9])
@@ -296,6 +316,17 @@ def test_lambert_headlight_darkens_oblique_surfaces_only():
     assert np.all(a.rgb[0].astype(float) >= 0.2 * b.rgb[0] - 1)
     assert a.rgb[0, 0, 0].sum() < b.rgb[0, 0, 0].sum()  # the corner ray is oblique
     np.testing.assert_array_equal(a.depth, b.depth)
+
+
+def test_lambert_on_textures_keeps_head_on_texels_and_background():
+    background = (50, 60, 70)
+    config = RenderConfig(shading="lambert", ambient=0.5, background=background)
+    lit = Renderer(textured_quad_scene(), AGENT, config).render_agent(np.zeros((1, 3)), np.zeros(1))
+    flat = Renderer(textured_quad_scene(), AGENT).render_agent(np.zeros((1, 3)), np.zeros(1))
+    hit = flat.hit[0]
+    assert np.all(lit.rgb[0][~hit] == background)
+    ratio = lit.rgb[0][hit].astype(float) / np.maximum(flat.rgb[0][hit], 1)
+    assert np.all(ratio <= 1.0 + 1e-6) and ratio.min() > 0.8  # the quad is near head-on
 
 
 def test_cast_rays_metric_distance_and_misses():
