@@ -8,10 +8,12 @@ z-depth along the optical axis, with no per-ray normalisation.
 
 :class:`RayCaster` is the thin cache over one Embree scene that everything else
 queries (the renderer, the navigable-map builder's clearance rays);
-:class:`Renderer` adds the camera rays and the colour lookup. Many poses go to
-Embree in one call. embreex traces rays one at a time on the calling thread
-(``rtcIntersect1`` in a loop), so rendering uses exactly one core; Embree's own
-worker threads only build the BVH when the scene is first queried.
+:class:`Renderer` adds the camera rays and the colour lookup; a batch of poses goes
+to Embree a few poses per call (:attr:`RenderConfig.max_rays_per_call`). embreex
+traces rays one at a time on the calling thread (``rtcIntersect1`` in a loop), so
+rendering uses exactly one core; Embree's own (TBB) worker threads only build the
+BVH, on the first query. A renderer built and used before a ``fork`` keeps working
+in the children (checked with a ``multiprocessing`` fork pool: identical images).
 
 Colour of a hit, following the precedence in :class:`~a2data.scenes.Scene`:
 texture (nearest texel, wrap-around, glTF ``v`` up) times the interpolated vertex
@@ -39,6 +41,11 @@ SHADING_MODES = ("none", "lambert")
 #: Below this fraction of textured / vertex-interpolated hits, only those are
 #: recomputed on top of the flat colours; above it, every hit is (fewer gathers).
 SPARSE_SHADING_FRACTION = 0.5
+
+#: zlib level of :func:`encode_png`, pinned so the bytes do not follow OpenCV's
+#: default. At 128×128 on a generated house: level 1 ≈ 13 kB in 0.9 ms, 3 ≈ 12 kB
+#: in 1.3 ms, 9 ≈ 11 kB in 22 ms.
+PNG_COMPRESSION = 1
 
 #: How far the 3×3 block of a pose may be from orthonormal (max |RᵀR − I|).
 ROTATION_TOLERANCE = 1e-4
@@ -435,8 +442,9 @@ class Renderer:
         self._shader.shade(prim_ids, hits.u, hits.v, directions, out=rgb.reshape(-1, 3))
 
 
-def encode_png(rgb: np.ndarray) -> bytes:
-    """PNG bytes of an RGB image (H, W, 3) uint8; the same image always gives the same bytes.
+def encode_png(rgb: np.ndarray, compression: int = PNG_COMPRESSION) -> bytes:
+    """PNG bytes of an RGB image (H, W, 3) uint8 at zlib level ``compression`` (0–9);
+    the same image and level always give the same bytes (with one OpenCV / zlib build).
 
     >>> image = np.zeros((2, 3, 3), np.uint8); image[0, 0] = (255, 0, 0)
     >>> bool(np.array_equal(decode_png(encode_png(image)), image))
@@ -445,7 +453,10 @@ def encode_png(rgb: np.ndarray) -> bytes:
     rgb = np.asarray(rgb)
     if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
         raise InputError(f"encode_png: expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
-    ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+    if not 0 <= compression <= 9:
+        raise InputError(f"encode_png: compression must be a zlib level 0..9, got {compression}")
+    params = [cv2.IMWRITE_PNG_COMPRESSION, int(compression)]
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), params)
     if not ok:
         raise InputError(f"encode_png: OpenCV could not encode an image of shape {rgb.shape}")
     return data.tobytes()
