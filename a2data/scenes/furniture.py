@@ -13,7 +13,9 @@ Placement rules (the reasons the navigable map stays connected):
   ``front_clearance`` strip in front of it, so every piece can be walked up to;
 - no footprint enters a door's approach zone (``keep_out`` rectangles, both
   sides of every doorway);
-- a room's furniture covers at most ``max_footprint_fraction`` of its area.
+- a room's furniture covers at most ``max_footprint_fraction`` of its area;
+- a footprint is flush with a wall or another footprint or ``min_gap`` away
+  from it, so the gaps left can be walked into.
 """
 
 from __future__ import annotations
@@ -82,12 +84,19 @@ class FurnitureConfig:
     """Gap (m) between a wall's face and the back of a group standing against it."""
     attempts: int = 24
     """Random poses tried per group before it is left out."""
+    min_gap: float = 0.5
+    """A group is either flush with a wall or another group or at least this far (m) from it, so
+    no narrow unreachable pockets form between furniture and walls."""
+    corner_probability: float = 0.5
+    """Chance that a wall group is pushed into a corner (to one end of its wall) rather than placed anywhere along it."""
 
     def __post_init__(self) -> None:
         if not 0 < self.max_footprint_fraction <= 1:
             raise ValueError(f"FurnitureConfig.max_footprint_fraction must be in (0, 1], got {self.max_footprint_fraction}")
-        if self.front_clearance < 0 or self.wall_gap < 0 or self.attempts < 1:
-            raise ValueError("FurnitureConfig: front_clearance and wall_gap must be >= 0, attempts >= 1")
+        if self.front_clearance < 0 or self.wall_gap < 0 or self.min_gap < 0 or self.attempts < 1:
+            raise ValueError("FurnitureConfig: front_clearance, wall_gap and min_gap must be >= 0, attempts >= 1")
+        if not 0 <= self.corner_probability <= 1:
+            raise ValueError(f"FurnitureConfig.corner_probability must be in [0, 1], got {self.corner_probability}")
 
 
 @dataclass(frozen=True)
@@ -315,11 +324,12 @@ def _sink(rng, area):
     return Group("wall", 0.56, 0.45, (Piece("sink", parts),))
 
 
-def _bathtub(rng, area, rim=0.07, height=0.55):
+def _bathtub(rng, area, rim=0.07, height=0.55, basin=0.12):
+    """A tub with a shallow basin: its inside bottom stands well above the floor, so it is no walkable pocket."""
     width, depth = 1.6, 0.75
     hw = width / 2
     parts = (
-        _box(-hw, 0.0, 0.0, hw, 0.1, depth),
+        _box(-hw, 0.0, 0.0, hw, height - basin, depth),
         _box(-hw, 0.0, 0.0, hw, height, rim),
         _box(-hw, 0.0, depth - rim, hw, height, depth),
         _box(-hw, 0.0, 0.0, -hw + rim, height, depth),
@@ -388,6 +398,20 @@ def rects_overlap(rect: np.ndarray, rects: np.ndarray) -> np.ndarray:
     return (dx > OVERLAP_TOLERANCE) & (dz > OVERLAP_TOLERANCE)
 
 
+def rects_distance(rect: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Euclidean gap (k,) between ``rect`` (4,) and each of ``rects`` (k, 4); 0 where they touch or overlap."""
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+    dx = np.maximum(0.0, np.maximum(rects[:, 0] - rect[2], rect[0] - rects[:, 2]))
+    dz = np.maximum(0.0, np.maximum(rects[:, 1] - rect[3], rect[1] - rects[:, 3]))
+    return np.hypot(dx, dz)
+
+
+def _narrow_gap(rect: np.ndarray, rects: np.ndarray, min_gap: float) -> bool:
+    """Whether ``rect`` leaves a gap to any of ``rects`` that is open but narrower than ``min_gap``."""
+    gap = rects_distance(rect, rects)
+    return bool(np.any((gap > OVERLAP_TOLERANCE) & (gap < min_gap)))
+
+
 def rect_inside_cells(rect: np.ndarray, cells: np.ndarray) -> bool:
     """Whether ``rect`` (4,) lies inside the union of non-overlapping ``cells`` (c, 4)."""
     dx = np.clip(np.minimum(rect[2], cells[:, 2]) - np.maximum(rect[0], cells[:, 0]), 0, None)
@@ -429,7 +453,11 @@ def _pose(rng: np.random.Generator, group: Group, space: RoomSpace, config: Furn
         lo, hi = inset + group.width / 2, lengths[edge] - inset - group.width / 2
         if hi < lo:
             return None
-        s = rng.uniform(lo, hi)
+        pick = rng.random()
+        if pick < config.corner_probability:
+            s = lo if pick < config.corner_probability / 2 else hi
+        else:
+            s = rng.uniform(lo, hi)
         return p[edge] + s * d + inset * n, d, n
     turns = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
     d = turns[rng.integers(4)]
@@ -484,7 +512,9 @@ def _fit(rng, group: Group, space: RoomSpace, walls, footprints, reserved, confi
             keep = _frame_rect(anchor, d, n, -hw - clear, -clear, hw + clear, group.depth + clear)
         if not rect_inside_cells(keep, space.cells) or rects_overlap(keep, walls).any():
             continue
-        if rects_overlap(foot, space.keep_out).any():
+        if rects_overlap(foot, space.keep_out).any() or _narrow_gap(foot, walls, config.min_gap):
+            continue
+        if footprints and _narrow_gap(foot, np.array(footprints), config.min_gap):
             continue
         if footprints and (rects_overlap(foot, np.array(reserved)).any() or rects_overlap(keep, np.array(footprints)).any()):
             continue

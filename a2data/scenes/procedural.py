@@ -43,6 +43,14 @@ EPS = 1e-6
 """Coordinate tolerance (m) for collinear edges and touching rectangles."""
 CUT_MARGIN = 0.05
 """How far (m) door-cutting boxes reach past the wall faces and below the floor."""
+DIMENSION_SNAP = 0.01
+"""Wall thickness and height are drawn to this step (m)."""
+SPLIT_WEIGHT_JITTER = (0.7, 1.3)
+"""Random factor on cell areas when choosing the next cell to split (largest weighted area wins)."""
+LEAF_PENALTY = 1.0
+"""Spanning-tree weight added per leaf room at a shared wall (leaf rooms end up with one door)."""
+HUB_BONUS = 0.5
+"""Spanning-tree weight taken off per hub room at a shared wall (doors gather on hallways)."""
 
 ROOM_TYPES = {
     "living room": (12.0, 80.0, "large"),
@@ -307,7 +315,7 @@ def _split_cells(rng, footprint, target: int, config: ProceduralConfig):
         splittable = (sides.max(axis=1) >= 2 * side - EPS) & ~np.array(hallway)
         if not splittable.any():
             return None
-        weight = sides.prod(axis=1) * rng.uniform(0.7, 1.3, len(cells)) * splittable
+        weight = sides.prod(axis=1) * rng.uniform(*SPLIT_WEIGHT_JITTER, len(cells)) * splittable
         index = int(np.argmax(weight))
         x0, z0, x1, z1 = cells[index]
         axis = 0 if sides[index, 0] >= sides[index, 1] else 1  # split across the long side
@@ -429,7 +437,8 @@ def _place_doors(rng, labels, shared, thickness, wall_height, config: Procedural
     weight = rng.random(len(usable))
     for index, (i, j) in enumerate(usable):
         kinds = {labels[i], labels[j]}
-        weight[index] += len(kinds & LEAF_ROOMS) - 0.5 * len(kinds & HUB_ROOMS) + (labels[i] in LEAF_ROOMS) * (labels[j] in LEAF_ROOMS)
+        both_leaves = labels[i] in LEAF_ROOMS and labels[j] in LEAF_ROOMS
+        weight[index] += LEAF_PENALTY * (len(kinds & LEAF_ROOMS) + both_leaves) - HUB_BONUS * len(kinds & HUB_ROOMS)
     parent = list(range(len(labels)))
 
     def root(a: int) -> int:
@@ -603,8 +612,8 @@ def generate_house(seed: int, config: ProceduralConfig = ProceduralConfig()) -> 
     """Generate a furnished, textured house (see the module docstring) from a non-negative seed."""
     house = _rng(seed, 0)
     n_rooms = int(house.integers(config.rooms[0], config.rooms[1] + 1))
-    thickness = _snap(house.uniform(*config.wall_thickness), 0.01)
-    wall_height = _snap(house.uniform(*config.wall_height), 0.01)
+    thickness = _snap(house.uniform(*config.wall_thickness), DIMENSION_SNAP)
+    wall_height = _snap(house.uniform(*config.wall_height), DIMENSION_SNAP)
     footprint = _footprint(house, n_rooms, config)
     storey = wall_height + config.slab_thickness
 
