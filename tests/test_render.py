@@ -381,3 +381,24 @@ def test_png_round_trip_exact_deterministic_rgb_order():
         decode_png(b"not a png")
     with pytest.raises(InputError):
         encode_png(image.astype(np.float32))
+
+
+def test_generated_house_is_closed_and_consistent_with_cast_rays():
+    from a2data.scenes import load_scene
+
+    scene = load_scene("procedural:0")
+    renderer = Renderer(scene, AGENT)
+    feet = np.array([(r.aabb_min + r.aabb_max) / 2 for r in scene.regions])
+    feet[:, 1] = [r.aabb_min[1] for r in scene.regions]
+    positions, yaws = np.repeat(feet, 4, axis=0), np.tile(np.arange(4) * math.pi / 2, len(feet))
+    out = renderer.render_agent(positions, yaws)
+    # A closed house: every ray from inside a room hits something, within the house.
+    assert out.hit.all()
+    assert out.depth.min() > 0 and out.depth.max() <= np.linalg.norm(np.ptp(scene.bounds, axis=0))
+    seen = set(np.unique(out.object_ids).tolist())
+    assert seen <= set(scene.face_object_ids.tolist()) and len(seen & {o.id for o in scene.objects}) > 0
+    # Depth is the metric hit distance of the same rays scaled to the optical axis.
+    pose = world_from_camera(positions[0], float(yaws[0]), AGENT.camera_height)
+    directions = camera_ray_directions(AGENT) @ pose[:3, :3].T
+    distance, _ = renderer.cast_rays(np.tile(pose[:3, 3], (len(directions), 1)), directions)
+    np.testing.assert_allclose(out.depth[0].reshape(-1) * np.linalg.norm(directions, axis=1), distance, rtol=1e-5)
