@@ -219,10 +219,22 @@ def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> 
 # --------------------------------------------------------------------------------------
 
 
-def _pool_task(task: ShardTask, config: BuildConfig, out: Path) -> ShardResult:
-    """:func:`run_task` in a pool worker, reporting progress through the shared queue."""
+def _pool_job(tasks: list[ShardTask], config: BuildConfig, out: Path) -> list[ShardResult]:
+    """Shards of one scene in one pool worker (the scene is prepared once), reporting
+    accepted episodes through the shared queue."""
     queue = _PROGRESS
-    return run_task(task, config, out, queue.put if queue is not None else None)
+    return [run_task(task, config, out, queue.put if queue is not None else None) for task in tasks]
+
+
+def _jobs(tasks: list[ShardTask], workers: int) -> list[list[ShardTask]]:
+    """Group shards by scene when there are enough scenes to keep every worker busy,
+    else one job per shard."""
+    by_scene: dict[str, list[ShardTask]] = {}
+    for task in tasks:
+        by_scene.setdefault(task.scene_id, []).append(task)
+    if len(by_scene) >= 2 * workers:
+        return list(by_scene.values())
+    return [[task] for task in tasks]
 
 
 def _run_local(tasks, config: BuildConfig, out: Path, on_progress, on_result) -> None:
@@ -233,16 +245,20 @@ def _run_local(tasks, config: BuildConfig, out: Path, on_progress, on_result) ->
         for task in tasks:
             on_result(run_task(task, config, out, on_progress))
         return
-    ctx = mp.get_context("spawn")
-    queue = ctx.Manager().Queue()
+    # forkserver: workers fork from a clean server that imported a2data once (fast
+    # start, no threads inherited from this process).
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["a2data.build"])
+    queue = ctx.Queue()
     with ProcessPoolExecutor(config.num_workers, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
-        pending = {pool.submit(_pool_task, task, config, out) for task in tasks}
+        pending = {pool.submit(_pool_job, job, config, out) for job in _jobs(tasks, config.num_workers)}
         while pending:
             done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
             while not queue.empty():
                 on_progress(queue.get())
             for future in done:
-                on_result(future.result())
+                for result in future.result():
+                    on_result(result)
         while not queue.empty():
             on_progress(queue.get())
 

@@ -262,19 +262,19 @@ def view_rejection(output, index: int, config: SamplingConfig) -> str | None:
 def render_goal_view(
     context: SceneContext, level: LevelContext, xz: np.ndarray, yaws: np.ndarray, config: SamplingConfig, stats: Counter
 ) -> tuple[float, bytes]:
-    """Render candidate headings at ``xz`` in one call; the first usable one wins.
-
-    Returns (yaw, PNG bytes); rejections of earlier headings are counted in ``stats``.
-    """
+    """Render candidate headings at ``xz`` one by one (the first usually passes); the
+    first usable one wins. Returns (yaw, PNG bytes); rejected headings are counted
+    in ``stats`` and the last reason is raised when none passes."""
     y = float(level.navmap.height_at(xz[None])[0])
-    positions = np.tile([xz[0], y, xz[1]], (len(yaws), 1))
-    output = context.renderer.render_agent(positions, yaws)
+    position = np.array([[xz[0], y, xz[1]]])
     reason = "view_empty"
     for i, yaw in enumerate(yaws):
-        reason = view_rejection(output, i, config)
+        output = context.renderer.render_agent(position, np.array([yaw]))
+        reason = view_rejection(output, 0, config)
         if reason is None:
-            return float(yaw), encode_png(output.rgb[i])
-        stats[reason] += 1
+            return float(yaw), encode_png(output.rgb[0])
+        if i < len(yaws) - 1:
+            stats[reason] += 1
     raise Rejected(reason)
 
 
