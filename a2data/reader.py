@@ -1,0 +1,440 @@
+"""Reading a built dataset: :func:`open_dataset` → :class:`Dataset` → :class:`Episode`.
+
+A :class:`Dataset` is a thin cache over the files of :mod:`a2data.shards`: an index
+of shards (``meta/shards.parquet``) and the Parquet files and row groups it has
+opened. It never imports torch.
+
+Selection
+    ``dataset.filter(action=..., scene=..., split=...)`` keeps the shards that
+    match (each argument a name or a list of names). The *split* of an action is
+    the stem of the manifest its build read, as recorded in
+    ``meta/info.json`` ``actions[<action>]["manifest"]``: ``train.txt`` → ``"train"``,
+    ``splits/val.txt`` → ``"val"``. A dataset holds one build per action, so every
+    episode of an action has the same split.
+
+Random access
+    Episode ids are dense per (scene, action), from 0, in shard order. The index
+    keeps, per (scene, action), the first episode id of each shard (cumulative
+    row counts); ``dataset.episode(scene, action, id)`` finds the shard with a
+    binary search, the row group from the footer, reads that row group once
+    (kept in a small LRU cache) and converts one row.
+
+Example::
+
+    >>> ds = open_dataset("a2nav-dataset").filter(action="goTo", split="train")
+    >>> len(ds), ds.scene_ids                                  # doctest: +SKIP
+    >>> ep = ds.episode("procedural-1", "goTo", 3)             # doctest: +SKIP
+    >>> ep.goal_image_rgb.shape                                # doctest: +SKIP
+    (128, 128, 3)
+"""
+
+from __future__ import annotations
+
+import json
+from collections import OrderedDict
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .agent import AgentConfig, quaternion_to_yaw
+from .errors import DatasetError, InputError
+from .render import decode_png
+from .shards import (
+    EPISODE_SCHEMA,
+    DatasetLayout,
+    EpisodeRecord,
+    iter_records,
+    read_info,
+    read_scenes_table,
+    read_shard,
+    read_shards_table,
+)
+
+
+# --------------------------------------------------------------------------------------
+# Episodes
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Episode(EpisodeRecord):
+    """An :class:`~a2data.shards.EpisodeRecord` with its goal image decoded.
+
+    goal_image_rgb : (H, W, 3) uint8, read-only — ``goal_image`` decoded (PNG).
+    """
+
+    goal_image_rgb: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        image = self.goal_image_rgb
+        if image is None:
+            try:
+                image = decode_png(self.goal_image)
+            except InputError as e:
+                raise ValueError(f"episode {self.episode_id}: goal_image: {e}") from None
+        image = np.asarray(image, dtype=np.uint8)
+        image.setflags(write=False)
+        object.__setattr__(self, "goal_image_rgb", image)
+
+    @classmethod
+    def from_record(cls, record: EpisodeRecord) -> Episode:
+        """The episode of a stored record (decodes the goal image)."""
+        return cls(*(getattr(record, f.name) for f in fields(EpisodeRecord)))
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        """``(scene_id, action, episode_id)``: what :meth:`Dataset.episode` takes."""
+        return self.scene_id, self.action, self.episode_id
+
+    @property
+    def start_yaw(self) -> float:
+        """Heading (rad) of ``start_rotation`` (yaw 0 looks along −Z)."""
+        return float(quaternion_to_yaw(self.start_rotation))
+
+    @property
+    def goal_yaw(self) -> float:
+        """Heading (rad) of ``goal_rotation``."""
+        return float(quaternion_to_yaw(self.goal_rotation))
+
+    @property
+    def goal_image_yaw(self) -> float:
+        """Heading (rad) of ``goal_image_rotation``."""
+        return float(quaternion_to_yaw(self.goal_image_rotation))
+
+    def __repr__(self) -> str:
+        return (
+            f"Episode({self.scene_id}/{self.action}/{self.episode_id}: geodesic {self.geodesic_distance:.2f} m, "
+            f"{len(self.expert_actions)} expert actions, region {self.region_id} {self.region_label!r})"
+        )
+
+
+# --------------------------------------------------------------------------------------
+# Index
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ShardEntry:
+    """One shard in a dataset's index.
+
+    ``first_episode_id`` is the id of its first row: the sum of the rows of the
+    earlier shards of the same (scene, action).
+    """
+
+    path: Path
+    action: str
+    scene_id: str
+    shard_index: int
+    rows: int
+    first_episode_id: int
+    split: str
+    rejections: Mapping[str, int] = field(default_factory=dict)
+
+
+def split_of_manifest(manifest: str | None) -> str:
+    """Split name of a manifest path: its stem (``"data/val.txt"`` → ``"val"``); "" if none."""
+    return Path(manifest).stem if manifest else ""
+
+
+def _names(value: str | Iterable[str] | None) -> frozenset[str] | None:
+    if value is None:
+        return None
+    return frozenset([value] if isinstance(value, str) else value)
+
+
+def _entries(layout: DatasetLayout, info: Mapping[str, Any]) -> tuple[ShardEntry, ...]:
+    """Shard index of a dataset from ``meta/shards.parquet``."""
+    splits = {a: split_of_manifest(v.get("manifest")) for a, v in info.get("actions", {}).items()}
+    rows = sorted(read_shards_table(layout), key=lambda r: (r["action"], r["scene_id"], r["shard_index"]))
+    entries, next_id = [], {}
+    for row in rows:
+        key = (row["scene_id"], row["action"])
+        first = next_id.get(key, 0)
+        next_id[key] = first + int(row["rows"])
+        try:
+            rejections = json.loads(row["rejections"] or "{}")
+        except ValueError:
+            rejections = {}
+        entries.append(ShardEntry(
+            layout.resolve(row["path"]), row["action"], row["scene_id"], int(row["shard_index"]), int(row["rows"]),
+            first, splits.get(row["action"], ""), rejections,
+        ))
+    return tuple(entries)
+
+
+def _lone_shard_entry(path: Path) -> ShardEntry:
+    """Index entry of a shard file outside any dataset (read from its own rows)."""
+    table = read_shard(path).select(["episode_id", "scene_id", "action"])
+    if table.num_rows == 0:
+        raise DatasetError(f"{path}: shard has no rows")
+    ids = table.column("episode_id").to_numpy()
+    index = int(path.stem.split("-")[-1]) if path.stem.startswith("shard-") else 0
+    return ShardEntry(path, table.column("action")[0].as_py(), table.column("scene_id")[0].as_py(), index,
+                      table.num_rows, int(ids[0]), "")
+
+
+class _LRU(OrderedDict):
+    """Least-recently-used cache of at most ``size`` entries."""
+
+    def __init__(self, size: int):
+        super().__init__()
+        self.size = size
+
+    def get_or(self, key, make):
+        if key in self:
+            self.move_to_end(key)
+            return self[key]
+        value = self[key] = make()
+        while len(self) > self.size:
+            self.popitem(last=False)
+        return value
+
+
+@dataclass(frozen=True)
+class ReaderConfig:
+    """Cache sizes of a :class:`Dataset`."""
+
+    open_files: int = 64
+    """Parquet files kept open (footer parsed) at once."""
+    row_groups: int = 16
+    """Row groups kept decoded to Arrow (≤ 256 rows each, mostly goal-image bytes)."""
+
+
+# --------------------------------------------------------------------------------------
+# Dataset
+# --------------------------------------------------------------------------------------
+
+
+class Dataset:
+    """Episodes of a dataset directory (or of one shard file), with cached random access.
+
+    Build one with :func:`open_dataset`; :meth:`filter` gives a view on a subset of
+    shards that shares the caches.
+    """
+
+    def __init__(self, root: Path, info: Mapping[str, Any], entries: Sequence[ShardEntry],
+                 config: ReaderConfig = ReaderConfig(), _shared: dict | None = None):
+        self.root = Path(root)
+        self.layout = DatasetLayout(self.root)
+        self.info = dict(info)
+        self.entries = tuple(entries)
+        self.config = config
+        self._shared = _shared if _shared is not None else {
+            "files": _LRU(config.open_files), "groups": _LRU(config.row_groups), "scenes_table": None,
+        }
+        index: dict[tuple[str, str], list[ShardEntry]] = {}
+        for entry in self.entries:
+            index.setdefault((entry.scene_id, entry.action), []).append(entry)
+        self._index = {k: (v, np.array([e.first_episode_id for e in v], dtype=np.int64)) for k, v in index.items()}
+
+    # -- what is in it ------------------------------------------------------------------
+    def __len__(self) -> int:
+        return sum(e.rows for e in self.entries)
+
+    def __repr__(self) -> str:
+        return f"Dataset({self.root}: {len(self)} episodes, actions {self.actions}, {len(self.scene_ids)} scenes)"
+
+    @property
+    def actions(self) -> tuple[str, ...]:
+        return tuple(sorted({e.action for e in self.entries}))
+
+    @property
+    def scene_ids(self) -> tuple[str, ...]:
+        return tuple(sorted({e.scene_id for e in self.entries}))
+
+    @property
+    def splits(self) -> tuple[str, ...]:
+        return tuple(sorted({e.split for e in self.entries}))
+
+    @property
+    def shard_paths(self) -> list[Path]:
+        """Shard files of this selection, in index order (e.g. for ``datasets.load_dataset``)."""
+        return [e.path for e in self.entries]
+
+    @property
+    def agent(self) -> AgentConfig:
+        """The agent the dataset was built with (``info.json``; defaults for a lone shard)."""
+        return config_from_json(AgentConfig, self.info.get("agent", {}))
+
+    def settings(self, action: str) -> dict:
+        """Sampling settings recorded for ``action`` (``info.json`` ``actions[action]["settings"]``)."""
+        return dict(self.info.get("actions", {}).get(action, {}).get("settings", {}))
+
+    def scenes_table(self) -> list[dict]:
+        """Rows of ``meta/scenes.parquet`` (empty for a lone shard)."""
+        if self._shared["scenes_table"] is None:
+            self._shared["scenes_table"] = read_scenes_table(self.layout, missing_ok=True)
+        return self._shared["scenes_table"]
+
+    def scene_uri(self, scene_id: str) -> str:
+        """URI the scene was built from (``meta/scenes.parquet``); procedural URIs regenerate the scene."""
+        for row in self.scenes_table():
+            if row["scene_id"] == scene_id and row["uri"]:
+                return row["uri"]
+        raise DatasetError(f"dataset at {self.root}: no URI recorded for scene {scene_id!r} in meta/scenes.parquet")
+
+    # -- selection ----------------------------------------------------------------------
+    def filter(self, action: str | Iterable[str] | None = None, scene: str | Iterable[str] | None = None,
+               split: str | Iterable[str] | None = None) -> Dataset:
+        """The shards whose action, scene and split are among the given names (None: any).
+
+        Raises :class:`DatasetError` for a name the dataset does not hold at all.
+        """
+        wanted = {"action": _names(action), "scene_id": _names(scene), "split": _names(split)}
+        for attribute, names in wanted.items():
+            if names is None:
+                continue
+            have = {getattr(e, attribute) for e in self.entries}
+            unknown = sorted(names - have)
+            if unknown:
+                label = attribute.replace("_id", "")
+                raise DatasetError(f"dataset at {self.root} has no {label} {', '.join(map(repr, unknown))} "
+                                   f"(it has {', '.join(sorted(map(repr, have))) or 'none'})")
+        kept = [e for e in self.entries if all(n is None or getattr(e, a) in n for a, n in wanted.items())]
+        return Dataset(self.root, self.info, kept, self.config, self._shared)
+
+    # -- reading ------------------------------------------------------------------------
+    def _file(self, path: Path) -> pq.ParquetFile:
+        def open_file() -> pq.ParquetFile:
+            try:
+                return pq.ParquetFile(path)
+            except (pa.ArrowException, OSError) as e:
+                raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
+
+        return self._shared["files"].get_or(path, open_file)
+
+    def _row_group(self, path: Path, group: int) -> pa.Table:
+        def read() -> pa.Table:
+            try:
+                return self._file(path).read_row_group(group)
+            except (pa.ArrowException, OSError) as e:
+                raise DatasetError(f"{path}: row group {group} unreadable ({e})") from None
+
+        return self._shared["groups"].get_or((path, group), read)
+
+    def _group_offsets(self, path: Path) -> np.ndarray:
+        """(g + 1,) int64 first row of each row group of a shard, then its row count."""
+        cache = self._shared.setdefault("offsets", {})
+        if path not in cache:
+            meta = self._file(path).metadata
+            sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
+            cache[path] = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        return cache[path]
+
+    def _record_at(self, path: Path, row: int) -> EpisodeRecord:
+        offsets = self._group_offsets(path)
+        if not 0 <= row < offsets[-1]:
+            raise DatasetError(f"{path}: row {row} beyond its {offsets[-1]} rows")
+        group = int(np.searchsorted(offsets, row, side="right") - 1)
+        table = self._row_group(path, group).slice(row - int(offsets[group]), 1)
+        try:
+            return next(iter_records(table))
+        except ValueError as e:
+            raise DatasetError(f"{path}: row {row}: {e}") from None
+
+    def record(self, scene_id: str, action: str, episode_id: int) -> EpisodeRecord:
+        """The stored record of one episode (goal image still encoded)."""
+        found = self._index.get((scene_id, action))
+        if found is None:
+            raise DatasetError(f"dataset at {self.root}: no {action} episodes of scene {scene_id!r} in this selection")
+        entries, firsts = found
+        episode_id = int(episode_id)
+        i = int(np.searchsorted(firsts, episode_id, side="right") - 1)
+        if i < 0 or episode_id >= firsts[i] + entries[i].rows:
+            total = int(firsts[-1] + entries[-1].rows)
+            raise DatasetError(f"dataset at {self.root}: {scene_id}/{action} has episode ids 0..{total - 1}, not {episode_id}")
+        entry = entries[i]
+        record = self._record_at(entry.path, episode_id - entry.first_episode_id)
+        if record.episode_id != episode_id:
+            raise DatasetError(
+                f"{entry.path}: row {episode_id - entry.first_episode_id} holds episode {record.episode_id}, "
+                f"expected {episode_id} (episode ids are not dense; run a2data verify)"
+            )
+        return record
+
+    def episode(self, scene_id: str, action: str, episode_id: int) -> Episode:
+        """One episode by key, goal image decoded."""
+        return Episode.from_record(self.record(scene_id, action, episode_id))
+
+    def keys(self) -> Iterator[tuple[str, str, int]]:
+        """``(scene_id, action, episode_id)`` of every episode, in iteration order (reads nothing)."""
+        for e in self.entries:
+            for i in range(e.first_episode_id, e.first_episode_id + e.rows):
+                yield e.scene_id, e.action, i
+
+    def records(self) -> Iterator[EpisodeRecord]:
+        """Every stored record, shard by shard, one row group at a time."""
+        for entry in self.entries:
+            offsets = self._group_offsets(entry.path)
+            for group in range(len(offsets) - 1):
+                try:
+                    yield from iter_records(self._row_group(entry.path, group))
+                except ValueError as e:
+                    raise DatasetError(f"{entry.path}: row group {group}: {e}") from None
+
+    def __iter__(self) -> Iterator[Episode]:
+        for record in self.records():
+            yield Episode.from_record(record)
+
+    def table(self, columns: Sequence[str] | None = None) -> pa.Table:
+        """Arrow table of the given columns (all by default) over the selection, plus ``split``.
+
+        Reads whole shards with ``pq.read_table`` (column projection): the way to
+        compute figures over many episodes without building records.
+        """
+        columns = list(columns) if columns is not None else list(EPISODE_SCHEMA.names)
+        unknown = [c for c in columns if c not in EPISODE_SCHEMA.names]
+        if unknown:
+            raise InputError(f"Dataset.table: unknown columns {unknown} (episode columns: {EPISODE_SCHEMA.names})")
+        parts = []
+        for entry in self.entries:
+            try:
+                part = pq.read_table(entry.path, columns=columns)
+            except (pa.ArrowException, OSError) as e:
+                raise DatasetError(f"{entry.path}: not a readable Parquet file ({e})") from None
+            parts.append(part.append_column("split", pa.array([entry.split] * part.num_rows, pa.string())))
+        if not parts:
+            schema = pa.schema([EPISODE_SCHEMA.field(c) for c in columns] + [pa.field("split", pa.string())])
+            return schema.empty_table()
+        return pa.concat_tables(parts)
+
+
+def config_from_json(cls, values: Mapping[str, Any]):
+    """A config dataclass from its recorded JSON: unknown keys ignored, lists back to tuples."""
+    known = {f.name: f for f in fields(cls)}
+    kwargs = {}
+    for name, value in values.items():
+        if name not in known:
+            continue
+        default = getattr(cls, name, None)
+        kwargs[name] = tuple(value) if isinstance(value, list) and isinstance(default, tuple) else value
+    return cls(**kwargs)
+
+
+def open_dataset(path: str | Path, config: ReaderConfig = ReaderConfig()) -> Dataset:
+    """Open a dataset directory, or one shard file (inside a dataset or alone).
+
+    A shard inside a dataset gives the dataset filtered to that shard (its
+    episode ids and split come from the dataset's meta); a shard outside any
+    dataset is indexed from its own rows.
+    """
+    path = Path(path)
+    if path.is_dir():
+        layout = DatasetLayout(path)
+        info = read_info(layout)
+        return Dataset(path, info, _entries(layout, info), config)
+    if path.is_file() and path.suffix == ".parquet":
+        root = path.resolve().parents[3] if len(path.resolve().parents) > 3 else None
+        if root is not None and DatasetLayout(root).info_path.is_file():
+            dataset = open_dataset(root, config)
+            kept = [e for e in dataset.entries if e.path.resolve() == path.resolve()]
+            if not kept:
+                raise DatasetError(f"{path}: shard not listed in {DatasetLayout(root).shards_path}")
+            return Dataset(dataset.root, dataset.info, kept, config, dataset._shared)
+        return Dataset(path.parent, {}, [_lone_shard_entry(path)], config)
+    raise DatasetError(f"{path}: neither a dataset directory (with meta/info.json) nor a .parquet shard")
