@@ -65,10 +65,11 @@ class RenderConfig:
     """Light that reaches faces seen edge-on under ``"lambert"`` shading (0–1)."""
     default_color: tuple[int, int, int] = (160, 160, 160)
     """RGB of faces without texture, vertex colours or face colours."""
-    max_rays_per_call: int = 1 << 16
+    max_rays_per_call: int = 1 << 15
     """Largest number of rays handed to Embree at once (whole poses; at least one).
-    Bigger batches are split: 4 poses at 128×128 keep the ray arrays (≈ 60 bytes a
-    ray) in cache and measured ~10 % faster than 32 poses in one call."""
+    Bigger batches are split so the ray and hit arrays (≈ 60 bytes a ray) stay in
+    cache: on a generated house, 1–2 poses of 128×128 per call measured ~20 % faster
+    than 4 and ~30 % faster than 32."""
     robust: bool = False
     """Build the Embree scene with ``RTC_SCENE_FLAG_ROBUST`` (avoids optimisations
     that lose accuracy; about 25 % slower). Embree's triangle test is watertight

@@ -208,7 +208,11 @@ def main() -> None:
     from a2data.agent import world_from_camera
 
     mesh = trimesh.Trimesh(scene.vertices.astype(np.float64), scene.faces, process=False)
-    _ = mesh.triangles_tree  # trimesh's r-tree is built once, outside the timing
+    try:
+        _ = mesh.triangles_tree  # trimesh's r-tree is built once, outside the timing
+    except ImportError as error:
+        print(f"NOTE: no trimesh reference ({error}); `pip install rtree` for RayMeshIntersector")
+        return
     face_colors = scene.face_colors if scene.face_colors is not None else np.full((len(scene.faces), 3), 160, np.uint8)
     directions = camera_ray_directions(agent)
     k = args.trimesh_images
