@@ -1,0 +1,53 @@
+"""``a2data export habitat DATASET --out DIR``: the dataset as habitat-lab PointNav-v1 episodes."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..export import SCENE_FILE_MODES, HabitatExportConfig, export_habitat
+
+FORMATS = ("habitat",)
+_DEFAULTS = HabitatExportConfig(dataset=Path("."), out=Path("."))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    d = _DEFAULTS
+    parser.add_argument("format", choices=FORMATS, help="output format")
+    parser.add_argument("dataset", type=Path, metavar="PATH", help="a2data dataset (the --out of a2data build)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder the export is written to")
+    parser.add_argument("--split", default=d.split, metavar="NAME",
+                        help="split name (default: the stem of the build's manifest, else train)")
+    parser.add_argument("--action", action="append", default=[], metavar="ACTION", dest="actions",
+                        help="export this action (repeatable; default: every action in the dataset)")
+    parser.add_argument("--data-root", type=Path, default=d.data_root,
+                        help="folder relative scene URIs resolve against, as given to a2data build (default: the manifest's folder)")
+    parser.add_argument("--scenes-dir", type=Path, default=d.scenes_dir,
+                        help="write scene_id relative to this folder (habitat's scenes_dir; default: absolute paths)")
+    parser.add_argument("--scene-files", choices=SCENE_FILE_MODES, default=d.scene_files,
+                        help="source: name loadable source meshes, export generated scenes; export: export every scene as a Y-up GLB "
+                             "(default %(default)s)")
+    parser.add_argument("--scene-dataset-config", default=d.scene_dataset_config, metavar="PATH",
+                        help="scene_dataset_config written into every episode (e.g. habitat's hm3d config)")
+    parser.add_argument("--numeric-ids", action="store_true", help='episode_id "<id>" instead of "<action>-<id>" (one --action; ZSON)')
+    parser.add_argument("--embeddings", type=Path, default=d.embeddings, metavar="DIR",
+                        help="folder of <action>/<scene>.npy goal embeddings (default: <PATH>/embeddings)")
+    parser.add_argument("--overwrite", action="store_true", help="replace <out>/<split> if it exists")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = HabitatExportConfig(
+        dataset=args.dataset,
+        out=args.out,
+        split=args.split,
+        actions=tuple(args.actions),
+        data_root=args.data_root,
+        scenes_dir=args.scenes_dir,
+        scene_files=args.scene_files,
+        scene_dataset_config=args.scene_dataset_config,
+        numeric_ids=args.numeric_ids,
+        embeddings=args.embeddings,
+        overwrite=args.overwrite,
+    )
+    export_habitat(config)
+    return 0
