@@ -178,6 +178,23 @@ def _lone_shard_entry(path: Path) -> ShardEntry:
                       table.num_rows, int(ids[0]), "")
 
 
+@dataclass(frozen=True)
+class SceneMaps:
+    """A scene rebuilt as the dataset's build saw it: the scene, one navigable map per level
+    and the region entrances."""
+
+    scene: Any
+    navmaps: tuple
+    entrances: tuple
+
+    def navmap(self, level: int):
+        """The navigable map of floor ``level``."""
+        for navmap in self.navmaps:
+            if navmap.level == level:
+                return navmap
+        raise DatasetError(f"scene {self.scene.scene_id}: no navigable map for level {level}")
+
+
 class _LRU(OrderedDict):
     """Least-recently-used cache of at most ``size`` entries."""
 
@@ -277,6 +294,35 @@ class Dataset:
             if row["scene_id"] == scene_id and row["uri"]:
                 return row["uri"]
         raise DatasetError(f"dataset at {self.root}: no URI recorded for scene {scene_id!r} in meta/scenes.parquet")
+
+    def load_scene(self, scene_id: str):
+        """The :class:`~a2data.scenes.Scene` an episode's scene id names, loaded from its recorded
+        URI once and cached (procedural scenes regenerate deterministically)."""
+        from .scenes import load_scene
+
+        cache = self._shared.setdefault("scenes", {})
+        if scene_id not in cache:
+            uri = self.scene_uri(scene_id)
+            try:
+                cache[scene_id] = load_scene(uri)
+            except InputError as e:
+                raise DatasetError(f"dataset at {self.root}: scene {scene_id!r} ({uri}) does not load: {e}") from None
+        return cache[scene_id]
+
+    def scene_maps(self, scene_id: str) -> SceneMaps:
+        """Scene, navigable maps and entrances of a scene, with the configs the dataset recorded; cached."""
+        from .entrances import EntranceConfig, find_entrances
+        from .navmap import NavMapConfig, build_navmaps
+
+        cache = self._shared.setdefault("maps", {})
+        if scene_id not in cache:
+            scene = self.load_scene(scene_id)
+            actions = [e.action for e in self.entries if e.scene_id == scene_id] or list(self.info.get("actions", {}))
+            settings = self.settings(actions[0]) if actions else {}
+            navmaps = build_navmaps(scene, self.agent, config_from_json(NavMapConfig, settings.get("navmap", {})))
+            entrances = find_entrances(scene, navmaps, config_from_json(EntranceConfig, settings.get("entrances", {})))
+            cache[scene_id] = SceneMaps(scene, tuple(navmaps), tuple(entrances))
+        return cache[scene_id]
 
     # -- selection ----------------------------------------------------------------------
     def filter(self, action: str | Iterable[str] | None = None, scene: str | Iterable[str] | None = None,

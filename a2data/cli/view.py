@@ -1,0 +1,64 @@
+"""``a2data view PATH``: browse a dataset (or one shard) in Rerun.
+
+Logs the scenes, the chosen episodes and the expert replay (see
+:mod:`a2data.viewer` for the entity paths) to a viewer it spawns (default), to a
+web viewer it serves (``--serve``) or to an ``.rrd`` file (``--save``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ..errors import InputError
+from ..reader import open_dataset
+from ..viewer import ViewConfig, default_blueprint, log_dataset, recording, select_episodes
+
+DEFAULT_LIMIT = 8
+"""Episodes shown when --limit is not given (each is rendered at every step)."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("path", type=Path, help="dataset directory or one shard .parquet")
+    parser.add_argument("--episode", nargs="+", default=[], metavar="ID",
+                        help="episode ids to show: N (id N in every scene/action selected) or scene/action/N")
+    parser.add_argument("--scene", nargs="+", default=None, metavar="S", help="only these scenes")
+    parser.add_argument("--action", nargs="+", default=None, metavar="A", help="only these actions")
+    parser.add_argument("--split", nargs="+", default=None, metavar="NAME", help="only these splits (manifest stems)")
+    parser.add_argument("--limit", type=int, default=DEFAULT_LIMIT, metavar="N", help="at most N episodes (default %(default)s)")
+    sink = parser.add_mutually_exclusive_group()
+    sink.add_argument("--save", type=Path, metavar="OUT.rrd", help="write the recording to a file")
+    sink.add_argument("--serve", action="store_true", help="serve a web viewer (gRPC + web) until interrupted")
+    parser.add_argument("--no-observations", action="store_true", help="do not render the agent's view at each step")
+    parser.add_argument("--max-faces", type=int, default=ViewConfig.max_mesh_faces, metavar="N",
+                        help="largest number of scene triangles logged (default %(default)s)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.limit < 1:
+        raise InputError(f"--limit must be >= 1, got {args.limit}")
+    if args.max_faces < 1:
+        raise InputError(f"--max-faces must be >= 1, got {args.max_faces}")
+    if args.save is not None and args.save.suffix != ".rrd":
+        raise InputError(f"--save {args.save}: expected a .rrd file name")
+    dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
+    if len(dataset) == 0:
+        raise InputError(f"{args.path}: no episodes match the selection")
+    episodes = select_episodes(dataset, args.episode, args.limit)
+    config = ViewConfig(max_mesh_faces=args.max_faces, observations=not args.no_observations)
+    blueprint = default_blueprint(episodes[0] if episodes else None, dataset.scene_ids)
+    rec = recording(save=args.save, serve=args.serve, spawn=args.save is None and not args.serve, blueprint=blueprint)
+    started = time.perf_counter()
+    counts = log_dataset(rec, dataset, episodes, config)
+    rec.flush()
+    print(f"a2data view: {counts['episodes']} episodes ({counts['steps']} steps) of {counts['scenes']} scene(s) "
+          f"in {time.perf_counter() - started:.1f} s" + (f" → {args.save}" if args.save else ""))
+    if args.serve:
+        print("serving; press Ctrl-C to stop")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return 0

@@ -1,0 +1,408 @@
+"""Browsing a dataset in Rerun: scenes, maps, entrances and replayed expert episodes.
+
+World coordinates are the scenes' own (+Y up, ``RIGHT_HAND_Y_UP``); when several
+scenes are shown they are laid side by side along +X by a ``Transform3D`` on
+``world/<scene>`` (``ViewConfig.scene_gap`` apart), so everything below keeps
+scene coordinates. Entity paths (``<scene>`` is the scene id, ``<ep>`` is
+``episodes/<action>/<episode_id>``):
+
+===========================================  ======================================  ==========
+entity                                       archetypes                              time
+===========================================  ======================================  ==========
+``world``                                    ViewCoordinates RIGHT_HAND_Y_UP         static
+``world/<scene>``                            Transform3D (side-by-side offset)       static
+``world/<scene>/mesh``                       Mesh3D, vertex colours, no ceilings     static
+``world/<scene>/navmap/level_<k>``           Mesh3D textured quad (navigable cells)  static
+``world/<scene>/regions``                    Boxes3D, one per region, "id:label"     static
+``world/<scene>/entrances``                  Arrows3D, one per entrance (inwards)    static
+``world/<scene>/<ep>/path``                  LineStrips3D: the shortest path         static
+``world/<scene>/<ep>/start``                 Transform3D + Pinhole: start camera     static
+``world/<scene>/<ep>/goal``                  Transform3D + Pinhole: goal pose        static
+``world/<scene>/<ep>/goal_image``            Transform3D + Pinhole + Image           static
+``world/<scene>/<ep>/trajectory``            LineStrips3D: replayed expert poses     static
+``world/<scene>/<ep>/agent``                 Transform3D + EncodedImage (PNG view)   ``step``
+``world/<scene>/<ep>/agent``                 Pinhole                                 static
+``world/<scene>/<ep>/info``                  TextDocument (markdown summary)         static
+``topdown/<scene>/level_<k>``                Image of the navigable map              static
+``topdown/<scene>/level_<k>/<ep>/path``      LineStrips2D (pixel coordinates)        static
+``topdown/<scene>/level_<k>/<ep>/agent``     Points2D                                ``step``
+===========================================  ======================================  ==========
+
+``step`` is a sequence timeline: the expert's step within each episode (0 = the
+start pose, ``i`` = after ``expert_actions[i - 1]``). The expert actions are
+replayed with the simulator's motion model (:func:`a2data.sim.apply_action`,
+exact) and every pose is rendered with :class:`a2data.render.Renderer`.
+
+The default blueprint shows the 3-D world, and for the first episode its goal
+image, the agent's current observation and the top-down map of its level.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .agent import STOP, AgentConfig, world_from_camera
+from .errors import InputError
+from .navmap import NavMap
+from .reader import Dataset, Episode, SceneMaps
+from .render import encode_png
+from .sim import apply_action
+
+APPLICATION_ID = "a2data_view"
+"""Rerun application id of every recording (no '/')."""
+WORLD = "world"
+TOPDOWN = "topdown"
+STEP_TIMELINE = "step"
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """What ``a2data view`` logs and how it looks."""
+
+    max_mesh_faces: int = 200_000
+    """Largest number of scene triangles logged; beyond it the smallest triangles are dropped."""
+    hidden_categories: tuple[str, ...] = ("ceiling",)
+    """Object categories left out of the mesh, so the 3-D view sees inside from above."""
+    navmap_lift: float = 0.02
+    """Height (m) of the navigable-map quad above its floor (avoids z-fighting)."""
+    navmap_rgba: tuple[int, int, int, int] = (60, 200, 90, 110)
+    """Colour of navigable cells on the 3-D map quad (the rest is transparent)."""
+    path_lift: float = 0.05
+    """Height (m) of logged paths above the floor."""
+    path_radius: float = 0.025
+    """Line radius (m) of paths in 3-D."""
+    entrance_arrow_length: float = 0.5
+    """Length (m) of the entrance arrows (pointing into the region)."""
+    image_plane_distance: float = 0.25
+    """Frustum depth (m) at which camera images are drawn in 3-D."""
+    scene_gap: float = 2.0
+    """Space (m) between scenes laid side by side along +X."""
+    observations: bool = True
+    """Render the agent's view at every replayed step (the slow part)."""
+    render_batch: int = 64
+    """Poses rendered per renderer call."""
+    topdown_free_rgb: tuple[int, int, int] = (235, 235, 235)
+    """Top-down image colour of navigable cells."""
+    topdown_blocked_rgb: tuple[int, int, int] = (70, 70, 70)
+    """Top-down image colour of other cells."""
+
+
+_PATH_COLOR = (255, 140, 0)
+_TRAJECTORY_COLOR = (30, 110, 255)
+_START_COLOR = (40, 180, 60)
+_GOAL_COLOR = (220, 40, 60)
+_GOAL_IMAGE_COLOR = (200, 60, 220)
+_REGION_COLOR = (70, 120, 230)
+_ENTRANCE_COLOR = (230, 30, 30)
+
+
+def episode_path(episode: Episode) -> str:
+    """``episodes/<action>/<episode_id>``: the part of an episode's entity paths below its scene."""
+    return f"episodes/{episode.action}/{episode.episode_id}"
+
+
+# --------------------------------------------------------------------------------------
+# Pure pieces: mesh arrays, map images, replay
+# --------------------------------------------------------------------------------------
+
+
+def _texture_samples(scene, faces: np.ndarray) -> np.ndarray:
+    """(k, 3, 3) uint8 texel under each corner uv of textured ``faces`` (k,) (nearest, wrapped)."""
+    materials = scene.face_material[faces]
+    out = np.empty((len(faces), 3, 3), np.uint8)
+    for material in np.unique(materials):
+        texture = scene.textures[material]
+        h, w = texture.shape[:2]
+        mine = materials == material
+        uv = scene.uv[scene.faces[faces[mine]]].astype(np.float64)  # (s, 3, 2)
+        cols = np.floor(uv[..., 0] * w).astype(np.int64) % w
+        rows = np.floor((1.0 - uv[..., 1]) * h).astype(np.int64) % h  # glTF v points up the image
+        out[mine] = texture[rows, cols]
+    return out
+
+
+def mesh_for_view(scene, config: ViewConfig = ViewConfig()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Un-indexed triangles of a scene for display.
+
+    Faces of objects in ``config.hidden_categories`` are dropped; if more than
+    ``config.max_mesh_faces`` remain, the largest by area are kept. Colours follow
+    the renderer's precedence (texture, vertex colours, face colours, grey).
+    Returns positions (3k, 3) float32, colours (3k, 3) uint8 and normals (3k, 3) float32.
+    """
+    hidden_ids = [o.id for o in scene.objects if o.category in config.hidden_categories]
+    keep = ~np.isin(scene.face_object_ids, hidden_ids)
+    faces = np.flatnonzero(keep)
+    triangles = scene.vertices[scene.faces[faces]].astype(np.float64)  # (k, 3, 3)
+    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    if len(faces) > config.max_mesh_faces:
+        largest = np.sort(np.argsort(-area, kind="stable")[: config.max_mesh_faces])
+        faces, triangles, cross, area = faces[largest], triangles[largest], cross[largest], area[largest]
+    normals = cross / np.where(area > 0, area, 1.0)[:, None]
+    if scene.vertex_colors is not None:
+        colors = scene.vertex_colors[scene.faces[faces]].copy()
+    elif scene.face_colors is not None:
+        colors = np.repeat(scene.face_colors[faces][:, None], 3, axis=1)
+    else:
+        colors = np.full((len(faces), 3, 3), 160, np.uint8)
+    if scene.face_material is not None and scene.uv is not None and scene.textures:
+        textured = scene.face_material[faces] >= 0
+        if textured.any():
+            colors[textured] = _texture_samples(scene, faces[textured])
+    return (
+        triangles.reshape(-1, 3).astype(np.float32),
+        colors.reshape(-1, 3),
+        np.repeat(normals, 3, axis=0).astype(np.float32),
+    )
+
+
+def topdown_image(navmap: NavMap, config: ViewConfig = ViewConfig()) -> np.ndarray:
+    """(H, W, 3) uint8 picture of a navigable map: row = grid row (z grows down), col = grid col."""
+    image = np.empty(navmap.shape + (3,), np.uint8)
+    image[:] = config.topdown_blocked_rgb
+    image[navmap.navigable] = config.topdown_free_rgb
+    return image
+
+
+def xz_to_pixels(navmap: NavMap, points: np.ndarray) -> np.ndarray:
+    """(n, 3) world points → (n, 2) float pixel coordinates (x right, y down) on :func:`topdown_image`."""
+    points = np.asarray(points, dtype=np.float64)
+    return np.stack([(points[:, 0] - navmap.x0) / navmap.resolution, (points[:, 2] - navmap.z0) / navmap.resolution], axis=1)
+
+
+def replay_expert(episode: Episode, navmap: NavMap, agent: AgentConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses of the expert's action list replayed from the start pose with the motion model.
+
+    Returns positions (m + 1, 3) float64 (feet, y from the map), yaws (m + 1,) and
+    collided (m,) bool, for ``m = len(episode.expert_actions)``.
+    """
+    actions = episode.expert_actions
+    xz = np.empty((len(actions) + 1, 2))
+    yaws = np.empty(len(actions) + 1)
+    collided = np.zeros(len(actions), bool)
+    xz[0], yaws[0] = episode.start_position[[0, 2]], episode.start_yaw
+    for i, action in enumerate(actions):
+        xz[i + 1], yaws[i + 1], collided[i] = apply_action(navmap, xz[i], yaws[i], int(action), agent)
+    positions = np.stack([xz[:, 0], navmap.height_at(xz), xz[:, 1]], axis=1)
+    return positions, yaws, collided
+
+
+def scene_offsets(maps: Sequence[SceneMaps], gap: float) -> list[np.ndarray]:
+    """(3,) translation of each scene so that they sit side by side along +X, ``gap`` apart."""
+    offsets, cursor = [], 0.0
+    for scene_maps in maps:
+        lo, hi = scene_maps.scene.bounds
+        offsets.append(np.array([cursor - lo[0], 0.0, 0.0]))
+        cursor += float(hi[0] - lo[0]) + gap
+    return offsets
+
+
+# --------------------------------------------------------------------------------------
+# Logging
+# --------------------------------------------------------------------------------------
+
+
+def _rr():
+    import rerun as rr
+
+    return rr
+
+
+def _pinhole(agent: AgentConfig, config: ViewConfig, color):
+    rr = _rr()
+    return rr.Pinhole(
+        focal_length=float(agent.focal_length_px), width=int(agent.image_width), height=int(agent.image_height),
+        camera_xyz=rr.ViewCoordinates.RUB, image_plane_distance=float(config.image_plane_distance), color=color,
+    )
+
+
+def _camera_transform(position: np.ndarray, yaw: float, agent: AgentConfig):
+    pose = world_from_camera(position, float(yaw), agent.camera_height)
+    return _rr().Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3])
+
+
+def log_scene(rec, maps: SceneMaps, offset: np.ndarray, config: ViewConfig = ViewConfig()) -> None:
+    """Static scene entities of one scene: mesh, navigable maps, regions, entrances, top-down images."""
+    rr = _rr()
+    scene = maps.scene
+    root = f"{WORLD}/{scene.scene_id}"
+    rec.log(root, rr.Transform3D(translation=offset), static=True)
+    positions, colors, normals = mesh_for_view(scene, config)
+    rec.log(f"{root}/mesh", rr.Mesh3D(vertex_positions=positions, vertex_colors=colors, vertex_normals=normals), static=True)
+    for navmap in maps.navmaps:
+        h, w = navmap.shape
+        x1, z1 = navmap.x0 + w * navmap.resolution, navmap.z0 + h * navmap.resolution
+        y = navmap.floor_y + config.navmap_lift
+        texture = np.zeros((h, w, 4), np.uint8)
+        texture[navmap.navigable] = config.navmap_rgba
+        # Rerun's texture origin is the top-left texel: (u, v) = (0, 0) is grid cell (0, 0) at (x0, z0).
+        rec.log(
+            f"{root}/navmap/level_{navmap.level}",
+            rr.Mesh3D(
+                vertex_positions=[[navmap.x0, y, navmap.z0], [x1, y, navmap.z0], [x1, y, z1], [navmap.x0, y, z1]],
+                triangle_indices=[[0, 2, 1], [0, 3, 2]],
+                vertex_normals=[[0, 1, 0]] * 4,
+                vertex_texcoords=[[0, 0], [1, 0], [1, 1], [0, 1]],
+                albedo_texture=texture,
+            ),
+            static=True,
+        )
+        rec.log(f"{TOPDOWN}/{scene.scene_id}/level_{navmap.level}", rr.Image(topdown_image(navmap, config)), static=True)
+    if scene.regions:
+        lo = np.array([r.aabb_min for r in scene.regions])
+        hi = np.array([r.aabb_max for r in scene.regions])
+        rec.log(
+            f"{root}/regions",
+            rr.Boxes3D(centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2, labels=[f"{r.id}:{r.label}" for r in scene.regions],
+                       colors=_REGION_COLOR),
+            static=True,
+        )
+    if maps.entrances:
+        centers = np.array([e.center for e in maps.entrances]) + [0.0, config.path_lift, 0.0]
+        normals = np.array([[e.normal_xz[0], 0.0, e.normal_xz[1]] for e in maps.entrances])
+        rec.log(
+            f"{root}/entrances",
+            rr.Arrows3D(origins=centers, vectors=normals * config.entrance_arrow_length, colors=_ENTRANCE_COLOR,
+                        labels=[f"e{e.id}→r{e.region_id}" for e in maps.entrances]),
+            static=True,
+        )
+
+
+def _info_markdown(episode: Episode, collided: np.ndarray, final_distance: float) -> str:
+    return "\n".join([
+        f"### {episode.scene_id} / {episode.action} / {episode.episode_id}",
+        f"- level {episode.level}, region {episode.region_id} {episode.region_label!r}, entrances {episode.entrance_ids.tolist()}",
+        f"- geodesic {episode.geodesic_distance:.2f} m, euclidean {episode.euclidean_distance:.2f} m",
+        f"- {len(episode.expert_actions)} expert actions, {int(collided.sum())} collisions in replay",
+        f"- replay ends {final_distance:.2f} m from the goal (goal radius {episode.goal_radius:.2f} m)",
+    ])
+
+
+def log_episode(rec, episode: Episode, maps: SceneMaps, agent: AgentConfig, renderer=None,
+                config: ViewConfig = ViewConfig()) -> int:
+    """Log one episode (static poses and paths, the replay on the ``step`` timeline); returns its step count."""
+    rr = _rr()
+    navmap = maps.navmap(episode.level)
+    root = f"{WORLD}/{episode.scene_id}/{episode_path(episode)}"
+    flat = f"{TOPDOWN}/{episode.scene_id}/level_{episode.level}/{episode_path(episode)}"
+    lift = np.array([0.0, config.path_lift, 0.0])
+    rec.log(f"{root}/path", rr.LineStrips3D([episode.path + lift], radii=config.path_radius, colors=_PATH_COLOR), static=True)
+    for name, position, yaw, color in (
+        ("start", episode.start_position, episode.start_yaw, _START_COLOR),
+        ("goal", episode.goal_position, episode.goal_yaw, _GOAL_COLOR),
+        ("goal_image", episode.goal_image_position, episode.goal_image_yaw, _GOAL_IMAGE_COLOR),
+    ):
+        rec.log(f"{root}/{name}", _camera_transform(position, yaw, agent), _pinhole(agent, config, color), static=True)
+    rec.log(f"{root}/goal_image", rr.Image(episode.goal_image_rgb), static=True)
+    rec.log(f"{flat}/path", rr.LineStrips2D([xz_to_pixels(navmap, episode.path)], colors=_PATH_COLOR), static=True)
+
+    positions, yaws, collided = replay_expert(episode, navmap, agent)
+    final = float(np.linalg.norm((positions[-1] - episode.goal_position)[[0, 2]]))
+    rec.log(f"{root}/trajectory", rr.LineStrips3D([positions + lift], radii=config.path_radius / 2, colors=_TRAJECTORY_COLOR),
+            static=True)
+    rec.log(f"{root}/info", rr.TextDocument(_info_markdown(episode, collided, final), media_type=rr.MediaType.MARKDOWN),
+            static=True)
+    rec.log(f"{root}/agent", _pinhole(agent, config, _TRAJECTORY_COLOR), static=True)
+    pixels = xz_to_pixels(navmap, positions)
+    for start in range(0, len(positions), config.render_batch):
+        chunk = slice(start, min(len(positions), start + config.render_batch))
+        images = renderer.render_agent(positions[chunk], yaws[chunk]).rgb if (renderer is not None and config.observations) else None
+        for j, step in enumerate(range(chunk.start, chunk.stop)):
+            rec.set_time(STEP_TIMELINE, sequence=step)
+            rec.log(f"{root}/agent", _camera_transform(positions[step], yaws[step], agent))
+            if images is not None:
+                rec.log(f"{root}/agent", rr.EncodedImage(contents=encode_png(images[j]), media_type="image/png"))
+            rec.log(f"{flat}/agent", rr.Points2D(pixels[step : step + 1], radii=2.0, colors=_TRAJECTORY_COLOR))
+    rec.reset_time()
+    return len(positions)
+
+
+def default_blueprint(first: Episode | None, scene_ids: Sequence[str]):
+    """3-D world beside the first episode's goal image, current observation and top-down map."""
+    import rerun.blueprint as rrb
+
+    if first is None:
+        topdown = f"{TOPDOWN}/{scene_ids[0]}" if scene_ids else TOPDOWN
+        side = [rrb.Spatial2DView(origin=topdown, name="top-down map")]
+    else:
+        root = f"{WORLD}/{first.scene_id}/{episode_path(first)}"
+        side = [
+            rrb.Spatial2DView(origin=f"{root}/goal_image", name="goal image"),
+            rrb.Spatial2DView(origin=f"{root}/agent", name="observation"),
+            rrb.Spatial2DView(origin=f"{TOPDOWN}/{first.scene_id}/level_{first.level}", name="top-down map"),
+        ]
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Spatial3DView(origin=WORLD, name="world"), rrb.Vertical(*side), column_shares=[3, 1]),
+        collapse_panels=False,
+    )
+
+
+def select_episodes(dataset: Dataset, episode_ids: Iterable[int | str] = (), limit: int | None = None) -> list[Episode]:
+    """Episodes of a selection: the given ids (``7`` for id 7 in every scene/action of the
+    selection, or ``scene/action/7``), else all, in dataset order; at most ``limit``."""
+    wanted = list(episode_ids)
+    if not wanted:
+        keys = list(dataset.keys())
+    else:
+        keys = []
+        for item in wanted:
+            text = str(item)
+            if "/" in text:
+                parts = text.split("/")
+                if len(parts) != 3 or not parts[2].isdigit():
+                    raise InputError(f"--episode {text!r}: expected an id or scene/action/id")
+                keys.append((parts[0], parts[1], int(parts[2])))
+            elif text.isdigit():
+                matches = [k for k in dataset.keys() if k[2] == int(text)]
+                if not matches:
+                    raise InputError(f"--episode {text}: no episode with this id in the selection")
+                keys.extend(matches)
+            else:
+                raise InputError(f"--episode {text!r}: expected an id or scene/action/id")
+    if limit is not None:
+        keys = keys[: max(int(limit), 0)]
+    return [dataset.episode(*key) for key in keys]
+
+
+def log_dataset(rec, dataset: Dataset, episodes: Sequence[Episode], config: ViewConfig = ViewConfig(), log=None) -> dict:
+    """Log the scenes of ``episodes`` (all scenes of the dataset when none) and the episodes.
+
+    Returns counts: ``{"scenes": ..., "episodes": ..., "steps": ...}``.
+    """
+    from .render import Renderer
+
+    rr = _rr()
+    scene_ids = list(dict.fromkeys(e.scene_id for e in episodes)) or list(dataset.scene_ids)
+    rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
+    agent = dataset.agent
+    maps = [dataset.scene_maps(s) for s in scene_ids]
+    steps = 0
+    for scene_maps, offset in zip(maps, scene_offsets(maps, config.scene_gap)):
+        log_scene(rec, scene_maps, offset, config)
+        mine = [e for e in episodes if e.scene_id == scene_maps.scene.scene_id]
+        renderer = Renderer(scene_maps.scene, agent) if (mine and config.observations) else None
+        for episode in mine:
+            steps += log_episode(rec, episode, scene_maps, agent, renderer, config)
+            if log is not None:
+                log(f"  logged {episode.scene_id}/{episode.action}/{episode.episode_id}")
+    return {"scenes": len(maps), "episodes": len(episodes), "steps": steps}
+
+
+def recording(save: Path | None = None, serve: bool = False, spawn: bool = False, blueprint=None,
+              recording_id: str | None = None):
+    """A Rerun recording stream writing to ``save`` (.rrd), serving a web viewer, or spawning a viewer."""
+    rr = _rr()
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    if save is not None:
+        Path(save).parent.mkdir(parents=True, exist_ok=True)
+        rec.save(str(save), default_blueprint=blueprint)
+    elif serve:
+        uri = rec.serve_grpc(default_blueprint=blueprint)
+        rr.serve_web_viewer(connect_to=uri, open_browser=False)
+    elif spawn:
+        rec.spawn(default_blueprint=blueprint)
+    return rec
