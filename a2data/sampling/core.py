@@ -58,7 +58,7 @@ class SamplingConfig:
     """habitat's ``geodesic_to_euclid_ratio``."""
     near_straight_keep_prob: float = 0.02
     """habitat's ``geodesic_to_euclid_min_ratio_prob``."""
-    view_near_depth: float = 0.5
+    view_near_depth: float = 1.0
     """A goal-view pixel nearer than this (m) counts as 'near wall'."""
     view_max_near_fraction: float = 0.5
     """Reject goal views whose near-wall pixels exceed this fraction."""
