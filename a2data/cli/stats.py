@@ -1,0 +1,36 @@
+"""``a2data stats PATH --out DIR``: PNG figures and a Markdown summary of a dataset."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import InputError
+from ..reader import open_dataset
+from ..stats import StatsConfig, write_report
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    d = StatsConfig()
+    parser.add_argument("path", type=Path, help="dataset directory or one shard .parquet")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the PNGs and README.md")
+    parser.add_argument("--scene", nargs="+", default=None, metavar="S", help="only these scenes")
+    parser.add_argument("--action", nargs="+", default=None, metavar="A", help="only these actions")
+    parser.add_argument("--split", nargs="+", default=None, metavar="NAME", help="only these splits (manifest stems)")
+    parser.add_argument("--bins", type=int, default=d.bins, help="histogram bins (default %(default)s)")
+    parser.add_argument("--paths-per-scene", type=int, default=d.paths_per_scene, metavar="N",
+                        help="paths drawn on each top-down map (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed of the image and path samples (default %(default)s)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.bins < 1:
+        raise InputError(f"--bins must be >= 1, got {args.bins}")
+    if args.paths_per_scene < 0:
+        raise InputError(f"--paths-per-scene must be >= 0, got {args.paths_per_scene}")
+    dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
+    if len(dataset) == 0:
+        raise InputError(f"{args.path}: no episodes match the selection")
+    written = write_report(dataset, args.out, StatsConfig(bins=args.bins, paths_per_scene=args.paths_per_scene, seed=args.seed))
+    print(f"a2data stats: {len(dataset)} episodes → {len(written) - 1} figures and {written['README']}")
+    return 0
