@@ -1,0 +1,479 @@
+"""Image-goal navigation on the a2data simulator, one or many environments.
+
+One :class:`NavEnv` plays the episodes of a dataset one after another: it places
+the agent at the episode's start, renders its view, and on each action moves it
+with :func:`a2data.sim.apply_action` (the motion model the expert was recorded
+with), measures the geodesic distance ``dtg`` and heading error ``atg`` to the goal
+and scores the step with :class:`a2train.reward.RewardTracker` (ZSON
+``SimpleReward``). The episode ends on STOP (a success when ``dtg`` is below the
+success distance) or after ``max_steps`` actions; the environment then starts the
+next episode by itself, as habitat's vectorised environments do.
+
+Observation: ``{"rgb": (H, W, 3) uint8, "goal": (D,) float32}`` per environment,
+stacked to ``(n, ...)`` by the vectorised environments.
+
+Goals (``EnvConfig.goal_source``)
+    ``"clip"`` (training and evaluation): the CLIP embedding of the episode's goal
+    image, read with :func:`a2data.embed.load_embeddings` — run ``a2data embed``
+    on the dataset first. ``"pixels"`` (tests and development only, no CLIP at all):
+    the goal image shrunk to 8×8, centred and multiplied by a fixed Gaussian random
+    projection to ``pixel_goal_dim`` values (:func:`pixel_goal_embedding`).
+
+Episode order: deterministic given the seed (:func:`episode_order`). Environment
+``g`` of ``G`` (over all DD-PPO ranks) plays its own share of scenes when there are
+at least ``G`` scenes (else every ``G``-th episode), scene by scene, shuffled anew
+each pass, so a worker keeps few scenes loaded.
+
+:class:`VecEnv` runs each environment in a worker process behind a pipe;
+:class:`InProcessVecEnv` has the same interface and steps them in the caller's
+process (one environment, tests). This module does not import torch.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Iterable, Iterator, Sequence
+
+import numpy as np
+
+from a2data.agent import AgentConfig, quaternion_to_yaw
+from a2data.errors import InputError
+from a2data.navmap import NavMap, NavMapConfig, build_navmaps
+from a2data.paths import PathConfig, PathFinder
+from a2data.reader import Dataset, config_from_json, open_dataset
+from a2data.render import RenderConfig, Renderer, decode_png
+from a2data.scenes import load_scene
+from a2data.sim import apply_action
+from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
+
+GOAL_SOURCES = ("clip", "pixels")
+#: Side of the thumbnail the ``"pixels"`` goal embedding projects.
+PIXEL_GOAL_THUMBNAIL = 8
+#: Seed of the fixed random projection of the ``"pixels"`` goal embedding.
+PIXEL_GOAL_SEED = 20240601
+
+EpisodeKey = tuple[str, str, int]
+"""``(scene_id, action, episode_id)``."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Which episodes the environments play and what they observe."""
+
+    data: Path
+    """Dataset directory (``a2data build``; for ``goal_source="clip"`` also ``a2data embed``)."""
+    action: str
+    """Action whose episodes are played (goTo, goPast, goInto, goThrough, exit)."""
+    split: str | None = None
+    """Only this split (manifest stem, e.g. ``train``); None: whatever the dataset holds."""
+    goal_source: str = "clip"
+    """``"clip"``: stored CLIP embeddings; ``"pixels"``: random projection of the goal image (tests/dev)."""
+    clip_model: str | None = None
+    """CLIP model of the stored embeddings; None: the only one the dataset has."""
+    pixel_goal_dim: int = 32
+    """Width of the ``"pixels"`` goal embedding."""
+    image_size: int | None = None
+    """Side (px) of the rendered RGB view; None: the dataset's camera (128). The field of view is kept."""
+    seed: int = 0
+    """Seed of the episode order."""
+    scene_cache: int = 2
+    """Scenes (maps, path finders, renderer) a worker keeps loaded."""
+    reward: RewardConfig | None = None
+    """Reward and thresholds; None: :meth:`RewardConfig.from_agent` of the dataset's agent."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data", Path(self.data))
+        if self.goal_source not in GOAL_SOURCES:
+            raise InputError(f"goal_source must be one of {GOAL_SOURCES}, got {self.goal_source!r}")
+        if self.pixel_goal_dim < 1 or (self.image_size is not None and self.image_size < 1) or self.scene_cache < 1:
+            raise InputError("EnvConfig: pixel_goal_dim, image_size and scene_cache must be >= 1")
+
+
+# --------------------------------------------------------------------------- pure functions
+
+
+def pixel_goal_embedding(images: np.ndarray, dim: int, seed: int = PIXEL_GOAL_SEED) -> np.ndarray:
+    """(n, H, W, 3) uint8 goal images → (n, dim) float32 test/dev goal embedding.
+
+    Area-averaged ``8×8`` thumbnail, scaled to [−½, ½], times a fixed Gaussian
+    matrix (192, dim)/√192. Not a substitute for CLIP: it only makes goals differ.
+    """
+    import cv2
+
+    images = np.asarray(images)
+    side = PIXEL_GOAL_THUMBNAIL
+    thumbs = np.stack([cv2.resize(im, (side, side), interpolation=cv2.INTER_AREA) for im in images]) if len(images) else \
+        np.zeros((0, side, side, 3), np.uint8)
+    flat = thumbs.reshape(len(images), -1).astype(np.float64) / 255.0 - 0.5
+    projection = np.random.default_rng(seed).standard_normal((flat.shape[1], dim)) / np.sqrt(flat.shape[1])
+    return (flat @ projection).astype(np.float32)
+
+
+def episode_order(keys: Sequence[EpisodeKey], seed: int, env_index: int, num_envs: int) -> Iterator[EpisodeKey]:
+    """Endless episode stream of environment ``env_index`` of ``num_envs``.
+
+    With at least ``num_envs`` scenes, environment g plays the scenes
+    ``sorted(scenes)[g::num_envs]``; otherwise every ``num_envs``-th episode
+    (sorted keys) from index g. Each pass shuffles the scene order and the
+    episodes within each scene with ``default_rng([seed, g, pass])`` and yields
+    them scene by scene.
+    """
+    if not 0 <= env_index < num_envs:
+        raise ValueError(f"env_index {env_index} not in [0, {num_envs})")
+    keys = sorted(keys)
+    scenes = sorted({k[0] for k in keys})
+    if len(scenes) >= num_envs:
+        mine = set(scenes[env_index::num_envs])
+        own = [k for k in keys if k[0] in mine]
+    else:
+        own = keys[env_index::num_envs]
+    if not own:
+        raise InputError(f"environment {env_index} of {num_envs} gets no episodes: the selection has only {len(keys)}")
+    by_scene: dict[str, list[EpisodeKey]] = {}
+    for k in own:
+        by_scene.setdefault(k[0], []).append(k)
+    names = sorted(by_scene)
+    epoch = 0
+    while True:
+        rng = np.random.default_rng([seed, env_index, epoch])
+        for s in rng.permutation(len(names)):
+            group = by_scene[names[s]]
+            for i in rng.permutation(len(group)):
+                yield group[i]
+        epoch += 1
+
+
+# --------------------------------------------------------------------------- one environment
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What an environment needs of one episode."""
+
+    key: EpisodeKey
+    level: int
+    start_position: np.ndarray
+    """(3,) float64."""
+    start_yaw: float
+    goal_xz: np.ndarray
+    """(2,) float64 x-z of the goal position."""
+    goal_yaw: float
+    geodesic_distance: float
+    expert_actions: np.ndarray
+    """(m,) int8."""
+    goal: np.ndarray
+    """(D,) float32 goal embedding."""
+
+
+@dataclass
+class _SceneSim:
+    levels: dict[int, tuple[NavMap, PathFinder]]
+    renderer: Renderer
+    embeddings: np.ndarray | None
+
+
+def dataset_selection(config: EnvConfig) -> Dataset:
+    """The dataset filtered to the config's action (and split)."""
+    dataset = open_dataset(config.data)
+    return dataset.filter(action=config.action, split=config.split)
+
+
+def goal_dim(config: EnvConfig) -> int:
+    """Width of the goal observation of these environments."""
+    if config.goal_source == "pixels":
+        return config.pixel_goal_dim
+    from a2data.embed import embedding_info
+
+    return int(embedding_info(config.data, config.clip_model)["dim"])
+
+
+def image_shape(config: EnvConfig, dataset: Dataset | None = None) -> tuple[int, int, int]:
+    """(H, W, 3) of the RGB observation."""
+    agent = render_agent_config((dataset or open_dataset(config.data)).agent, config)
+    return agent.image_height, agent.image_width, 3
+
+
+def render_agent_config(agent: AgentConfig, config: EnvConfig) -> AgentConfig:
+    """The dataset's agent with the rendered image size of the config."""
+    if config.image_size is None:
+        return agent
+    return replace(agent, image_width=config.image_size, image_height=config.image_size)
+
+
+class NavEnv:
+    """One image-goal navigation environment over a stream of episode keys.
+
+    ``episodes``: keys to play in order (finite: eval) or None for the endless
+    :func:`episode_order` of environment ``env_index`` of ``num_envs``.
+    """
+
+    def __init__(self, config: EnvConfig, env_index: int = 0, num_envs: int = 1,
+                 episodes: Iterable[EpisodeKey] | None = None):
+        self.config = config
+        self.dataset = dataset_selection(config)
+        self.agent = self.dataset.agent
+        self.render_agent = render_agent_config(self.agent, config)
+        self.reward_config = config.reward or RewardConfig.from_agent(self.agent)
+        settings = self.dataset.settings(config.action)
+        self._navmap_config = config_from_json(NavMapConfig, settings.get("navmap", {}))
+        self._path_config = config_from_json(PathConfig, settings.get("paths", {}))
+        self._render_config = config_from_json(RenderConfig, settings.get("render", {}))
+        self._keys = iter(episodes) if episodes is not None else \
+            episode_order(list(self.dataset.keys()), config.seed, env_index, num_envs)
+        self._scenes: OrderedDict[str, _SceneSim] = OrderedDict()
+        self.tracker = RewardTracker(1, self.reward_config)
+        self.episode: EpisodeSpec | None = None
+        self.exhausted = False
+        self.position = np.zeros(3)
+        self.yaw = 0.0
+        self.dtg = self.atg = 0.0
+        h, w, _ = image_shape(config, self.dataset)
+        self._blank = {"rgb": np.zeros((h, w, 3), np.uint8), "goal": np.zeros(goal_dim(config), np.float32)}
+
+    # -- scenes and episodes ------------------------------------------------------------
+    def _scene(self, scene_id: str) -> _SceneSim:
+        if scene_id in self._scenes:
+            self._scenes.move_to_end(scene_id)
+            return self._scenes[scene_id]
+        scene = load_scene(self.dataset.scene_uri(scene_id))
+        navmaps = build_navmaps(scene, self.agent, self._navmap_config)
+        levels = {m.level: (m, PathFinder(m, self._path_config)) for m in navmaps if m.navigable.any()}
+        embeddings = None
+        if self.config.goal_source == "clip":
+            from a2data.embed import load_embeddings
+
+            embeddings = load_embeddings(self.config.data, self.config.action, scene_id, self.config.clip_model)
+        sim = self._scenes[scene_id] = _SceneSim(levels, Renderer(scene, self.render_agent, self._render_config), embeddings)
+        while len(self._scenes) > self.config.scene_cache:
+            self._scenes.popitem(last=False)
+        return sim
+
+    def _spec(self, key: EpisodeKey) -> EpisodeSpec:
+        scene_id, action, episode_id = key
+        record = self.dataset.record(scene_id, action, episode_id)
+        sim = self._scene(scene_id)
+        if sim.embeddings is not None:
+            goal = sim.embeddings[episode_id]
+        else:
+            goal = pixel_goal_embedding(decode_png(record.goal_image)[None], self.config.pixel_goal_dim)[0]
+        return EpisodeSpec(key, record.level, np.asarray(record.start_position, np.float64),
+                           float(quaternion_to_yaw(record.start_rotation)), np.asarray(record.goal_position)[[0, 2]],
+                           float(quaternion_to_yaw(record.goal_rotation)), float(record.geodesic_distance),
+                           np.asarray(record.expert_actions), np.asarray(goal, np.float32))
+
+    # -- the task -----------------------------------------------------------------------
+    def _observe(self) -> dict[str, np.ndarray]:
+        sim = self._scenes[self.episode.key[0]]
+        rgb = sim.renderer.render_agent(self.position[None], np.array([self.yaw])).rgb[0]
+        return {"rgb": rgb, "goal": self.episode.goal}
+
+    def _measure(self) -> tuple[float, float]:
+        navmap, pathfinder = self._scenes[self.episode.key[0]].levels[self.episode.level]
+        dtg = float(pathfinder.geodesic_distance(self.position[[0, 2]], self.episode.goal_xz[None])[0])
+        atg = float(angle_to_goal(self.yaw, self.episode.goal_yaw))
+        return dtg, atg
+
+    def reset(self) -> dict[str, np.ndarray]:
+        """Start the next episode; its first observation (zeros once a finite list is used up)."""
+        key = next(self._keys, None)
+        if key is None:
+            self.exhausted, self.episode = True, None
+            return dict(self._blank)
+        self.episode = self._spec(key)
+        navmap, _ = self._scenes[key[0]].levels[self.episode.level]
+        xz = self.episode.start_position[[0, 2]]
+        self.position = np.array([xz[0], navmap.height_at(xz[None])[0], xz[1]])
+        self.yaw = self.episode.start_yaw
+        self.dtg, self.atg = self._measure()
+        self.tracker.reset(np.array([True]), np.array([self.dtg]), np.array([self.atg]), self.position[None],
+                           shortest_path=np.array([self.episode.geodesic_distance]))
+        return self._observe()
+
+    def step(self, action: int, auto_reset: bool = True) -> tuple[dict[str, np.ndarray], float, bool, dict]:
+        """Apply ``action`` → (observation, reward, done, info).
+
+        ``info``: ``key`` of the episode the action was taken in, ``collided``,
+        ``dtg``/``atg`` after the action and, when ``done``, ``metrics`` (success,
+        angle_success, spl, soft_spl, distance_to_goal, path_length, num_steps,
+        return). With ``auto_reset`` the observation of a done step is the next
+        episode's first. An exhausted environment returns zeros, done and
+        ``exhausted: True``.
+        """
+        if self.episode is None:
+            return dict(self._blank), 0.0, True, {"exhausted": True}
+        navmap, _ = self._scenes[self.episode.key[0]].levels[self.episode.level]
+        xz, self.yaw, collided = apply_action(navmap, self.position[[0, 2]], self.yaw, int(action), self.agent)
+        self.position = np.array([xz[0], navmap.height_at(xz[None])[0], xz[1]])
+        dtg, atg = self._measure()
+        unreachable = not np.isfinite(dtg)
+        if unreachable:  # cannot happen on one island; keep the reward finite if a map has a pinch
+            dtg = self.dtg
+        self.dtg, self.atg = dtg, atg
+        out = self.tracker.step(np.array([action]), np.array([dtg]), np.array([atg]), self.position[None])
+        done = bool(out.done[0])
+        info = {"key": self.episode.key, "collided": bool(collided), "dtg": dtg, "atg": atg, "unreachable": unreachable}
+        if done:
+            info["metrics"] = {k: float(v[0]) for k, v in out.metrics.items()}
+        if done and auto_reset:
+            observation = self.reset()
+            info["exhausted"] = self.exhausted
+        else:
+            observation = self._observe()
+        return observation, float(out.reward[0]), done, info
+
+
+# --------------------------------------------------------------------------- vectorised
+
+
+def _stack(observations: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {k: np.stack([o[k] for o in observations]) for k in observations[0]}
+
+
+class InProcessVecEnv:
+    """N :class:`NavEnv` stepped one after the other in this process."""
+
+    def __init__(self, envs: Sequence[NavEnv]):
+        self.envs = list(envs)
+        self.num_envs = len(self.envs)
+
+    def reset(self) -> dict[str, np.ndarray]:
+        """(n, ...) first observations."""
+        return _stack([env.reset() for env in self.envs])
+
+    def step(self, actions: Sequence[int]) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
+        """actions (n,) → (observations (n, ...), rewards (n,), dones (n,) bool, infos)."""
+        results = [env.step(int(a)) for env, a in zip(self.envs, actions)]
+        return _unzip(results)
+
+    def current_episodes(self) -> list[EpisodeSpec | None]:
+        return [env.episode for env in self.envs]
+
+    def close(self) -> None:
+        pass
+
+
+def _unzip(results):
+    observations, rewards, dones, infos = zip(*results)
+    return _stack(list(observations)), np.array(rewards, np.float32), np.array(dones, bool), list(infos)
+
+
+def _worker(conn, config: EnvConfig, env_index: int, num_envs: int, episodes) -> None:
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+        env = NavEnv(config, env_index, num_envs, episodes)
+        conn.send(("ok", None))
+        while True:
+            command, arg = conn.recv()
+            if command == "reset":
+                conn.send(("ok", env.reset()))
+            elif command == "step":
+                conn.send(("ok", env.step(arg)))
+            elif command == "episode":
+                conn.send(("ok", env.episode))
+            elif command == "close":
+                conn.send(("ok", None))
+                return
+    except (KeyboardInterrupt, EOFError):
+        return
+    except BaseException as e:  # report to the parent, which raises it
+        try:
+            conn.send(("error", (e, traceback.format_exc())))
+        except Exception:
+            pass
+
+
+@dataclass
+class _Remote:
+    process: mp.process.BaseProcess
+    conn: object
+    closed: bool = field(default=False)
+
+
+class VecEnv:
+    """N :class:`NavEnv` in worker processes (one each), talking over pipes.
+
+    Environment ``i`` is global environment ``offset + i`` of ``total`` (DD-PPO:
+    ``offset = rank · num_envs``, ``total = world_size · num_envs``) for the episode
+    order. ``episodes[i]`` (optional) gives environment i a finite key list instead.
+    """
+
+    def __init__(self, config: EnvConfig, num_envs: int, offset: int = 0, total: int | None = None,
+                 episodes: Sequence[Sequence[EpisodeKey]] | None = None, start_method: str = "forkserver"):
+        total = total or num_envs
+        context = mp.get_context(start_method)
+        self.num_envs = num_envs
+        self._remotes: list[_Remote] = []
+        try:
+            for i in range(num_envs):
+                parent, child = context.Pipe()
+                keys = list(episodes[i]) if episodes is not None else None
+                process = context.Process(target=_worker, args=(child, config, offset + i, total, keys), daemon=True)
+                process.start()
+                child.close()
+                self._remotes.append(_Remote(process, parent))
+            for remote in self._remotes:
+                self._receive(remote)
+        except BaseException:
+            self.close()
+            raise
+
+    @staticmethod
+    def _receive(remote: _Remote):
+        status, value = remote.conn.recv()
+        if status == "error":
+            error, text = value
+            if isinstance(error, InputError):
+                raise error
+            raise RuntimeError(f"environment worker failed:\n{text}") from error
+        return value
+
+    def _call(self, command: str, args: Sequence | None = None) -> list:
+        for i, remote in enumerate(self._remotes):
+            remote.conn.send((command, None if args is None else args[i]))
+        return [self._receive(remote) for remote in self._remotes]
+
+    def reset(self) -> dict[str, np.ndarray]:
+        return _stack(self._call("reset"))
+
+    def step(self, actions: Sequence[int]) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
+        return _unzip(self._call("step", [int(a) for a in actions]))
+
+    def current_episodes(self) -> list[EpisodeSpec | None]:
+        return self._call("episode")
+
+    def close(self) -> None:
+        for remote in self._remotes:
+            if remote.closed:
+                continue
+            try:
+                if remote.process.is_alive():
+                    remote.conn.send(("close", None))
+                    remote.conn.recv()
+            except (OSError, EOFError, BrokenPipeError):
+                pass
+            remote.process.join(timeout=5)
+            if remote.process.is_alive():
+                remote.process.terminate()
+            remote.closed = True
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def make_vec_env(config: EnvConfig, num_envs: int, processes: bool, offset: int = 0, total: int | None = None,
+                 episodes: Sequence[Sequence[EpisodeKey]] | None = None) -> VecEnv | InProcessVecEnv:
+    """Worker processes (``processes``) or the in-process variant, same episode streams."""
+    total = total or num_envs
+    if processes:
+        return VecEnv(config, num_envs, offset, total, episodes)
+    return InProcessVecEnv([NavEnv(config, offset + i, total, None if episodes is None else episodes[i])
+                            for i in range(num_envs)])
