@@ -354,7 +354,12 @@ def build(config: BuildConfig, log=print) -> int:
     todo = [t for t in tasks if (t.scene_id, t.shard_index) not in kept]
 
     actions_info = dict(info.get("actions", {}))
-    actions_info[config.action] = {"manifest": str(config.scenes), "settings": config.sampling_settings(), "complete": False}
+    actions_info[config.action] = {
+        "manifest": str(Path(config.scenes).resolve()),
+        "data_root": str(Path(config.data_root).resolve()) if config.data_root is not None else None,
+        "settings": config.sampling_settings(),
+        "complete": False,
+    }
     base_info = {"agent": asdict(config.agent), "camera": {"intrinsics": config.agent.intrinsics().tolist()},
                  "actions": actions_info}
     write_info(layout, {**info, **base_info})

@@ -183,6 +183,37 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     return normals, 0.5 * norm
 
 
+def closed_faces(vertices: np.ndarray, faces: np.ndarray, decimals: int = 5) -> np.ndarray:
+    """(m,) bool: the face belongs to a closed surface — a connected component (through
+    shared edges, vertices merged at ``decimals``) whose every edge has an even number
+    of faces (two, or four where closed parts touch).
+
+    Only a ray that first meets the back of a *closed* surface started inside a solid;
+    the one-sided surfaces of scans (a floor quad, a ceiling) say nothing about that.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    m = len(faces)
+    if m == 0:
+        return np.zeros(0, dtype=bool)
+    _, merged = np.unique(np.round(vertices.astype(np.float64), decimals), axis=0, return_inverse=True)
+    f = merged.reshape(-1)[faces]
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, edge_id, edge_count = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    edge_id = edge_id.reshape(-1)
+    face_of_edge = np.tile(np.arange(m), 3)
+    # faces joined through shared edges: face–edge incidence, components of the bipartite graph
+    k = len(edge_count)
+    graph = coo_matrix((np.ones(3 * m), (face_of_edge, m + edge_id)), shape=(m + k, m + k))
+    _, labels = connected_components(graph, directed=False)
+    face_label = labels[:m]
+    open_edge = edge_count[edge_id] % 2 == 1  # touching closed parts share edges 4 times
+    open_component = np.zeros(labels.max() + 1, dtype=bool)
+    open_component[face_label[face_of_edge[open_edge]]] = True
+    return ~open_component[face_label]
+
+
 def find_floor_levels(scene: Scene, config: NavMapConfig = NavMapConfig()) -> tuple[Level, ...]:
     """Floor heights of a scene: its declared levels, else the heights with the most
     up-facing surface area (at least ``min_floor_area`` m², ``min_level_separation`` apart).
@@ -244,6 +275,7 @@ def build_navmap(
     config: NavMapConfig = NavMapConfig(),
     raycaster=None,
     mesh=None,
+    closed: np.ndarray | None = None,
 ) -> NavMap:
     """The navigable map of one floor level (see the module docstring for the rules)."""
     from .render import RayCaster
@@ -270,9 +302,10 @@ def build_navmap(
     has_floor = np.isfinite(t_down) & (np.abs(surface - level.floor_y) <= agent.max_climb)
     # A first hit on a face seen from behind means the ray started inside a solid.
     normals, _ = face_normals(scene.vertices, scene.faces)
+    closed = closed_faces(scene.vertices, scene.faces) if closed is None else closed
     hit = prim_down >= 0
     inside_solid = np.zeros(n, dtype=bool)
-    inside_solid[hit] = normals[prim_down[hit], 1] < 0
+    inside_solid[hit] = (normals[prim_down[hit], 1] < 0) & closed[prim_down[hit]]
     floor_ok = has_floor & ~inside_solid
 
     # 2. Vertical clearance for the agent's full height above that surface.
@@ -283,7 +316,7 @@ def build_navmap(
     # Seen from inside a closed solid, the first face above faces up as well: this
     # catches furniture whose bottom coincides with the floor's top.
     hit = prim_up >= 0
-    inside_solid[hit] |= normals[prim_up[hit], 1] > 0
+    inside_solid[hit] |= (normals[prim_up[hit], 1] > 0) & closed[prim_up[hit]]
     floor_ok &= ~inside_solid
 
     free = (floor_ok & clear).reshape(height, width)
@@ -324,7 +357,8 @@ def build_navmaps(
     levels = find_floor_levels(scene, config)
     caster = RayCaster(scene.vertices, scene.faces)
     mesh = scene.to_trimesh()
-    return tuple(build_navmap(scene, level, agent, config, caster, mesh) for level in levels)
+    closed = closed_faces(scene.vertices, scene.faces)
+    return tuple(build_navmap(scene, level, agent, config, caster, mesh, closed) for level in levels)
 
 
 def save_navmaps(path, navmaps: tuple[NavMap, ...]) -> None:

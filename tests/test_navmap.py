@@ -100,3 +100,17 @@ def test_save_navmaps_npz(tmp_path):
     assert np.array_equal(data["level0_navigable"], navmaps[0].navigable)
     assert data["level0_origin"].tolist() == [navmaps[0].x0, navmaps[0].z0]
     assert float(data["level0_resolution"]) == navmaps[0].resolution
+
+
+def test_one_sided_surface_above_does_not_block():
+    """A scan's upper floor is a one-sided, up-facing quad: seen from below it is no solid."""
+    import trimesh
+
+    room = box_room(4.0, 3.0)
+    quad = trimesh.Trimesh([[0, 2.2, 0], [0, 2.2, 3], [4, 2.2, 3], [4, 2.2, 0]], [[0, 1, 2], [0, 2, 3]])
+    assert quad.face_normals[0, 1] > 0.99  # faces up, so the clearance ray meets its back
+    vertices = np.vstack([room.vertices, quad.vertices])
+    faces = np.vstack([room.faces, quad.faces + len(room.vertices)])
+    scene = Scene("upper", "test", vertices, faces, np.r_[room.face_object_ids, [-1, -1]], levels=room.levels)
+    covered = build_navmaps(scene)[0]
+    assert abs(covered.navigable_area - build_navmaps(room)[0].navigable_area) < 1e-9
