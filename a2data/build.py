@@ -445,7 +445,7 @@ def _scene_rows(config, uris, results, kept, old_scenes) -> list[dict]:
         rows.append(
             {
                 "scene_id": uri.scene_id,
-                "uri": uri.text,
+                "uri": uri.canonical,
                 "source": scene.get("source") or uri.scheme,
                 "action": config.action,
                 "status": status,

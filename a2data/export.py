@@ -331,6 +331,8 @@ def _split_name(config: HabitatExportConfig, info: dict, actions: Iterable[str])
 
 def _manifest_folder(info: dict, actions: Iterable[str]) -> Path | None:
     for action in actions:
+        if info["actions"][action].get("data_root"):
+            return Path(info["actions"][action]["data_root"])
         manifest = info["actions"][action].get("manifest")
         if manifest:
             return Path(manifest).resolve().parent

@@ -13,6 +13,7 @@ import sys
 COMMANDS = {
     "scene": "Load a scene, print its levels, regions and entrances, draw its top-down map.",
     "build": "Sample action-specific episodes from the scenes of a manifest into Parquet shards.",
+    "export": "Write a dataset as habitat-lab PointNav-v1 episodes (and ZSON goal caches).",
 }
 
 

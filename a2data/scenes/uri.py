@@ -41,6 +41,17 @@ class SceneURI:
         return Path(self.target)
 
     @property
+    def canonical(self) -> str:
+        """The URI with its path resolved: loads the same scene from any working directory.
+
+        >>> parse_uri("procedural:3?rooms=8").canonical
+        'procedural:3?rooms=8'
+        """
+        query = "&".join(f"{k}={v}" for k, v in self.options.items())
+        target = self.target if self.scheme == "procedural" else str(Path(self.target).resolve())
+        return f"{self.scheme}:{target}" + (f"?{query}" if query else "")
+
+    @property
     def scene_id(self) -> str:
         """A short, file-name-safe id: ``procedural-3`` or the file stem (plus options)."""
         if self.scheme == "procedural":
