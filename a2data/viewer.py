@@ -39,6 +39,7 @@ image, the agent's current observation and the top-down map of its level.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -404,5 +405,11 @@ def recording(save: Path | None = None, serve: bool = False, spawn: bool = False
         uri = rec.serve_grpc(default_blueprint=blueprint)
         rr.serve_web_viewer(connect_to=uri, open_browser=False)
     elif spawn:
-        rec.spawn(default_blueprint=blueprint)
+        # The viewer binary ships with rerun-sdk beside the interpreter; a venv's bin/ need not be on PATH.
+        beside = Path(sys.executable).with_name("rerun")
+        try:
+            rr.spawn(default_blueprint=blueprint, recording=rec, executable_path=str(beside) if beside.is_file() else None)
+        except RuntimeError as e:
+            raise InputError(f"cannot spawn a Rerun viewer ({str(e).strip().splitlines()[0]}); "
+                             f"use --save OUT.rrd or --serve") from None
     return rec

@@ -51,7 +51,11 @@ def run(args: argparse.Namespace) -> int:
     rec = recording(save=args.save, serve=args.serve, spawn=args.save is None and not args.serve, blueprint=blueprint)
     started = time.perf_counter()
     counts = log_dataset(rec, dataset, episodes, config)
-    rec.flush()
+    try:
+        rec.flush()
+    except RuntimeError as e:  # a spawned viewer that could not start (no display) is never reachable
+        raise InputError(f"the Rerun viewer is not reachable ({str(e).strip().splitlines()[0]}); "
+                         f"use --save OUT.rrd or --serve") from None
     print(f"a2data view: {counts['episodes']} episodes ({counts['steps']} steps) of {counts['scenes']} scene(s) "
           f"in {time.perf_counter() - started:.1f} s" + (f" → {args.save}" if args.save else ""))
     if args.serve:
