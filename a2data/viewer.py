@@ -90,6 +90,8 @@ class ViewConfig:
     """Top-down image colour of navigable cells."""
     topdown_blocked_rgb: tuple[int, int, int] = (70, 70, 70)
     """Top-down image colour of other cells."""
+    topdown_agent_radius_px: float = 2.0
+    """Radius (pixels = grid cells) of the agent's marker on the top-down map."""
 
 
 _PATH_COLOR = (255, 140, 0)
@@ -317,7 +319,8 @@ def log_episode(rec, episode: Episode, maps: SceneMaps, agent: AgentConfig, rend
             rec.log(f"{root}/agent", _camera_transform(positions[step], yaws[step], agent))
             if images is not None:
                 rec.log(f"{root}/agent", rr.EncodedImage(contents=encode_png(images[j]), media_type="image/png"))
-            rec.log(f"{flat}/agent", rr.Points2D(pixels[step : step + 1], radii=2.0, colors=_TRAJECTORY_COLOR))
+            rec.log(f"{flat}/agent", rr.Points2D(pixels[step : step + 1], radii=config.topdown_agent_radius_px,
+                                                 colors=_TRAJECTORY_COLOR))
     rec.reset_time()
     return len(positions)
 
