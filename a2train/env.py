@@ -232,7 +232,9 @@ class NavEnv:
         self.yaw = 0.0
         self.dtg = self.atg = 0.0
         h, w, _ = image_shape(config, self.dataset)
-        self._blank = {"rgb": np.zeros((h, w, 3), np.uint8), "goal": np.zeros(goal_dim(config), np.float32)}
+        width = goal_dim(config)
+        # an exhausted environment shows a black view and a unit goal (a zero goal has no direction)
+        self._blank = {"rgb": np.zeros((h, w, 3), np.uint8), "goal": np.full(width, width ** -0.5, np.float32)}
 
     # -- scenes and episodes ------------------------------------------------------------
     def _scene(self, scene_id: str) -> _SceneSim:
@@ -292,6 +294,26 @@ class NavEnv:
         self.tracker.reset(np.array([True]), np.array([self.dtg]), np.array([self.atg]), self.position[None],
                            shortest_path=np.array([self.episode.geodesic_distance]))
         return self._observe()
+
+    def expert_frames(self, key: EpisodeKey) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Teacher-forcing data of one episode: the views before each expert action.
+
+        Replays ``expert_actions`` (m,) with :func:`apply_action` from the start pose
+        and renders all m poses in one renderer call. Returns
+        (rgb (m, H, W, 3) uint8, goal (D,) float32, actions (m,) int64).
+        Does not touch the current episode.
+        """
+        spec = self._spec(key)
+        navmap, _ = self._scenes[key[0]].levels[spec.level]
+        actions = spec.expert_actions.astype(np.int64)
+        xz, yaw = spec.start_position[[0, 2]], spec.start_yaw
+        poses_xz, yaws = np.zeros((len(actions), 2)), np.zeros(len(actions))
+        for t, action in enumerate(actions):
+            poses_xz[t], yaws[t] = xz, yaw
+            xz, yaw, _ = apply_action(navmap, xz, yaw, int(action), self.agent)
+        positions = np.c_[poses_xz[:, 0], navmap.height_at(poses_xz), poses_xz[:, 1]]
+        rgb = self._scenes[key[0]].renderer.render_agent(positions, yaws).rgb
+        return rgb, spec.goal, actions
 
     def step(self, action: int, auto_reset: bool = True) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         """Apply ``action`` → (observation, reward, done, info).

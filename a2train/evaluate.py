@@ -1,0 +1,175 @@
+"""``a2train eval``: success rate, SPL, angle success and distance to goal per action.
+
+A policy plays a fixed set of a dataset's episodes (the first ``episodes`` of
+each action, taken round-robin over scenes in episode-id order, so every scene
+is represented) in the simulator environments of :mod:`a2train.env`, and the
+metrics of :class:`a2train.reward.RewardTracker` are averaged per action.
+
+Policies: ``checkpoint`` (a trained navigator, sampling its actions with a seeded
+generator or taking the arg-max with ``deterministic``), and two references —
+``random`` (uniform over the four actions) and ``expert`` (replays each episode's
+``expert_actions``: the ceiling of the task as sampled).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from a2data.errors import InputError
+from a2data.reader import open_dataset
+from a2train.env import EnvConfig, goal_dim, make_vec_env
+
+POLICIES = ("checkpoint", "random", "expert")
+#: Metrics reported per action (means over episodes).
+REPORTED = ("success", "spl", "angle_success", "distance_to_goal", "soft_spl", "path_length", "num_steps")
+#: Rendered size for the reference policies, which do not look at the images.
+REFERENCE_IMAGE_SIZE = 32
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What ``a2train eval`` does; the CLI parses into this."""
+
+    data: Path
+    """Dataset directory."""
+    checkpoint: Path | None = None
+    """Navigator checkpoint (needed for ``policy="checkpoint"``)."""
+    policy: str = "checkpoint"
+    """``checkpoint``, ``random`` or ``expert``."""
+    split: str | None = None
+    """Only this split (e.g. ``val``); None: every episode of the dataset."""
+    actions: tuple[str, ...] = ()
+    """Actions to evaluate; empty: every action in the selection."""
+    episodes: int = 100
+    """Episodes per action (fewer if the selection has fewer)."""
+    num_envs: int = 1
+    """Parallel environments."""
+    env_processes: bool = False
+    """Environments in worker processes."""
+    deterministic: bool = False
+    """Take the most likely action instead of sampling."""
+    goal_source: str = "clip"
+    """``clip`` or ``pixels`` (must be what the policy was trained with)."""
+    clip_model: str | None = None
+    """CLIP model of the stored embeddings; None: the only one there."""
+    pixel_goal_dim: int = 32
+    """Goal width with ``goal_source="pixels"``."""
+    seed: int = 0
+    """Seed of the sampled actions."""
+    device: str = "cpu"
+    """torch device of the policy."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data", Path(self.data))
+        if self.policy not in POLICIES:
+            raise InputError(f"--policy must be one of {POLICIES}, got {self.policy!r}")
+        if self.policy == "checkpoint" and self.checkpoint is None:
+            raise InputError("--checkpoint FILE is needed unless --policy is random or expert")
+        if self.episodes < 1 or self.num_envs < 1:
+            raise InputError("--episodes and --num-envs must be >= 1")
+
+
+def select_episodes(keys: list[tuple[str, str, int]], count: int) -> list[tuple[str, str, int]]:
+    """The first ``count`` keys in (episode id, scene) order: round-robin over scenes."""
+    return sorted(keys, key=lambda k: (k[2], k[0]))[:count]
+
+
+def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int):
+    """→ (image size, act(observations, dones, episodes) -> actions (n,))."""
+    if config.policy == "random":
+        rng = np.random.default_rng(config.seed)
+        return REFERENCE_IMAGE_SIZE, lambda obs, dones, specs, t: rng.integers(0, 4, size=num_envs)
+    if config.policy == "expert":
+        def expert(obs, dones, specs, t):
+            return np.array([s.expert_actions[min(ti, len(s.expert_actions) - 1)] if s is not None else 0
+                             for s, ti in zip(specs, t)])
+        return REFERENCE_IMAGE_SIZE, expert
+
+    import torch
+
+    from a2train.checkpoint import load_policy
+
+    policy, _ = load_policy(config.checkpoint, map_location=config.device)
+    if policy.cfg.goal_dim != goal_width:
+        raise InputError(f"{config.checkpoint}: the policy takes {policy.cfg.goal_dim}-d goals, the dataset gives "
+                         f"{goal_width}-d ({config.goal_source})")
+    policy.to(config.device).eval()
+    device = torch.device(config.device)
+    generator = torch.Generator(device=device).manual_seed(config.seed)
+    state = {"hidden": policy.initial_hidden(num_envs, device), "prev": torch.zeros(num_envs, dtype=torch.long, device=device)}
+
+    def act(obs, dones, specs, t):
+        masks = torch.from_numpy(~dones).to(device)
+        observations = {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in obs.items()}
+        result = policy.act(observations, state["hidden"], state["prev"], masks, config.deterministic, generator)
+        state["hidden"], state["prev"] = result.hidden, result.actions
+        return result.actions.cpu().numpy()
+
+    return policy.cfg.image_size, act
+
+
+def evaluate_action(config: EvalConfig, action: str) -> dict:
+    """Metrics of one action: ``{"episodes": n, "success": ..., ...}`` (means)."""
+    dataset = open_dataset(config.data).filter(action=action, split=config.split)
+    keys = select_episodes(list(dataset.keys()), config.episodes)
+    num_envs = min(config.num_envs, len(keys))
+    probe = EnvConfig(config.data, action, config.split, config.goal_source, config.clip_model, config.pixel_goal_dim)
+    image_size, act = _policy_actor(config, num_envs, goal_dim(probe))
+    env_config = EnvConfig(config.data, action, config.split, config.goal_source, config.clip_model,
+                           config.pixel_goal_dim, image_size=image_size)
+    envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=[keys[i::num_envs] for i in range(num_envs)])
+    finished: list[dict] = []
+    try:
+        obs = envs.reset()
+        specs = envs.current_episodes()
+        dones = np.zeros(num_envs, bool)  # False: first step of an episode
+        t = np.zeros(num_envs, np.int64)
+        while len(finished) < len(keys):
+            actions = act(obs, dones, specs, t)
+            obs, _, step_dones, infos = envs.step(actions)
+            t += 1
+            for i, info in enumerate(infos):
+                if "metrics" in info:
+                    finished.append({"key": list(info["key"]), **info["metrics"]})
+                    t[i] = 0
+            dones = step_dones
+            if dones.any():
+                specs = envs.current_episodes()
+    finally:
+        envs.close()
+    result = {"episodes": len(finished)}
+    for name in REPORTED:
+        result[name] = float(np.mean([f[name] for f in finished])) if finished else float("nan")
+    result["per_episode"] = finished
+    return result
+
+
+def evaluate(config: EvalConfig) -> dict:
+    """Every requested action → ``{"policy", "checkpoint", "split", "actions": {action: metrics}}``."""
+    dataset = open_dataset(config.data)
+    if config.split is not None:
+        dataset = dataset.filter(split=config.split)
+    actions = config.actions or dataset.actions
+    unknown = sorted(set(actions) - set(dataset.actions))
+    if unknown:
+        raise InputError(f"dataset at {config.data} has no {', '.join(unknown)} episodes"
+                         + (f" in split {config.split!r}" if config.split else ""))
+    report = {"policy": config.policy, "checkpoint": str(config.checkpoint) if config.checkpoint else None,
+              "split": config.split, "config": json.loads(json.dumps(asdict(config), default=str)), "actions": {}}
+    for action in actions:
+        report["actions"][action] = evaluate_action(config, action)
+    return report
+
+
+def format_table(report: dict) -> str:
+    """Plain-text table: one row per action."""
+    name = report["policy"] if report["policy"] != "checkpoint" else Path(report["checkpoint"]).name
+    lines = [f"{'policy':<22} {'action':<10} {'episodes':>8} {'SR':>6} {'SPL':>6} {'angleSR':>8} {'DTG(m)':>7}"]
+    for action, m in report["actions"].items():
+        lines.append(f"{name:<22} {action:<10} {m['episodes']:>8d} {m['success']:>6.3f} {m['spl']:>6.3f} "
+                     f"{m['angle_success']:>8.3f} {m['distance_to_goal']:>7.2f}")
+    return "\n".join(lines)
