@@ -13,4 +13,13 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
-__all__ = ["__version__"]
+__all__ = ["Dataset", "Episode", "__version__", "open_dataset"]
+
+
+def __getattr__(name: str):
+    # The reader loads lazily so that `import a2data` stays light.
+    if name in ("open_dataset", "Dataset", "Episode"):
+        from . import reader
+
+        return getattr(reader, name)
+    raise AttributeError(f"module 'a2data' has no attribute {name!r}")

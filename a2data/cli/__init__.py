@@ -13,6 +13,9 @@ import sys
 COMMANDS = {
     "scene": "Load a scene, print its levels, regions and entrances, draw its top-down map.",
     "build": "Sample action-specific episodes from the scenes of a manifest into Parquet shards.",
+    "view": "Browse a dataset or one shard in Rerun: scenes, maps, entrances, replayed expert episodes.",
+    "stats": "PNG figures and a Markdown summary of a dataset.",
+    "verify": "Check every shard against meta/ and every row's invariants; exit 1 on any problem.",
     "export": "Write a dataset as habitat-lab PointNav-v1 episodes (and ZSON goal caches).",
 }
 
