@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -203,7 +204,7 @@ def load_clip(clip_model: str, weights: Path | None = None, pretrained: str | No
         source = str(path)
     try:
         model, _, preprocess = open_clip.create_model_and_transforms(clip_model, pretrained=source, device=device, **kwargs)
-    except (RuntimeError, OSError, KeyError, ValueError) as e:
+    except (RuntimeError, OSError, KeyError, ValueError, EOFError, pickle.UnpicklingError) as e:
         raise InputError(f"cannot build CLIP {clip_model} from {source or 'random weights'}: {e}") from None
     model.eval()
     return model, preprocess, meta
