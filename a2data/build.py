@@ -483,7 +483,3 @@ def _summarise(config, scene_rows, results, seconds, log) -> int:
     for row in failed:
         log(f"  FAILED {row['scene_id']}: {row['error']}")
     return 1 if failed else 0
-
-
-def config_json(config: BuildConfig) -> str:
-    return json.dumps(asdict(config), default=str, indent=1)

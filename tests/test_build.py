@@ -92,12 +92,15 @@ def test_dataset_layout_counts_and_schema(datasets):
         assert all(sorted(v) == list(range(6)) for v in ids.values()), "episode ids dense per scene and action"
 
 
-def test_paths_on_navigable_cells_and_expert_replays(datasets, contexts):
+def check_paths_and_experts(out: Path, actions, maps) -> int:
+    """Every path on navigable cells and of its recorded length; every expert list ends
+    with STOP and replays in the simulator to the goal (within the success distance,
+    heading within 15° of the goal rotation). ``maps(scene_id)`` → navigable maps."""
     agent = AgentConfig()
-    for action in ("goTo", "goPast", "goInto", "goThrough", "exit"):
-        for rec in records(datasets, action):
-            scene, navmaps, _ = contexts[rec.scene_id]
-            navmap = navmaps[rec.level]
+    checked = 0
+    for action in actions:
+        for rec in records(out, action):
+            navmap = maps(rec.scene_id)[rec.level]
             xz = rec.path[:, [0, 2]]
             assert navmap.segment_free(xz[:-1], xz[1:]).all(), f"{action} path leaves navigable cells"
             assert abs(np.linalg.norm(np.diff(xz, axis=0), axis=1).sum() - rec.geodesic_distance) < 1e-6
@@ -110,6 +113,13 @@ def test_paths_on_navigable_cells_and_expert_replays(datasets, contexts):
             assert np.linalg.norm(final.position[[0, 2]] - rec.goal_position[[0, 2]]) < agent.success_distance
             heading_error = abs(wrap_angle(final.yaw - quaternion_to_yaw(rec.goal_rotation)))
             assert np.degrees(heading_error) <= 15.0 + 1e-6
+            checked += 1
+    return checked
+
+
+def test_paths_on_navigable_cells_and_expert_replays(datasets, contexts):
+    actions = ("goTo", "goPast", "goInto", "goThrough", "exit")
+    assert check_paths_and_experts(datasets, actions, lambda scene_id: contexts[scene_id][1]) == 5 * 2 * 6
 
 
 def test_goal_images_decode_and_are_not_blank(datasets):
@@ -268,7 +278,8 @@ def test_missing_scene_and_scene_without_regions_do_not_stop_the_others(tmp_path
 
 
 def test_readme_main_command_builds_a_valid_dataset(tmp_path):
-    """The README's first command, on the full train manifest (fewer episodes)."""
+    """The README's first command, on the full train manifest (fewer episodes), read
+    back and validated: schema, counts, paths, expert replays, goal images."""
     head = (ROOT / "README.md").read_text().splitlines()[:6]
     assert any(line.startswith("pip install -e . && a2data build --action goInto --scenes manifests/train.txt")
                for line in head)
@@ -276,6 +287,21 @@ def test_readme_main_command_builds_a_valid_dataset(tmp_path):
     code = main(["build", "--action", "goInto", "--scenes", str(ROOT / "manifests/train.txt"), "--out", str(out),
                  "--episodes-per-scene", "2", "--shard-size", "2", "--no-progress"])
     assert code == 0
-    scenes = read_scenes_table(DatasetLayout(out))
+    layout = DatasetLayout(out)
+    scenes = read_scenes_table(layout)
     assert len(scenes) == 40 and all(r["status"] == "ok" for r in scenes)
-    assert sum(r["rows"] for r in read_shards_table(DatasetLayout(out))) == 80
+    shards = read_shards_table(layout)
+    assert sum(r["rows"] for r in shards) == 80
+    for row in shards:
+        assert pq.read_schema(out / row["path"]).remove_metadata().equals(EPISODE_SCHEMA.remove_metadata())
+    maps = {}
+
+    def navmaps(scene_id):
+        if scene_id not in maps:
+            maps[scene_id] = build_navmaps(load_scene("procedural:" + scene_id.split("-")[1]))
+        return maps[scene_id]
+
+    assert check_paths_and_experts(out, ("goInto",), navmaps) == 80
+    for rec in records(out, "goInto"):
+        image = cv2.imdecode(np.frombuffer(rec.goal_image, np.uint8), cv2.IMREAD_COLOR)
+        assert image.shape == (128, 128, 3) and image.std() > 5.0
