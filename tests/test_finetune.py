@@ -1,0 +1,104 @@
+"""`a2train finetune` (PPO and BC) and `a2train eval` end to end from the CLI on a tiny
+generated dataset with CLIP embeddings (a small open_clip model, random weights):
+checkpoints that eval loads, resume, the critic kept from --init, the expert scoring SR 1."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from a2data.cli import main as a2data_main
+from a2data.embed import EmbedConfig, embed_dataset
+from a2train.checkpoint import read_checkpoint
+from a2train.cli import main
+from a2train.finetune import inflection_coefficient, inflection_weights, latest_checkpoint
+
+SCENES = ("procedural:7", "procedural:8")
+TINY = ["--num-envs", "2", "--num-steps", "8", "--in-process-envs", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("finetune")
+    manifest = tmp / "train.txt"
+    manifest.write_text("\n".join(SCENES) + "\n")
+    out = tmp / "ds"
+    assert a2data_main(["build", "--action", "goTo", "--scenes", str(manifest), "--out", str(out),
+                        "--episodes-per-scene", "4", "--shard-size", "4", "--workers", "1", "--no-progress"]) == 0
+    embed_dataset(EmbedConfig(out, clip_model="ViT-S-32", pretrained="none", progress=False))
+    return out
+
+
+def eval_report(dataset: Path, tmp_path: Path, *argv: str) -> dict:
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--data", str(dataset), "--episodes", "4", "--json-out", str(out), *argv]) == 0
+    return json.loads(out.read_text())
+
+
+def test_ppo_from_the_cli_writes_checkpoints_logs_and_resumes(dataset, tmp_path, capsys):
+    run = tmp_path / "ppo"
+    args = ["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "ppo", "--out", str(run),
+            "--checkpoint-interval", "1", "--split", "train", *TINY]
+    assert main([*args, "--total-steps", "32"]) == 0
+    ckpt = read_checkpoint(latest_checkpoint(run))
+    assert (ckpt.step, ckpt.update) == (32, 2)
+    assert ckpt.model_args.goal_dim == 384 and ckpt.model_args.image_size == 64
+    assert ckpt.config["algo"] == "ppo" and ckpt.optimizer is not None
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [int(r["update"]) for r in rows] == [1, 2] and all(np.isfinite(float(r["value_loss"])) for r in rows)
+    assert list((run / "tb").iterdir())
+    # resume continues from update 2
+    assert main([*args, "--total-steps", "64", "--resume"]) == 0
+    resumed = read_checkpoint(latest_checkpoint(run))
+    assert (resumed.step, resumed.update) == (64, 4)
+    assert [int(r["update"]) for r in csv.DictReader(open(run / "metrics.csv"))] == [1, 2, 3, 4]
+    changed = [k for k in ckpt.state_dict if not torch.equal(ckpt.state_dict[k], resumed.state_dict[k])]
+    assert changed
+    report = eval_report(dataset, tmp_path, "--checkpoint", str(latest_checkpoint(run)))
+    metrics = report["actions"]["goTo"]
+    assert metrics["episodes"] == 4 and 0.0 <= metrics["success"] <= 1.0 and metrics["distance_to_goal"] > 0
+    assert "SPL" in capsys.readouterr().out
+
+
+def test_bc_from_the_cli_learns_and_keeps_the_critic_of_its_init(dataset, tmp_path):
+    first = tmp_path / "bc1"
+    base = ["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--bc-batch-episodes", "4",
+            "--no-progress", "--lr", "1e-3", "--no-augment"]
+    assert main([*base, "--out", str(first), "--total-steps", "400"]) == 0
+    init = latest_checkpoint(first)
+    rows = list(csv.DictReader(open(first / "metrics.csv")))
+    assert float(rows[-1]["loss"]) < float(rows[0]["loss"])
+    second = tmp_path / "bc2"
+    assert main([*base, "--out", str(second), "--total-steps", "200", "--init", str(init)]) == 0
+    a, b = read_checkpoint(init), read_checkpoint(latest_checkpoint(second))
+    for key in ("critic.fc.weight", "critic.fc.bias"):  # BC does not train the critic: it is the init's
+        assert torch.equal(a.state_dict[key], b.state_dict[key])
+    assert not torch.equal(a.state_dict["action_distribution.linear.weight"], b.state_dict["action_distribution.linear.weight"])
+    report = eval_report(dataset, tmp_path, "--checkpoint", str(latest_checkpoint(second)), "--deterministic")
+    assert report["actions"]["goTo"]["episodes"] == 4
+
+
+def test_reference_policies_expert_scores_one_random_scores_low(dataset, tmp_path):
+    expert = eval_report(dataset, tmp_path, "--policy", "expert", "--num-envs", "2")["actions"]["goTo"]
+    assert expert["success"] == 1.0 and expert["angle_success"] == 1.0 and expert["spl"] > 0.8
+    assert expert["distance_to_goal"] < 1.0
+    random = eval_report(dataset, tmp_path, "--policy", "random")["actions"]["goTo"]
+    assert random["spl"] <= expert["spl"] and random["episodes"] == 4
+
+
+def test_bad_inputs_exit_2(dataset, tmp_path, capsys):
+    assert main(["eval", "--data", str(dataset), "--checkpoint", str(tmp_path / "none.pt")]) == 2
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--init", str(tmp_path / "x.pt")]) == 2
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--goal-source", "clip",
+                 "--clip-model", "RN50", "--out", str(tmp_path / "r")]) == 2
+    assert "a2data embed" in capsys.readouterr().err
+
+
+def test_inflection_weights():
+    assert inflection_weights(np.array([1, 1, 1, 2, 0]), 2.5).tolist() == [2.5, 1.0, 1.0, 2.5, 2.5]
+    assert inflection_coefficient([np.array([1, 1, 1, 0])]) == 2.0  # 4 steps, 2 inflections
