@@ -69,9 +69,11 @@ class ViewConfig:
     hidden_categories: tuple[str, ...] = ("ceiling",)
     """Object categories left out of the mesh, so the 3-D view sees inside from above."""
     navmap_lift: float = 0.02
-    """Height (m) of the navigable-map quad above its floor (avoids z-fighting)."""
+    """Height (m) of the 3-D navigable map above its floor (avoids z-fighting)."""
     navmap_rgba: tuple[int, int, int, int] = (60, 200, 90, 110)
-    """Colour of navigable cells on the 3-D map quad (the rest is transparent)."""
+    navmap_stride: int = 2
+    """Navigable cells drawn in 3-D are every ``stride``-th cell in each direction."""
+    """Colour of navigable cells on the 3-D map (RGB used; blocked cells are not drawn)."""
     path_lift: float = 0.05
     """Height (m) of logged paths above the floor."""
     path_radius: float = 0.025
@@ -237,20 +239,26 @@ def log_scene(rec, maps: SceneMaps, offset: np.ndarray, config: ViewConfig = Vie
     positions, colors, normals = mesh_for_view(scene, config)
     rec.log(f"{root}/mesh", rr.Mesh3D(vertex_positions=positions, vertex_colors=colors, vertex_normals=normals), static=True)
     for navmap in maps.navmaps:
-        h, w = navmap.shape
-        x1, z1 = navmap.x0 + w * navmap.resolution, navmap.z0 + h * navmap.resolution
         y = navmap.floor_y + config.navmap_lift
-        texture = np.zeros((h, w, 4), np.uint8)
-        texture[navmap.navigable] = config.navmap_rgba
-        # Rerun's texture origin is the top-left texel: (u, v) = (0, 0) is grid cell (0, 0) at (x0, z0).
+        # One quad per navigable cell (of a grid coarsened by ``navmap_stride``): blocked
+        # cells stay see-through, so the map never hides the floor it lies on.
+        stride = config.navmap_stride
+        cells = np.argwhere(navmap.navigable[::stride, ::stride]) * stride
+        size = navmap.resolution * stride
+        x = navmap.x0 + cells[:, 1] * navmap.resolution
+        z = navmap.z0 + cells[:, 0] * navmap.resolution
+        corners = np.stack(
+            [np.stack([x, np.full_like(x, y), z], 1), np.stack([x + size, np.full_like(x, y), z], 1),
+             np.stack([x + size, np.full_like(x, y), z + size], 1), np.stack([x, np.full_like(x, y), z + size], 1)], 1
+        ).reshape(-1, 3)
+        base = np.arange(len(cells))[:, None] * 4
+        triangles = np.concatenate([base + [0, 2, 1], base + [0, 3, 2]])
         rec.log(
             f"{root}/navmap/level_{navmap.level}",
             rr.Mesh3D(
-                vertex_positions=[[navmap.x0, y, navmap.z0], [x1, y, navmap.z0], [x1, y, z1], [navmap.x0, y, z1]],
-                triangle_indices=[[0, 2, 1], [0, 3, 2]],
-                vertex_normals=[[0, 1, 0]] * 4,
-                vertex_texcoords=[[0, 0], [1, 0], [1, 1], [0, 1]],
-                albedo_texture=texture,
+                vertex_positions=corners,
+                triangle_indices=triangles,
+                vertex_colors=np.tile(np.array(config.navmap_rgba[:3], np.uint8), (len(corners), 1)),
             ),
             static=True,
         )
@@ -325,8 +333,11 @@ def log_episode(rec, episode: Episode, maps: SceneMaps, agent: AgentConfig, rend
     return len(positions)
 
 
-def default_blueprint(first: Episode | None, scene_ids: Sequence[str]):
-    """3-D world beside the first episode's goal image, current observation and top-down map."""
+def default_blueprint(first: Episode | None, scene_ids: Sequence[str], focus: np.ndarray | None = None):
+    """3-D world beside the first episode's goal image, current observation and top-down map.
+
+    focus : (2, 3) bounds of the first scene; the 3-D eye then starts above it, looking
+    down at 60° so the rooms are seen from inside-out rather than from the side."""
     import rerun.blueprint as rrb
 
     if first is None:
@@ -339,8 +350,22 @@ def default_blueprint(first: Episode | None, scene_ids: Sequence[str]):
             rrb.Spatial2DView(origin=f"{root}/agent", name="observation"),
             rrb.Spatial2DView(origin=f"{TOPDOWN}/{first.scene_id}/level_{first.level}", name="top-down map"),
         ]
+    eye = None
+    if focus is not None:
+        lo, hi = np.asarray(focus, dtype=np.float64)
+        # the first scene is logged shifted to start at x = 0 (see scene_offsets)
+        shift = np.array([-lo[0], 0.0, 0.0])
+        lo, hi = lo + shift, hi + shift
+        centre = (lo + hi) / 2
+        span = float(max(hi[0] - lo[0], hi[2] - lo[2]))
+        eye = rrb.EyeControls3D(
+            position=[float(centre[0]), float(hi[1] + 1.1 * span), float(centre[2] + 0.6 * span)],
+            look_target=[float(centre[0]), float(lo[1]), float(centre[2])],
+            eye_up=[0.0, 1.0, 0.0],
+        )
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial3DView(origin=WORLD, name="world"), rrb.Vertical(*side), column_shares=[3, 1]),
+        rrb.Horizontal(rrb.Spatial3DView(origin=WORLD, name="world", eye_controls=eye), rrb.Vertical(*side),
+                       column_shares=[3, 1]),
         collapse_panels=False,
     )
 

@@ -106,7 +106,7 @@ def test_saved_recording_holds_scene_entities(root, recording):
         assert rows[f"{base}/mesh"]["Mesh3D:vertex_positions"] == 1
         assert rows[f"{base}/mesh"]["Mesh3D:vertex_colors"] == 1
         for navmap in maps.navmaps:
-            assert rows[f"{base}/navmap/level_{navmap.level}"]["Mesh3D:albedo_texture_buffer"] == 1
+            assert rows[f"{base}/navmap/level_{navmap.level}"]["Mesh3D:vertex_colors"] == 1
             assert rows[f"/topdown/{scene_id}/level_{navmap.level}"]["Image:buffer"] == 1
         regions = instances(path, f"{base}/regions", "Boxes3D:labels")
         assert regions == [f"{r.id}:{r.label}" for r in maps.scene.regions]

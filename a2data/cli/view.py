@@ -47,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{args.path}: no episodes match the selection")
     episodes = select_episodes(dataset, args.episode, args.limit)
     config = ViewConfig(max_mesh_faces=args.max_faces, observations=not args.no_observations)
-    blueprint = default_blueprint(episodes[0] if episodes else None, dataset.scene_ids)
+    first_scene = episodes[0].scene_id if episodes else (dataset.scene_ids[0] if dataset.scene_ids else None)
+    focus = dataset.scene_maps(first_scene).scene.bounds if first_scene is not None else None
+    blueprint = default_blueprint(episodes[0] if episodes else None, dataset.scene_ids, focus)
     rec = recording(save=args.save, serve=args.serve, spawn=args.save is None and not args.serve, blueprint=blueprint)
     started = time.perf_counter()
     counts = log_dataset(rec, dataset, episodes, config)
