@@ -305,7 +305,7 @@ def _prepare_out(config: BuildConfig, layout: DatasetLayout) -> dict | None:
         raise DatasetError(f"--out {root}: not empty and not an a2data dataset (no meta/); choose another directory")
     info = read_info(layout) if layout.info_path.exists() else {}
     ours = info.get("actions", {}).get(config.action)
-    has_shards = layout.shard_dir(config.action, "x").parent.exists()
+    has_shards = any((layout.data_dir / config.action).glob("*/shard-*.parquet"))
     if (ours or has_shards) and not (config.resume or config.overwrite):
         raise DatasetError(
             f"dataset at {root} already holds {config.action} episodes; pass --resume to continue that build "
