@@ -323,14 +323,16 @@ def _finetune(config: FinetuneConfig, ranks: Ranks, device: torch.device) -> Pat
     env_probe = EnvConfig(config.data, config.action, config.split, config.goal_source, config.clip_model,
                           config.pixel_goal_dim)
     policy, resumed, step, update = build_policy(config, goal_dim(env_probe), device)
+    # a resumed run draws new episode streams and samples: seeds derive from (seed, rank, update)
+    seeds = np.random.SeedSequence([config.seed, ranks.rank, update]).generate_state(3)
     env_config = EnvConfig(config.data, config.action, config.split, config.goal_source, config.clip_model,
                            config.pixel_goal_dim, image_size=policy.cfg.image_size,
-                           seed=config.seed + 1_000_003 * update)
+                           seed=int(np.random.SeedSequence([config.seed, update]).generate_state(1)[0]))
     if ranks.main:
         config.out.mkdir(parents=True, exist_ok=True)
         (config.out / "config.json").write_text(json.dumps(config.to_dict(), indent=1) + "\n")
-    generator = torch.Generator().manual_seed(config.seed * 7919 + ranks.rank + update)
-    augment = ImageAugment(config.augment, torch.Generator(device=device).manual_seed(config.seed + ranks.rank)) \
+    generator = torch.Generator().manual_seed(int(seeds[0]))
+    augment = ImageAugment(config.augment, torch.Generator(device=device).manual_seed(int(seeds[1]))) \
         if config.augment is not None else None
     stats_names = PPO_STATS if config.algo == "ppo" else BC_STATS
     log = RunLog(config.out, ["update", "step", "time_s", "steps_per_s", "episodes", *EPISODE_METRICS, *stats_names, "epoch"],
@@ -363,9 +365,8 @@ def _finetune(config: FinetuneConfig, ranks: Ranks, device: torch.device) -> Pat
                 storage.reset(to_torch(observations, device))
                 steps_per_update = config.ppo.num_steps * config.num_envs * ranks.world
                 policy.eval()
+                finished, episodes = dict.fromkeys(EPISODE_METRICS, 0.0), 0  # since the last log row
                 while step < config.total_steps:
-                    finished = {k: 0.0 for k in EPISODE_METRICS}
-                    episodes = 0
                     for _ in range(config.ppo.num_steps):
                         act = policy.act(*storage.current(), generator=generator, augment=augment)
                         observations, rewards, dones, infos = envs.step(act.actions.cpu().numpy())
@@ -390,6 +391,7 @@ def _finetune(config: FinetuneConfig, ranks: Ranks, device: torch.device) -> Pat
                                    steps_per_s=(step - start_step) / elapsed)
                         log.write(row)
                         bar.set_postfix(sr=f"{row['success']:.2f}", spl=f"{row['spl']:.2f}")
+                        finished, episodes = dict.fromkeys(EPISODE_METRICS, 0.0), 0
                     if update % config.checkpoint_interval == 0:
                         last_path = checkpoint(ppo.optimizer)
             finally:
