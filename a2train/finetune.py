@@ -331,7 +331,8 @@ def _finetune(config: FinetuneConfig, ranks: Ranks, device: torch.device) -> Pat
     if ranks.main:
         config.out.mkdir(parents=True, exist_ok=True)
         (config.out / "config.json").write_text(json.dumps(config.to_dict(), indent=1) + "\n")
-    generator = torch.Generator().manual_seed(int(seeds[0]))
+    generator = torch.Generator(device=device).manual_seed(int(seeds[0]))  # action sampling, on the policy's device
+    shuffle = torch.Generator().manual_seed(int(seeds[2]))  # PPO minibatch split (randperm runs on the CPU)
     augment = ImageAugment(config.augment, torch.Generator(device=device).manual_seed(int(seeds[1]))) \
         if config.augment is not None else None
     stats_names = PPO_STATS if config.algo == "ppo" else BC_STATS
@@ -378,7 +379,7 @@ def _finetune(config: FinetuneConfig, ranks: Ranks, device: torch.device) -> Pat
                         storage.insert(to_torch(observations, device), act, torch.from_numpy(rewards).to(device),
                                        torch.from_numpy(dones).to(device))
                     storage.compute_returns(bootstrap_value(policy, storage, augment), config.ppo.gamma, config.ppo.tau)
-                    stats = ppo.update(storage, generator)
+                    stats = ppo.update(storage, shuffle)
                     storage.after_update()
                     step += steps_per_update
                     update += 1

@@ -15,12 +15,18 @@ Steps (each resumable, so a second run re-uses what the first built):
    (and the BC policy on training episodes, to show the generalisation gap).
 
 Run by hand (10–20 min on 2 cores with the defaults), not in the tests.
+
+Measured here (2 shared cores, defaults, random-weight ViT-S-32 goals): builds 81 s + 28 s,
+BC 60k frames in 357 s; on 40 val episodes random SR 0.000 / SPL 0.000, expert SR 1.000 /
+SPL 0.985, BC SR 0.050 / SPL 0.029 sampled (0.000 arg-max; 0.000 on train episodes).
+400 episodes are far too few for goal-reaching: the policy mostly learns the action prior.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import time
 from pathlib import Path
 
@@ -72,9 +78,10 @@ def main() -> None:
     rows = []
     for label, data, policy in (("random", "val", ["--policy", "random"]), ("expert", "val", ["--policy", "expert"]),
                                 ("bc (val houses)", "val", ["--checkpoint", str(checkpoint)]),
+                                ("bc argmax (val)", "val", ["--checkpoint", str(checkpoint), "--deterministic"]),
                                 ("bc (train houses)", "train", ["--checkpoint", str(checkpoint)])):
         started = time.perf_counter()
-        report_path = args.out / f"eval-{label.split()[0]}-{data}.json"
+        report_path = args.out / f"eval-{re.sub(r'[^a-z0-9]+', '-', label).strip('-')}.json"
         assert a2train(["eval", "--data", str(datasets[data]), "--episodes", str(args.eval_episodes), "--num-envs", "4",
                         "--json-out", str(report_path), *policy]) == 0
         metrics = json.loads(report_path.read_text())["actions"]["goTo"]
