@@ -16,6 +16,7 @@ COMMANDS = {
     "view": "Browse a dataset or one shard in Rerun: scenes, maps, entrances, replayed expert episodes.",
     "stats": "PNG figures and a Markdown summary of a dataset.",
     "verify": "Check every shard against meta/ and every row's invariants; exit 1 on any problem.",
+    "embed": "CLIP image embeddings of every goal image, written beside the shards.",
     "export": "Write a dataset as habitat-lab PointNav-v1 episodes (and ZSON goal caches).",
 }
 
