@@ -35,8 +35,8 @@ keyword-only attrs classes, so only their field names appear at the top level
 ``shortest_paths`` is left out. Output is deterministic: JSON with sorted keys and gzip
 with ``mtime=0``, so the same dataset gives the same bytes.
 
-ZSON goal cache: when ``<dataset>/embeddings/<action>/<scene>.npy`` holds a (N, D)
-float array of goal-image embeddings indexed by episode id, its :func:`goal_cache`
+ZSON goal cache: when ``a2data embed`` has written CLIP embeddings of the goal images
+(read with :func:`a2data.embed.load_embeddings`, (N, D) by episode id), their :func:`goal_cache`
 (float16, (N, 1, D): one view per goal) is written per (scene, action) under the
 ``goal_cache/<action>/`` folder of the split, named ``<scene>.npy`` as ZSON expects; point
 ZSON's cache folder at it and export that action with ``numeric_ids``.
@@ -56,6 +56,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from .embed import embedding_models, load_embeddings, model_dir_name
 from .errors import DatasetError, InputError
 from .scenes.uri import SceneURI, parse_uri
 from .shards import (
@@ -88,8 +89,6 @@ DEFAULT_SPLIT = "train"
 CONTENT_DIR = "content"
 GOAL_CACHE_DIR = "goal_cache"
 SCENES_DIR = "scenes"
-EMBEDDINGS_DIR = "embeddings"
-"""``<dataset>/embeddings/<action>/<scene>.npy``: (N, D) goal-image embeddings by episode id."""
 JSON_GZ = ".json.gz"
 HABITAT_MESH_SUFFIXES = (".glb", ".gltf", ".ply", ".obj")
 """Mesh files habitat-sim loads as scenes."""
@@ -121,8 +120,9 @@ class HabitatExportConfig:
     """Written as every episode's ``scene_dataset_config`` when given (e.g. habitat's hm3d config)."""
     numeric_ids: bool = False
     """``episode_id`` = ``"<id>"`` instead of ``"<action>-<id>"`` (needs a single exported action)."""
-    embeddings: Path | None = None
-    """Folder of ``<action>/<scene>.npy`` goal embeddings; None: ``<dataset>/embeddings``."""
+    clip_model: str | None = None
+    """CLIP model whose ``a2data embed`` embeddings become ZSON goal caches; None: the one
+    model embedded, if any (no caches when the dataset has no embeddings)."""
     overwrite: bool = False
     """Replace ``<out>/<split>`` if it exists (otherwise an existing, non-empty split is an error)."""
 
@@ -211,28 +211,6 @@ def goal_cache(embeddings: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(embeddings)):
         raise ValueError("goal embeddings: not all finite")
     return embeddings.astype(GOAL_CACHE_DTYPE)[:, None, :]
-
-
-def embeddings_path(root: Path, action: str, scene_id: str) -> Path:
-    """``<root>/<action>/<scene>.npy``: where the goal embeddings of (scene, action) live."""
-    return Path(root) / action / f"{scene_id}.npy"
-
-
-def read_goal_embeddings(root: Path, action: str, scene_id: str, count: int) -> np.ndarray | None:
-    """(count, D) goal embeddings of (scene, action), None if the file does not exist.
-
-    Raises :class:`DatasetError` naming the file when it is not a (count, D) float array.
-    """
-    path = embeddings_path(root, action, scene_id)
-    if not path.is_file():
-        return None
-    try:
-        array = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as error:
-        raise DatasetError(f"{path}: not a readable .npy array ({error})") from None
-    if array.ndim != 2 or array.dtype.kind != "f" or len(array) != count:
-        raise DatasetError(f"{path}: expected a ({count}, D) float array (one row per episode), got {array.dtype} shape {array.shape}")
-    return array
 
 
 # --- Files -------------------------------------------------------------------------------
@@ -359,7 +337,14 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
             raise InputError(f"{split_dir} exists; pass --overwrite to replace it or choose another --split / --out")
         shutil.rmtree(split_dir)
     base = Path(config.data_root) if config.data_root is not None else _manifest_folder(info, actions)
-    embeddings_root = Path(config.embeddings) if config.embeddings is not None else layout.root / EMBEDDINGS_DIR
+    models = embedding_models(layout.root)
+    if config.clip_model is not None and model_dir_name(config.clip_model) not in models:
+        raise InputError(f"dataset at {layout.root} has no embeddings of {config.clip_model} (it has "
+                         f"{', '.join(models) or 'none'}); run `a2data embed {layout.root} --clip-model {config.clip_model}`")
+    if config.clip_model is None and len(models) > 1:
+        raise InputError(f"dataset at {layout.root} has embeddings of several CLIP models ({', '.join(models)}); "
+                         f"choose one with --clip-model")
+    clip_model = config.clip_model or (models[0] if models else None)
 
     scene_rows = [r for r in read_scenes_table(layout) if r["action"] in actions]
     ok = {(r["scene_id"], r["action"]) for r in scene_rows if r["status"] == "ok"}
@@ -393,8 +378,8 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
                 raise DatasetError(f"dataset at {layout.root}: {scene_id} {action} episode ids are not 0..{len(ids) - 1}")
             episodes.extend(habitat_episode(r, scene_path, config.numeric_ids, config.scene_dataset_config) for r in records)
             counts[action] += len(records)
-            embeddings = read_goal_embeddings(embeddings_root, action, scene_id, len(records))
-            if embeddings is not None:
+            if clip_model is not None:
+                embeddings = load_embeddings(layout.root, action, scene_id, clip_model)
                 cache = split_dir / GOAL_CACHE_DIR / action / f"{scene_id}.npy"
                 _write_atomic(cache, _npy_bytes(goal_cache(embeddings)))
                 caches.append(cache)

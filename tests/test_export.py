@@ -23,7 +23,6 @@ from a2data.export import (
     HabitatExportConfig,
     export_habitat,
     goal_cache,
-    read_goal_embeddings,
     read_json_gz,
 )
 from a2data.navmap import build_navmaps
@@ -192,27 +191,30 @@ def test_deterministic_and_relative_to_scenes_dir(dataset, tmp_path):
 
 
 def test_goal_cache_from_embeddings(dataset, tmp_path):
+    """`a2data embed` (a small CLIP model with random weights) → ZSON goal caches."""
+    from a2data.embed import load_embeddings
+
     out, data = dataset
     copy = tmp_path / "ds"
     shutil.copytree(out, copy)
-    rng = np.random.default_rng(0)
-    embeddings = rng.normal(size=(EPISODES, 1024)).astype(np.float32)
-    (copy / "embeddings" / "goTo").mkdir(parents=True)
-    np.save(copy / "embeddings" / "goTo" / "procedural-22.npy", embeddings)
+    assert main(["embed", str(copy), "--clip-model", "ViT-S-32", "--clip-pretrained", "none", "--no-progress"]) == 0
     config = HabitatExportConfig(dataset=copy, out=tmp_path / "hab", actions=("goTo",), data_root=data, numeric_ids=True)
     result = export_habitat(config, log=lambda _: None)
-    (cache_path,) = result.goal_caches
+    cache_path = next(p for p in result.goal_caches if p.stem == "procedural-22")
     assert cache_path == tmp_path / "hab" / "val_scenes" / "goal_cache" / "goTo" / "procedural-22.npy"
     cache = np.load(cache_path)
-    assert cache.dtype == np.float16 and cache.shape == (EPISODES, 1, 1024)
+    embeddings = load_embeddings(copy, "goTo", "procedural-22")
+    assert cache.dtype == np.float16 and cache.shape == (EPISODES, 1, embeddings.shape[1])
     # ZSON indexes the cache with int(episode_id)
     for episode in read_json_gz(result.split_dir / "content" / "procedural-22.json.gz")["episodes"]:
         index = int(episode["episode_id"])
         assert np.array_equal(cache[index, 0], embeddings[episode["info"]["episode_index"]].astype(np.float16))
     assert result.episodes == {"goTo": 2 * EPISODES}
+    with pytest.raises(InputError, match="no embeddings of RN50"):
+        export_habitat(dataclasses.replace(config, clip_model="RN50", out=tmp_path / "hab2"), log=lambda _: None)
 
 
-def test_goal_cache_and_embedding_checks(tmp_path):
+def test_goal_cache_checks():
     assert goal_cache(np.zeros((0, 8))).shape == (0, 1, 8)
     values = np.linspace(-1, 1, 12).reshape(3, 4)
     cache = goal_cache(values)
@@ -220,11 +222,6 @@ def test_goal_cache_and_embedding_checks(tmp_path):
     for bad in (np.zeros(4), np.zeros((2, 3), dtype=np.int64), np.array([[np.nan, 0.0]])):
         with pytest.raises(ValueError, match="goal embeddings"):
             goal_cache(bad)
-    assert read_goal_embeddings(tmp_path, "goTo", "s", 3) is None
-    (tmp_path / "goTo").mkdir()
-    np.save(tmp_path / "goTo" / "s.npy", np.zeros((2, 4), np.float32))
-    with pytest.raises(DatasetError, match=r"s\.npy: expected a \(3, D\) float array"):
-        read_goal_embeddings(tmp_path, "goTo", "s", 3)
 
 
 def test_bad_requests_are_input_errors(dataset, tmp_path):

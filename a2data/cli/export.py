@@ -30,8 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene-dataset-config", default=d.scene_dataset_config, metavar="PATH",
                         help="scene_dataset_config written into every episode (e.g. habitat's hm3d config)")
     parser.add_argument("--numeric-ids", action="store_true", help='episode_id "<id>" instead of "<action>-<id>" (one --action; ZSON)')
-    parser.add_argument("--embeddings", type=Path, default=d.embeddings, metavar="DIR",
-                        help="folder of <action>/<scene>.npy goal embeddings (default: <PATH>/embeddings)")
+    parser.add_argument("--clip-model", default=d.clip_model, metavar="MODEL",
+                        help="write ZSON goal caches from the `a2data embed` embeddings of this model "
+                             "(default: the one model embedded, if any)")
     parser.add_argument("--overwrite", action="store_true", help="replace <out>/<split> if it exists")
 
 
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         scene_files=args.scene_files,
         scene_dataset_config=args.scene_dataset_config,
         numeric_ids=args.numeric_ids,
-        embeddings=args.embeddings,
+        clip_model=args.clip_model,
         overwrite=args.overwrite,
     )
     export_habitat(config)
