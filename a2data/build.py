@@ -21,12 +21,12 @@ from pathlib import Path
 
 from .agent import AgentConfig
 from .entrances import EntranceConfig
-from .errors import A2DataError, DatasetError, InputError, SamplingError
+from .errors import A2DataError, DatasetError, InputError
 from .expert import ExpertConfig
 from .navmap import NavMapConfig
 from .paths import PathConfig
 from .render import RenderConfig
-from .sampling import ACTIONS, SamplingConfig, check_action, eligibility_problem, prepare_scene, sample_episodes
+from .sampling import SamplingConfig, check_action, eligibility_problem, prepare_scene, sample_episodes
 from .scenes import SceneURI, load_scene, read_manifest
 from .seeds import derive_seed
 from .shards import (

@@ -69,7 +69,6 @@ def dataset_figures(dataset: Dataset) -> DatasetFigures:
     """Per-action distance arrays, per-scene counts and rejection totals of a selection."""
     table = dataset.table(["action", "scene_id", "geodesic_distance", "euclidean_distance", "expert_actions"])
     actions = np.asarray(table.column("action").to_pylist(), dtype=object)
-    scenes = np.asarray(table.column("scene_id").to_pylist(), dtype=object)
     geodesic = table.column("geodesic_distance").to_numpy()
     euclidean = table.column("euclidean_distance").to_numpy()
     steps = np.array([len(a) for a in table.column("expert_actions").to_pylist()], dtype=np.int64)

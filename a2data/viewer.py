@@ -46,7 +46,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .agent import STOP, AgentConfig, world_from_camera
+from .agent import AgentConfig, world_from_camera
 from .errors import InputError
 from .navmap import NavMap
 from .reader import Dataset, Episode, SceneMaps

@@ -48,7 +48,7 @@ from a2data.errors import InputError
 from a2train.augment import AugmentConfig, ImageAugment
 from a2train.checkpoint import load_into, read_checkpoint, save_checkpoint
 from a2train.env import EnvConfig, NavEnv, dataset_selection, goal_dim, make_vec_env
-from a2train.policy import PRESETS, PolicyConfig, ZSONPolicy
+from a2train.policy import PRESETS, ZSONPolicy
 from a2train.ppo import PPO, PPOConfig, RolloutStorage, all_reduce_gradients, bootstrap_value, is_distributed
 
 ALGOS = ("ppo", "bc")

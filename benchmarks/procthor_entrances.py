@@ -10,7 +10,6 @@ printed over all door sides and over interior doors only.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 import numpy as np

@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from a2data.cli import COMMANDS, main
-from a2data.errors import InputError
+from dataset_fixtures import build_dataset, run_command
 from a2data.reader import open_dataset
 from a2data.shards import DatasetLayout, read_shards_table
 from a2data.stats import dataset_figures
@@ -23,32 +20,9 @@ ACTIONS = ("goTo", "goThrough")
 EPISODES = 4
 
 
-def run_command(name: str, argv: list[str]) -> int:
-    """``a2data <name> ...`` through the dispatcher when it is registered, else through the module."""
-    if name in COMMANDS:
-        return main([name, *argv])
-    import importlib
-
-    module = importlib.import_module(f"a2data.cli.{name}")
-    parser = argparse.ArgumentParser(prog=f"a2data {name}")
-    module.add_arguments(parser)
-    try:
-        return int(module.run(parser.parse_args(argv)) or 0)
-    except InputError as error:
-        print(f"a2data {name}: error: {error}", file=sys.stderr)
-        return 2
-
-
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("stats")
-    manifest = tmp / "train.txt"
-    manifest.write_text("\n".join(SCENES) + "\n")
-    out = tmp / "ds"
-    for action in ACTIONS:
-        assert main(["build", "--action", action, "--scenes", str(manifest), "--out", str(out),
-                     "--episodes-per-scene", str(EPISODES), "--shard-size", "2", "--workers", "1", "--no-progress"]) == 0
-    return out
+    return build_dataset(tmp_path_factory.mktemp("stats"), SCENES, ACTIONS, episodes=EPISODES)
 
 
 @pytest.fixture(scope="module")

@@ -3,10 +3,8 @@ shards and rows that break an invariant are each reported with their file (and r
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +12,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from a2data.cli import COMMANDS, main
-from a2data.errors import InputError
+from dataset_fixtures import build_dataset, run_command
 from a2data.shards import (
     DatasetLayout,
     read_shard_records,
@@ -30,32 +27,9 @@ from a2data.verify import VerifyConfig, verify_dataset
 SCENES = ("procedural:51", "procedural:52")
 
 
-def run_command(name: str, argv: list[str]) -> int:
-    """``a2data <name> ...`` through the dispatcher when it is registered, else through the module."""
-    if name in COMMANDS:
-        return main([name, *argv])
-    import importlib
-
-    module = importlib.import_module(f"a2data.cli.{name}")
-    parser = argparse.ArgumentParser(prog=f"a2data {name}")
-    module.add_arguments(parser)
-    try:
-        return int(module.run(parser.parse_args(argv)) or 0)
-    except InputError as error:
-        print(f"a2data {name}: error: {error}", file=sys.stderr)
-        return 2
-
-
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("verify")
-    manifest = tmp / "train.txt"
-    manifest.write_text("\n".join(SCENES) + "\n")
-    out = tmp / "ds"
-    for action in ("goTo", "exit"):
-        assert main(["build", "--action", action, "--scenes", str(manifest), "--out", str(out),
-                     "--episodes-per-scene", "4", "--shard-size", "2", "--workers", "1", "--no-progress"]) == 0
-    return out
+    return build_dataset(tmp_path_factory.mktemp("verify"), SCENES, ("goTo", "exit"), episodes=4)
 
 
 @pytest.fixture

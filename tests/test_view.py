@@ -4,7 +4,6 @@ plus the pure pieces (mesh for display, replay, top-down pixels)."""
 
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import subprocess
@@ -15,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from a2data.cli import COMMANDS, main
+from dataset_fixtures import build_dataset, run_command
 from a2data.errors import InputError
 from a2data.reader import open_dataset
 from a2data.viewer import ViewConfig, mesh_for_view, replay_expert, select_episodes, topdown_image, xz_to_pixels
@@ -24,32 +23,9 @@ SCENES = ("procedural:31", "procedural:32")
 RERUN = Path(sys.executable).with_name("rerun")
 
 
-def run_command(name: str, argv: list[str]) -> int:
-    """``a2data <name> ...`` through the dispatcher when it is registered, else through the module."""
-    if name in COMMANDS:
-        return main([name, *argv])
-    import importlib
-
-    module = importlib.import_module(f"a2data.cli.{name}")
-    parser = argparse.ArgumentParser(prog=f"a2data {name}")
-    module.add_arguments(parser)
-    try:
-        return int(module.run(parser.parse_args(argv)) or 0)
-    except InputError as error:
-        print(f"a2data {name}: error: {error}", file=sys.stderr)
-        return 2
-
-
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("view")
-    manifest = tmp / "train.txt"
-    manifest.write_text("\n".join(SCENES) + "\n")
-    out = tmp / "ds"
-    for action in ("goTo", "goInto"):
-        assert main(["build", "--action", action, "--scenes", str(manifest), "--out", str(out),
-                     "--episodes-per-scene", "2", "--shard-size", "2", "--workers", "1", "--no-progress"]) == 0
-    return out
+    return build_dataset(tmp_path_factory.mktemp("view"), SCENES, ("goTo", "goInto"), episodes=2)
 
 
 def rrd_print(path: Path, *args: str) -> str:
