@@ -103,6 +103,14 @@ class LevelContext:
     pathfinder: PathFinder
     cells: np.ndarray
     """(k, 2) int (row, col) of all navigable cells."""
+    islands: tuple[np.ndarray, ...]
+    """Per island label: (k_i, 2) int cells of that island."""
+
+    @classmethod
+    def of(cls, navmap: NavMap, pathfinder: PathFinder) -> LevelContext:
+        cells = np.argwhere(navmap.navigable)
+        labels = navmap.islands[cells[:, 0], cells[:, 1]]
+        return cls(navmap, pathfinder, cells, tuple(cells[labels == i] for i in range(len(navmap.island_areas))))
 
 
 @dataclass(frozen=True)
@@ -153,7 +161,7 @@ def prepare_scene(
     """Navigable maps, entrances, path finders, region masks and the renderer of a scene."""
     navmaps = build_navmaps(scene, agent, navmap_config)
     entrances = find_entrances(scene, navmaps, entrance_config)
-    levels = tuple(LevelContext(m, PathFinder(m, path_config), np.argwhere(m.navigable)) for m in navmaps if m.navigable.any())
+    levels = tuple(LevelContext.of(m, PathFinder(m, path_config)) for m in navmaps if m.navigable.any())
     by_level = {level.navmap.level: level for level in levels}
     regions = []
     for region in sorted(scene.regions, key=lambda r: r.id):
@@ -197,9 +205,8 @@ def random_point(navmap: NavMap, cells: np.ndarray, rng: np.random.Generator) ->
 
 def island_cells(level: LevelContext, xz: np.ndarray) -> np.ndarray:
     """Navigable cells on the island of point ``xz``."""
-    island = level.navmap.island_of(xz[None])[0]
-    cells = level.cells
-    return cells[level.navmap.islands[cells[:, 0], cells[:, 1]] == island]
+    island = int(level.navmap.island_of(xz[None])[0])
+    return level.islands[island] if island >= 0 else level.cells[:0]
 
 
 def plan(level: LevelContext, start: np.ndarray, goal: np.ndarray, config: SamplingConfig, min_geodesic: float) -> Path:
