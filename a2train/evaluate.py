@@ -126,7 +126,7 @@ def evaluate_action(config: EvalConfig, action: str) -> dict:
     try:
         obs = envs.reset()
         specs = envs.current_episodes()
-        dones = np.zeros(num_envs, bool)  # False: first step of an episode
+        dones = np.ones(num_envs, bool)  # True: the next step starts an episode (mask False, start token)
         t = np.zeros(num_envs, np.int64)
         while len(finished) < len(keys):
             actions = act(obs, dones, specs, t)
