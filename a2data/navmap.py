@@ -174,6 +174,10 @@ _RAY_EPSILON = 0.02
 """Offset (m) of clearance rays from the surface they start on, above float noise."""
 
 
+_RAY_NUDGE = (1.37e-4, 0.91e-4)
+"""x-z offset (m) of the clearance rays from the cell centres (see :func:`build_navmap`)."""
+
+
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (m, 3) by right-hand winding and areas (m,) of triangles."""
     tri = vertices[faces].astype(np.float64)
@@ -289,8 +293,10 @@ def build_navmap(
     width = int(np.ceil((hi[0] + config.margin - x0) / res))
     height = int(np.ceil((hi[2] + config.margin - z0) / res))
     rows, cols = np.mgrid[0:height, 0:width]
-    x = x0 + (cols.ravel() + 0.5) * res
-    z = z0 + (rows.ravel() + 0.5) * res
+    # Rays run a hair off the cell centres: generated walls sit on round coordinates, and
+    # a ray grazing exactly along a face plane may report the face's far edge.
+    x = x0 + (cols.ravel() + 0.5) * res + _RAY_NUDGE[0]
+    z = z0 + (rows.ravel() + 0.5) * res + _RAY_NUDGE[1]
     n = len(x)
 
     # 1. Walking surface: first hit straight down from just above the highest climbable step.

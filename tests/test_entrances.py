@@ -50,3 +50,16 @@ def test_region_mask_polygon_and_box_agree_for_rectangles():
 def test_bad_mode():
     with pytest.raises(ValueError, match="mode"):
         EntranceConfig(mode="circle")
+
+
+@pytest.mark.parametrize("seed", [1032, 5, 17])
+def test_every_door_of_a_generated_house_is_found_from_both_sides(seed):
+    """Seed 1032 has a doorway whose jamb faces lie exactly on cell-centre lines; rays
+    grazing such planes once made the doorway look blocked."""
+    from a2data.scenes import load_scene
+
+    scene = load_scene(f"procedural:{seed}")
+    navmaps = build_navmaps(scene)
+    found, doors, matched, count = match_doors(find_entrances(scene, navmaps), scene.doors)
+    assert found == doors and matched == count
+    assert len(navmaps[0].island_areas) == 1
