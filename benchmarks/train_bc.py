@@ -1,7 +1,7 @@
 """Behaviour cloning of a goTo navigator on the training houses, evaluated on the
 validation houses against the random and expert references.
 
-    python benchmarks/train_bc.py [--out runs/bench_bc] [--total-steps 400000]
+    python benchmarks/train_bc.py [--out runs/bench_bc] [--total-steps 300000]
 
 Steps (each resumable, so a second run re-uses what the first built):
 
@@ -23,7 +23,7 @@ Steps (each resumable, so a second run re-uses what the first built):
 
 Run by hand, not in the tests.
 
-Measured here (2 shared cores, defaults but ``--total-steps 300000``, random-weight
+Measured here (2 shared cores, the defaults, random-weight
 ViT-S-32 goals): fresh builds 66 s + 3 s; BC 300k frames (≈ 6 epochs of 1600 episodes,
 first epoch rendering-bound at ≈ 150 frames/s, later ones ≈ 1000 frames/s) in 517 s;
 evals 84 s; ≈ 13 CPU-minutes in all. On 80 val episodes (10 houses):
@@ -58,7 +58,7 @@ def main() -> None:
     parser.add_argument("--train-episodes", type=int, default=40, help="goTo episodes per training house")
     parser.add_argument("--val-episodes", type=int, default=8, help="goTo episodes per validation house")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
-    parser.add_argument("--total-steps", type=int, default=400_000, help="expert frames to train on (all epochs)")
+    parser.add_argument("--total-steps", type=int, default=300_000, help="expert frames to train on (all epochs)")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--batch-episodes", type=int, default=8)
     parser.add_argument("--eval-episodes", type=int, default=80)
