@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from a2data.cli import main as a2data_main
+from dataset_fixtures import build_dataset
+
 from a2data.cli import embed as embed_cli
 from a2data.embed import (
     EmbedConfig,
@@ -39,13 +40,7 @@ def embed(*argv: str) -> int:
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("embed")
-    manifest = tmp / "m.txt"
-    manifest.write_text("procedural:3\n")
-    out = tmp / "ds"
-    assert a2data_main(["build", "--action", "goTo", "--scenes", str(manifest), "--out", str(out),
-                        "--episodes-per-scene", "5", "--shard-size", "2", "--workers", "1", "--no-progress"]) == 0
-    return out
+    return build_dataset(tmp_path_factory.mktemp("embed"), ("procedural:3",), ("goTo",), episodes=5, shard_size=2)
 
 
 def test_embeddings_align_with_shards_and_match_a_direct_forward(dataset):

@@ -9,20 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from a2data.cli import main as a2data_main
+from dataset_fixtures import build_dataset
+
 from a2train import evaluate as evaluate_module
 from a2train.evaluate import EvalConfig, evaluate_action
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
-    tmp = tmp_path_factory.mktemp("eval-start")
-    manifest = tmp / "train.txt"
-    manifest.write_text("procedural:7\n")
-    out = tmp / "ds"
-    assert a2data_main(["build", "--action", "goTo", "--scenes", str(manifest), "--out", str(out),
-                        "--episodes-per-scene", "3", "--shard-size", "3", "--workers", "1", "--no-progress"]) == 0
-    return out
+    return build_dataset(tmp_path_factory.mktemp("eval-start"), ("procedural:7",), ("goTo",), episodes=3, shard_size=3)
 
 
 def test_first_step_of_every_episode_is_flagged_as_a_start(dataset, monkeypatch):
