@@ -1,7 +1,7 @@
 """Behaviour cloning of a goTo navigator on the training houses, evaluated on the
 validation houses against the random and expert references.
 
-    python benchmarks/train_bc.py [--out runs/bench_bc] [--total-steps 300000]
+    OMP_NUM_THREADS=1 python benchmarks/train_bc.py [--out runs/bench_bc] [--total-steps 600000]
 
 Steps (each resumable, so a second run re-uses what the first built):
 
@@ -23,21 +23,24 @@ Steps (each resumable, so a second run re-uses what the first built):
 
 Run by hand, not in the tests.
 
-Measured here (2 shared cores, the defaults, random-weight
-ViT-S-32 goals): fresh builds 66 s + 3 s; BC 300k frames (≈ 6 epochs of 1600 episodes,
-first epoch rendering-bound at ≈ 150 frames/s, later ones ≈ 1000 frames/s) in 517 s;
-evals 84 s; ≈ 13 CPU-minutes in all. On 80 val episodes (10 houses):
+Measured here (2 shared cores, the defaults, random-weight ViT-S-32 goals): builds and
+embeddings 77 s; BC 600k frames (≈ 12 epochs of 1600 episodes; the first epoch is
+rendering-bound at ≈ 150 frames/s, later ones ≈ 1000 frames/s) in 738 s; evals 77 s;
+892 s wall, 14.4 CPU-minutes in all. On 80 episodes of each split (sampled actions):
 
-    policy              SR     SPL    angle SR  DTG (m)
-    random              0.000  0.000  0.000     3.30
-    expert              1.000  0.987  1.000     0.09
-    bc (val houses)     0.075  0.056  0.013     3.63
-    bc (train houses)   0.087  0.080  0.000     3.57
+    policy              SR     SPL    angle SR  DTG (m)  steps
+    random              0.000  0.000  0.000     3.33      4.3
+    expert              1.000  0.985  1.000     0.09     28.3
+    bc (val houses)     0.113  0.098  0.000     3.78     30.5
+    bc (train houses)   0.125  0.117  0.000     3.32     31.5
 
-Above the random row, but weak: the policy learns when to stop (its episodes last about
-as long as the expert's) far better than where to go, and it scores about the same on
-training houses, so it underfits rather than overfits. With the old settings (10
-episodes/house up to 30 m, augmentation on, 60k frames) it was SR 0.05 / SPL 0.03.
+Clearly above the random row (9/80 against 0/80 on unseen houses) and still far below
+the expert: the policy learns when to stop (its episodes last about as long as the
+expert's) better than where to go, and scores about the same on training houses, so it
+underfits rather than overfits; 300k frames gave SR 0.075 / SPL 0.056 on val, the
+first setting (10 episodes/house up to 30 m, augmentation on, 60k frames) SR 0.05.
+Random-weight goal features are the main handicap; real CLIP weights are what the
+navigator is meant for.
 """
 
 from __future__ import annotations
@@ -58,7 +61,7 @@ def main() -> None:
     parser.add_argument("--train-episodes", type=int, default=40, help="goTo episodes per training house")
     parser.add_argument("--val-episodes", type=int, default=8, help="goTo episodes per validation house")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
-    parser.add_argument("--total-steps", type=int, default=300_000, help="expert frames to train on (all epochs)")
+    parser.add_argument("--total-steps", type=int, default=600_000, help="expert frames to train on (all epochs)")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--batch-episodes", type=int, default=8)
     parser.add_argument("--eval-episodes", type=int, default=80)
