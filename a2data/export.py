@@ -61,6 +61,7 @@ from .errors import DatasetError, InputError
 from .scenes.uri import SceneURI, parse_uri
 from .shards import (
     DatasetLayout,
+    _atomic_write,
     EpisodeRecord,
     read_info,
     read_scenes_table,
@@ -217,14 +218,7 @@ def goal_cache(embeddings: np.ndarray) -> np.ndarray:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    _atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
 def json_gz_bytes(document: dict) -> bytes:
