@@ -272,20 +272,37 @@ def _rasterise_sections(mesh, heights: list[float], shape, x0: float, z0: float,
     return blocked.astype(bool)
 
 
+@dataclass(frozen=True)
+class MeshQueries:
+    """What every level's map of one scene queries: its Embree scene, the trimesh for
+    cross-sections, and per-face unit normals and closedness. Built once per scene."""
+
+    caster: object
+    mesh: object
+    normals: np.ndarray
+    closed: np.ndarray
+
+    @classmethod
+    def of(cls, scene: Scene, raycaster=None) -> MeshQueries:
+        """``raycaster``: an existing :class:`~a2data.render.RayCaster` of the same mesh
+        (e.g. a renderer's) to share instead of building a second Embree scene."""
+        from .render import RayCaster
+
+        caster = raycaster if raycaster is not None else RayCaster(scene.vertices, scene.faces)
+        normals, _ = face_normals(scene.vertices, scene.faces)
+        return cls(caster, scene.to_trimesh(), normals, closed_faces(scene.vertices, scene.faces))
+
+
 def build_navmap(
     scene: Scene,
     level: Level,
     agent: AgentConfig = AgentConfig(),
     config: NavMapConfig = NavMapConfig(),
-    raycaster=None,
-    mesh=None,
-    closed: np.ndarray | None = None,
+    queries: MeshQueries | None = None,
 ) -> NavMap:
     """The navigable map of one floor level (see the module docstring for the rules)."""
-    from .render import RayCaster
-
-    caster = raycaster if raycaster is not None else RayCaster(scene.vertices, scene.faces)
-    mesh = mesh if mesh is not None else scene.to_trimesh()
+    queries = queries if queries is not None else MeshQueries.of(scene)
+    caster, mesh, normals, closed = queries.caster, queries.mesh, queries.normals, queries.closed
     res = config.resolution
     lo, hi = scene.bounds
     x0 = float(np.floor((lo[0] - config.margin) / res) * res)
@@ -307,8 +324,6 @@ def build_navmap(
     surface = top - t_down
     has_floor = np.isfinite(t_down) & (np.abs(surface - level.floor_y) <= agent.max_climb)
     # A first hit on a face seen from behind means the ray started inside a solid.
-    normals, _ = face_normals(scene.vertices, scene.faces)
-    closed = closed_faces(scene.vertices, scene.faces) if closed is None else closed
     hit = prim_down >= 0
     inside_solid = np.zeros(n, dtype=bool)
     inside_solid[hit] = (normals[prim_down[hit], 1] < 0) & closed[prim_down[hit]]
@@ -355,16 +370,13 @@ def label_islands(navigable: np.ndarray, resolution: float, min_area: float = 0.
 
 
 def build_navmaps(
-    scene: Scene, agent: AgentConfig = AgentConfig(), config: NavMapConfig = NavMapConfig()
+    scene: Scene, agent: AgentConfig = AgentConfig(), config: NavMapConfig = NavMapConfig(), raycaster=None
 ) -> tuple[NavMap, ...]:
-    """One :class:`NavMap` per floor level of the scene (see :func:`find_floor_levels`)."""
-    from .render import RayCaster
-
+    """One :class:`NavMap` per floor level of the scene (see :func:`find_floor_levels`);
+    ``raycaster`` as in :meth:`MeshQueries.of`."""
     levels = find_floor_levels(scene, config)
-    caster = RayCaster(scene.vertices, scene.faces)
-    mesh = scene.to_trimesh()
-    closed = closed_faces(scene.vertices, scene.faces)
-    return tuple(build_navmap(scene, level, agent, config, caster, mesh, closed) for level in levels)
+    queries = MeshQueries.of(scene, raycaster)
+    return tuple(build_navmap(scene, level, agent, config, queries) for level in levels)
 
 
 def save_navmaps(path, navmaps: tuple[NavMap, ...]) -> None:

@@ -159,7 +159,9 @@ def prepare_scene(
     sampling: SamplingConfig = SamplingConfig(),
 ) -> SceneContext:
     """Navigable maps, entrances, path finders, region masks and the renderer of a scene."""
-    navmaps = build_navmaps(scene, agent, navmap_config)
+    renderer = Renderer(scene, agent, render_config)
+    # One Embree scene serves the map and the camera, unless the renderer's is the robust kind.
+    navmaps = build_navmaps(scene, agent, navmap_config, raycaster=None if render_config.robust else renderer.caster)
     entrances = find_entrances(scene, navmaps, entrance_config)
     levels = tuple(LevelContext.of(m, PathFinder(m, path_config)) for m in navmaps if m.navigable.any())
     by_level = {level.navmap.level: level for level in levels}
@@ -186,7 +188,7 @@ def prepare_scene(
             close &= navmap.islands[outside_cells[:, 0], outside_cells[:, 1]] == island
             near.append(outside_cells[close])
         regions.append(RegionContext(region, region.level, mask, inside, own, tuple(near)))
-    return SceneContext(scene, agent, levels, entrances, tuple(regions), Renderer(scene, agent, render_config))
+    return SceneContext(scene, agent, levels, entrances, tuple(regions), renderer)
 
 
 # --------------------------------------------------------------------------------------
