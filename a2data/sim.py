@@ -67,6 +67,25 @@ def apply_action(navmap: NavMap, position_xz: np.ndarray, yaw: float, action: in
     raise ValueError(f"action must be one of STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT (0-3), got {action!r}")
 
 
+
+def replay_actions(
+    navmap: NavMap, start_xz: np.ndarray, start_yaw: float, actions: np.ndarray, agent: AgentConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses an action list visits from a start pose, with :func:`apply_action`.
+
+    Returns positions (m + 1, 3) float64 (feet, y from the map), yaws (m + 1,) and
+    collided (m,) bool for ``m = len(actions)``: row 0 is the start, row i + 1 the pose
+    after action i.
+    """
+    xz = np.empty((len(actions) + 1, 2))
+    yaws = np.empty(len(actions) + 1)
+    collided = np.zeros(len(actions), bool)
+    xz[0], yaws[0] = np.asarray(start_xz, dtype=np.float64)[:2], start_yaw
+    for i, action in enumerate(actions):
+        xz[i + 1], yaws[i + 1], collided[i] = apply_action(navmap, xz[i], yaws[i], int(action), agent)
+    positions = np.stack([xz[:, 0], navmap.height_at(xz), xz[:, 1]], axis=1)
+    return positions, yaws, collided
+
 @dataclass(frozen=True)
 class AgentState:
     """Pose of the agent: position (3,) float64 of its feet (y = ``navmap.height_at``), yaw (rad)."""

@@ -51,7 +51,7 @@ from .errors import InputError
 from .navmap import NavMap
 from .reader import Dataset, Episode, SceneMaps
 from .render import encode_png
-from .sim import apply_action
+from .sim import replay_actions
 
 APPLICATION_ID = "a2data_view"
 """Rerun application id of every recording (no '/')."""
@@ -185,15 +185,7 @@ def replay_expert(episode: Episode, navmap: NavMap, agent: AgentConfig) -> tuple
     Returns positions (m + 1, 3) float64 (feet, y from the map), yaws (m + 1,) and
     collided (m,) bool, for ``m = len(episode.expert_actions)``.
     """
-    actions = episode.expert_actions
-    xz = np.empty((len(actions) + 1, 2))
-    yaws = np.empty(len(actions) + 1)
-    collided = np.zeros(len(actions), bool)
-    xz[0], yaws[0] = episode.start_position[[0, 2]], episode.start_yaw
-    for i, action in enumerate(actions):
-        xz[i + 1], yaws[i + 1], collided[i] = apply_action(navmap, xz[i], yaws[i], int(action), agent)
-    positions = np.stack([xz[:, 0], navmap.height_at(xz), xz[:, 1]], axis=1)
-    return positions, yaws, collided
+    return replay_actions(navmap, episode.start_position[[0, 2]], episode.start_yaw, episode.expert_actions, agent)
 
 
 def scene_offsets(maps: Sequence[SceneMaps], gap: float) -> list[np.ndarray]:

@@ -47,7 +47,7 @@ from a2data.paths import PathConfig, PathFinder
 from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer, decode_png
 from a2data.scenes import load_scene
-from a2data.sim import apply_action
+from a2data.sim import apply_action, replay_actions
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
 
 GOAL_SOURCES = ("clip", "pixels")
@@ -241,15 +241,18 @@ class NavEnv:
         if scene_id in self._scenes:
             self._scenes.move_to_end(scene_id)
             return self._scenes[scene_id]
+        # loaded here, not through Dataset.load_scene, so that only ``scene_cache`` scenes stay in memory
         scene = load_scene(self.dataset.scene_uri(scene_id))
-        navmaps = build_navmaps(scene, self.agent, self._navmap_config)
+        renderer = Renderer(scene, self.render_agent, self._render_config)
+        shared = None if self._render_config.robust else renderer.caster
+        navmaps = build_navmaps(scene, self.agent, self._navmap_config, raycaster=shared)
         levels = {m.level: (m, PathFinder(m, self._path_config)) for m in navmaps if m.navigable.any()}
         embeddings = None
         if self.config.goal_source == "clip":
             from a2data.embed import load_embeddings
 
             embeddings = load_embeddings(self.config.data, self.config.action, scene_id, self.config.clip_model)
-        sim = self._scenes[scene_id] = _SceneSim(levels, Renderer(scene, self.render_agent, self._render_config), embeddings)
+        sim = self._scenes[scene_id] = _SceneSim(levels, renderer, embeddings)
         while len(self._scenes) > self.config.scene_cache:
             self._scenes.popitem(last=False)
         return sim
@@ -298,7 +301,7 @@ class NavEnv:
     def expert_frames(self, key: EpisodeKey) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Teacher-forcing data of one episode: the views before each expert action.
 
-        Replays ``expert_actions`` (m,) with :func:`apply_action` from the start pose
+        Replays ``expert_actions`` (m,) with :func:`a2data.sim.replay_actions` from the start pose
         and renders all m poses in one renderer call. Returns
         (rgb (m, H, W, 3) uint8, goal (D,) float32, actions (m,) int64).
         Does not touch the current episode.
@@ -306,13 +309,8 @@ class NavEnv:
         spec = self._spec(key)
         navmap, _ = self._scenes[key[0]].levels[spec.level]
         actions = spec.expert_actions.astype(np.int64)
-        xz, yaw = spec.start_position[[0, 2]], spec.start_yaw
-        poses_xz, yaws = np.zeros((len(actions), 2)), np.zeros(len(actions))
-        for t, action in enumerate(actions):
-            poses_xz[t], yaws[t] = xz, yaw
-            xz, yaw, _ = apply_action(navmap, xz, yaw, int(action), self.agent)
-        positions = np.c_[poses_xz[:, 0], navmap.height_at(poses_xz), poses_xz[:, 1]]
-        rgb = self._scenes[key[0]].renderer.render_agent(positions, yaws).rgb
+        positions, yaws, _ = replay_actions(navmap, spec.start_position[[0, 2]], spec.start_yaw, actions, self.agent)
+        rgb = self._scenes[key[0]].renderer.render_agent(positions[:-1], yaws[:-1]).rgb
         return rgb, spec.goal, actions
 
     def step(self, action: int, auto_reset: bool = True) -> tuple[dict[str, np.ndarray], float, bool, dict]:
