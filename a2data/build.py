@@ -158,14 +158,11 @@ _PROGRESS = None  # queue of accepted-episode counts, set in pool workers
 
 
 def _init_worker(queue) -> None:
+    import cv2
+
     global _PROGRESS
     _PROGRESS = queue
-    try:
-        import cv2
-
-        cv2.setNumThreads(1)
-    except Exception:  # pragma: no cover - cv2 always imports where a2data does
-        pass
+    cv2.setNumThreads(1)  # one core per worker: the pool is the parallelism
 
 
 def _context(task: ShardTask, config: BuildConfig):

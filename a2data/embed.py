@@ -212,12 +212,12 @@ def load_clip(clip_model: str, weights: Path | None = None, pretrained: str | No
 
 def encode_images(model, preprocess, images: list[bytes], device: str = "cpu") -> np.ndarray:
     """Encoded goal images (PNG/JPEG bytes) → (n, D) float32 CLIP image embeddings (not normalised)."""
-    import io
-
     import torch
     from PIL import Image
 
-    batch = torch.stack([preprocess(Image.open(io.BytesIO(b)).convert("RGB")) for b in images]).to(device)
+    from .render import decode_png
+
+    batch = torch.stack([preprocess(Image.fromarray(decode_png(b))) for b in images]).to(device)
     with torch.no_grad():
         return model.encode_image(batch).float().cpu().numpy().astype(np.float32)
 

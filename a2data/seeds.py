@@ -1,14 +1,12 @@
 """Reproducible seeds: derived from named parts through SHA-256, never ``hash()``.
 
-The same ``(global seed, scene id, action, shard index)`` gives the same generator in
+The same ``(global seed, scene id, action, shard index)`` gives the same seed in
 every process, whatever the number of workers or the order tasks run in.
 """
 
 from __future__ import annotations
 
 import hashlib
-
-import numpy as np
 
 
 def derive_seed(*parts: object) -> int:
@@ -20,8 +18,3 @@ def derive_seed(*parts: object) -> int:
     text = "\x1f".join(repr(p) if not isinstance(p, str) else p for p in parts)
     digest = hashlib.sha256(text.encode("utf-8")).digest()
     return int.from_bytes(digest[:8], "little") >> 1
-
-
-def rng_from(*parts: object) -> np.random.Generator:
-    """A generator seeded by :func:`derive_seed` of the parts."""
-    return np.random.default_rng(np.random.SeedSequence(derive_seed(*parts)))

@@ -14,11 +14,11 @@ from pathlib import Path
 
 from a2data.errors import InputError
 
-_GOAL_SOURCES = ("clip", "pixels")
+from a2train.env import GOAL_SOURCES
 
 
 def _add_goal_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--goal-source", choices=_GOAL_SOURCES, default="clip",
+    parser.add_argument("--goal-source", choices=GOAL_SOURCES, default="clip",
                         help="clip: embeddings from `a2data embed` (default); pixels: random projection of the goal image (tests/dev)")
     parser.add_argument("--clip-model", default=None, help="CLIP model of the stored embeddings (default: the only one)")
     parser.add_argument("--pixel-goal-dim", type=int, default=32, help="goal width with --goal-source pixels")

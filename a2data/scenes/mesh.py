@@ -52,15 +52,8 @@ def load(uri: SceneURI) -> Scene:
     return Scene(
         scene_id=uri.scene_id,
         source="mesh",
-        vertices=arrays.vertices,
-        faces=arrays.faces,
-        face_object_ids=arrays.face_object_ids,
-        face_colors=arrays.face_colors,
-        vertex_colors=arrays.vertex_colors,
-        uv=arrays.uv,
-        face_material=arrays.face_material,
-        textures=arrays.textures,
         uri=uri.text,
+        **arrays.scene_fields(),
         **semantics,
     )
 

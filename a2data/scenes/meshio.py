@@ -38,8 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
+from .uri import MESH_EXTENSIONS
 
-MESH_SUFFIXES = (".glb", ".gltf", ".ply", ".obj")
+MESH_SUFFIXES = MESH_EXTENSIONS
 """File extensions :func:`read_mesh_arrays` reads."""
 DEFAULT_GREY = (128, 128, 128)
 """Colour (RGB uint8) of faces and vertices that carry none, when others do."""
@@ -397,13 +398,6 @@ def _replace_vertices(arrays: MeshArrays, vertices: np.ndarray) -> MeshArrays:
     from dataclasses import replace
 
     return replace(arrays, vertices=vertices)
-
-
-def with_face_object_ids(arrays: MeshArrays, face_object_ids: np.ndarray) -> MeshArrays:
-    """The same arrays with other per-face object ids ((m,) int)."""
-    from dataclasses import replace
-
-    return replace(arrays, face_object_ids=np.asarray(face_object_ids, np.int32).reshape(len(arrays.faces)))
 
 
 def face_centroids(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
