@@ -38,8 +38,8 @@ from .core import (
 
 def _pick_level(context: SceneContext, rng: np.random.Generator):
     """A level chosen with probability proportional to its navigable area."""
-    areas = np.array([len(level.cells) for level in context.levels], dtype=np.float64)
-    return context.levels[int(rng.choice(len(areas), p=areas / areas.sum()))]
+    p = context.level_probabilities
+    return context.levels[int(rng.choice(len(p), p=p))]
 
 
 def propose_goto(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
@@ -61,7 +61,7 @@ def propose_gopast(context: SceneContext, config: SamplingConfig, rng: np.random
 
 
 def _pick_region(context: SceneContext, rng: np.random.Generator, min_entrances: int):
-    eligible = [r for r in context.regions if len(r.entrances) >= min_entrances]
+    eligible = context.regions_with(min_entrances)
     if not eligible:
         raise Rejected("no_eligible_region")
     return eligible[int(rng.integers(len(eligible)))]
@@ -167,7 +167,7 @@ def eligibility_problem(context: SceneContext, action: str) -> str | None:
     if not context.scene.regions:
         return f"no regions ({action} needs regions with entrances)"
     need = 2 if action == "goThrough" else 1
-    if not any(len(r.entrances) >= need for r in context.regions):
+    if not context.regions_with(need):
         return f"no region with {need} or more entrances ({action} needs them)"
     return None
 

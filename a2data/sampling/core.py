@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -147,6 +148,21 @@ class SceneContext:
     @property
     def navigable_area(self) -> float:
         return float(sum(level.navmap.navigable_area for level in self.levels))
+
+    # Per-scene facts the samplers ask for on every proposal, computed once.
+    @cached_property
+    def level_probabilities(self) -> np.ndarray:
+        """(k,) probability of each level, proportional to its navigable cells."""
+        cells = np.array([len(level.cells) for level in self.levels], dtype=np.float64)
+        return cells / cells.sum()
+
+    @cached_property
+    def _regions_by_entrances(self) -> dict[int, tuple[RegionContext, ...]]:
+        return {n: tuple(r for r in self.regions if len(r.entrances) >= n) for n in (1, 2)}
+
+    def regions_with(self, min_entrances: int) -> tuple[RegionContext, ...]:
+        """Usable regions with at least ``min_entrances`` (1 or 2) entrances, in id order."""
+        return self._regions_by_entrances[min_entrances]
 
 
 def prepare_scene(
