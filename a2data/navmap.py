@@ -23,6 +23,7 @@ import numpy as np
 
 from .agent import AgentConfig
 from .errors import SceneError
+from .scenes.meshio import face_normals
 from .scenes.model import Level, Scene
 
 
@@ -176,15 +177,6 @@ _RAY_EPSILON = 0.02
 
 _RAY_NUDGE = (1.37e-4, 0.91e-4)
 """x-z offset (m) of the clearance rays from the cell centres (see :func:`build_navmap`)."""
-
-
-def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (m, 3) by right-hand winding and areas (m,) of triangles."""
-    tri = vertices[faces].astype(np.float64)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(cross, axis=1)
-    normals = cross / np.maximum(norm, 1e-12)[:, None]
-    return normals, 0.5 * norm
 
 
 def closed_faces(vertices: np.ndarray, faces: np.ndarray, decimals: int = 5) -> np.ndarray:

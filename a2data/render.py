@@ -31,6 +31,7 @@ import numpy as np
 from .agent import AgentConfig
 from .agent import world_from_camera as agent_world_from_camera
 from .errors import InputError
+from .scenes.meshio import face_normals
 from .scenes.model import Scene
 
 #: Embree's primID for a ray that hit nothing.
@@ -292,10 +293,7 @@ class _Shader:
         self.object_ids = np.append(scene.face_object_ids, np.int32(MISS))  # (m + 1,)
         self.normals = None  # (m + 1, 3) float32 unit face normals, for "lambert"
         if config.shading == "lambert":
-            tri = scene.vertices.astype(np.float64)[scene.faces]
-            normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            norm = np.linalg.norm(normals, axis=1, keepdims=True)
-            normals = normals / np.where(norm > 0, norm, 1)
+            normals, _ = face_normals(scene.vertices, scene.faces)
             self.normals = np.concatenate([normals, np.zeros((1, 3))]).astype(np.float32)
 
     def shade(self, prim_ids: np.ndarray, u: np.ndarray, v: np.ndarray, directions: np.ndarray, out: np.ndarray) -> None:

@@ -51,6 +51,7 @@ from .errors import InputError
 from .navmap import NavMap
 from .reader import Dataset, Episode, SceneMaps
 from .render import encode_png
+from .scenes.meshio import triangle_normals_and_areas
 from .sim import replay_actions
 
 APPLICATION_ID = "a2data_view"
@@ -142,12 +143,10 @@ def mesh_for_view(scene, config: ViewConfig = ViewConfig()) -> tuple[np.ndarray,
     keep = ~np.isin(scene.face_object_ids, hidden_ids)
     faces = np.flatnonzero(keep)
     triangles = scene.vertices[scene.faces[faces]].astype(np.float64)  # (k, 3, 3)
-    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
-    area = np.linalg.norm(cross, axis=1)
+    normals, area = triangle_normals_and_areas(triangles)
     if len(faces) > config.max_mesh_faces:
         largest = np.sort(np.argsort(-area, kind="stable")[: config.max_mesh_faces])
-        faces, triangles, cross, area = faces[largest], triangles[largest], cross[largest], area[largest]
-    normals = cross / np.where(area > 0, area, 1.0)[:, None]
+        faces, triangles, normals = faces[largest], triangles[largest], normals[largest]
     if scene.vertex_colors is not None:
         colors = scene.vertex_colors[scene.faces[faces]].copy()
     elif scene.face_colors is not None:

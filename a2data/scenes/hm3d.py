@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from .meshio import MeshArrays, check_not_basis, read_mesh_arrays, transfer_face_ids
+from .meshio import MeshArrays, check_not_basis, face_centroids, face_normals, read_mesh_arrays, transfer_face_ids
 from .model import Level, Region, Scene, SceneObject
 from .uri import SceneURI
 
@@ -177,11 +177,8 @@ def match_face_colors(
 
 def _face_geometry(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centroids (m, 3), areas (m,) and unit normal y components (m,) of triangles."""
-    corners = np.asarray(vertices, np.float64)[faces]
-    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    norm = np.linalg.norm(cross, axis=1)
-    normal_y = np.divide(cross[:, 1], norm, out=np.zeros(len(norm)), where=norm > 0)
-    return corners.mean(axis=1), norm / 2, normal_y
+    normals, areas = face_normals(vertices, faces)
+    return face_centroids(vertices, faces), areas, normals[:, 1]
 
 
 def _weighted_quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .meshio import triangle_normals_and_areas
+
 PLANKS_PER_TILE = 4
 """Wooden floor planks across one texture repeat."""
 TILES_PER_TILE = 4
@@ -168,9 +170,7 @@ def triangle_normals(triangles: np.ndarray) -> np.ndarray:
 
     Degenerate triangles get a zero normal.
     """
-    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
-    length = np.linalg.norm(cross, axis=1, keepdims=True)
-    return np.divide(cross, length, out=np.zeros_like(cross), where=length > 0)
+    return triangle_normals_and_areas(triangles)[0]
 
 
 def box_uv(triangles: np.ndarray, normals: np.ndarray, tile_size: float) -> np.ndarray:

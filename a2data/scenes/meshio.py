@@ -400,6 +400,20 @@ def _replace_vertices(arrays: MeshArrays, vertices: np.ndarray) -> MeshArrays:
     return replace(arrays, vertices=vertices)
 
 
+def triangle_normals_and_areas(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 3, 3) triangles → unit normals (m, 3) by right-hand winding (zero for degenerate
+    triangles) and areas (m,), float64."""
+    triangles = np.asarray(triangles, np.float64)
+    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    norm = np.linalg.norm(cross, axis=1)
+    return cross / np.maximum(norm, 1e-12)[:, None], 0.5 * norm
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (m, 3) and areas (m,) of a mesh's faces (see :func:`triangle_normals_and_areas`)."""
+    return triangle_normals_and_areas(np.asarray(vertices)[np.asarray(faces)])
+
+
 def face_centroids(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(m, 3) float64 centroid of each triangle."""
     return np.asarray(vertices, np.float64)[np.asarray(faces)].mean(axis=1)
