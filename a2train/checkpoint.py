@@ -237,14 +237,19 @@ def load_into(policy: ZSONPolicy, state_dict: dict[str, torch.Tensor], source: s
 
 
 def load_policy(path: str | os.PathLike, cfg: PolicyConfig | None = None, strict: bool = True,
-                map_location: str | torch.device = "cpu") -> tuple[ZSONPolicy, Checkpoint]:
+                map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | None = None,
+                goal_dim: int | None = None) -> tuple[ZSONPolicy, Checkpoint]:
     """Build the policy a checkpoint describes and load its weights.
 
-    ``cfg`` overrides the stored ``model_args``; a habitat/ZSON file (no model
-    args) defaults to :meth:`PolicyConfig.zson`.
+    ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
+    ZSON) uses ``default_cfg``, else :meth:`PolicyConfig.zson`. With ``goal_dim``, a
+    policy taking goals of another width is an :class:`~a2data.errors.InputError`.
     """
     ckpt = read_checkpoint(path, map_location)
-    cfg = cfg or ckpt.model_args or PolicyConfig.zson()
+    cfg = cfg or ckpt.model_args or default_cfg or PolicyConfig.zson()
+    if goal_dim is not None and cfg.goal_dim != goal_dim:
+        raise InputError(f"{path}: the policy takes {cfg.goal_dim}-d goals, the dataset's are {goal_dim}-d "
+                         f"(embed with the CLIP model the policy was trained with)")
     policy = ZSONPolicy(cfg)
     load_into(policy, ckpt.state_dict, source=str(path), strict=strict)
     return policy, ckpt

@@ -14,7 +14,7 @@ generator or taking the arg-max with ``deterministic``), and two references —
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -92,11 +92,9 @@ def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int):
     import torch
 
     from a2train.checkpoint import load_policy
+    from a2train.policy import to_torch
 
-    policy, _ = load_policy(config.checkpoint, map_location=config.device)
-    if policy.cfg.goal_dim != goal_width:
-        raise InputError(f"{config.checkpoint}: the policy takes {policy.cfg.goal_dim}-d goals, the dataset gives "
-                         f"{goal_width}-d ({config.goal_source})")
+    policy, _ = load_policy(config.checkpoint, map_location=config.device, goal_dim=goal_width)
     policy.to(config.device).eval()
     device = torch.device(config.device)
     generator = torch.Generator(device=device).manual_seed(config.seed)
@@ -104,8 +102,7 @@ def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int):
 
     def act(obs, dones, specs, t):
         masks = torch.from_numpy(~dones).to(device)
-        observations = {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in obs.items()}
-        result = policy.act(observations, state["hidden"], state["prev"], masks, config.deterministic, generator)
+        result = policy.act(to_torch(obs, device), state["hidden"], state["prev"], masks, config.deterministic, generator)
         state["hidden"], state["prev"] = result.hidden, result.actions
         return result.actions.cpu().numpy()
 
@@ -119,8 +116,7 @@ def evaluate_action(config: EvalConfig, action: str) -> dict:
     num_envs = min(config.num_envs, len(keys))
     probe = EnvConfig(config.data, action, config.split, config.goal_source, config.clip_model, config.pixel_goal_dim)
     image_size, act = _policy_actor(config, num_envs, goal_dim(probe))
-    env_config = EnvConfig(config.data, action, config.split, config.goal_source, config.clip_model,
-                           config.pixel_goal_dim, image_size=image_size)
+    env_config = replace(probe, image_size=image_size)
     envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=[keys[i::num_envs] for i in range(num_envs)])
     finished: list[dict] = []
     try:

@@ -46,9 +46,9 @@ from torch import distributed as distrib
 
 from a2data.errors import InputError
 from a2train.augment import AugmentConfig, ImageAugment
-from a2train.checkpoint import load_into, read_checkpoint, save_checkpoint
+from a2train.checkpoint import load_policy, save_checkpoint
 from a2train.env import EnvConfig, NavEnv, dataset_selection, goal_dim, make_vec_env
-from a2train.policy import PRESETS, ZSONPolicy
+from a2train.policy import PRESETS, ZSONPolicy, to_torch
 from a2train.ppo import PPO, PPOConfig, RolloutStorage, all_reduce_gradients, bootstrap_value, is_distributed
 
 ALGOS = ("ppo", "bc")
@@ -192,13 +192,8 @@ def build_policy(config: FinetuneConfig, env_goal_dim: int, device: torch.device
     if source is None:
         policy_cfg = PRESETS[config.preset](goal_dim=env_goal_dim)
         return ZSONPolicy(policy_cfg).to(device), None, 0, 0
-    ckpt = read_checkpoint(source)
-    policy_cfg = ckpt.model_args or PRESETS[config.preset](goal_dim=env_goal_dim)
-    if policy_cfg.goal_dim != env_goal_dim:
-        raise InputError(f"{source}: the policy takes {policy_cfg.goal_dim}-d goals, the dataset's are "
-                         f"{env_goal_dim}-d (embed with the CLIP model the policy was trained with)")
-    policy = ZSONPolicy(policy_cfg)
-    load_into(policy, ckpt.state_dict, source=str(source))  # strict: actor, critic and normaliser
+    # strict: actor, critic and normaliser all come from the checkpoint
+    policy, ckpt = load_policy(source, default_cfg=PRESETS[config.preset](goal_dim=env_goal_dim), goal_dim=env_goal_dim)
     if resume_from is None:
         return policy.to(device), None, 0, 0
     return policy.to(device), ckpt, ckpt.step, ckpt.update
@@ -211,10 +206,6 @@ def weights_sha256(policy: ZSONPolicy) -> str:
         h.update(name.encode())
         h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
     return h.hexdigest()
-
-
-def to_torch(observations: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
-    return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in observations.items()}
 
 
 def all_ranks_sum(values: list[float], device: torch.device) -> list[float]:

@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Callable, NamedTuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import distributed as distrib
@@ -498,3 +499,8 @@ class ZSONPolicy(nn.Module):
         """Re-run a T·N rollout from its t = 0 state ``hidden`` (N, L, H)."""
         dist, values, _ = self(observations, hidden, prev_actions, masks, augment)
         return Evaluation(values, dist.log_prob(actions), dist.entropy())
+
+
+def to_torch(observations: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
+    """Environment observations (numpy arrays) as tensors on ``device``."""
+    return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in observations.items()}
