@@ -1,9 +1,8 @@
 """Image-goal navigation on the a2data simulator, one or many environments.
 
 One :class:`NavEnv` plays the episodes of a dataset one after another: it places
-the agent at the episode's start, renders its view, and on each action moves it
-with :func:`a2data.sim.apply_action` (the motion model the expert was recorded
-with), measures the geodesic distance ``dtg`` and heading error ``atg`` to the goal
+the agent at the episode's start in an :class:`a2data.sim.Simulator`, which renders
+its view and moves it with the motion model the expert was recorded with, measures the geodesic distance ``dtg`` and heading error ``atg`` to the goal
 and scores the step with :class:`a2train.reward.RewardTracker` (ZSON
 ``SimpleReward``). The episode ends on STOP (a success when ``dtg`` is below the
 success distance) or after ``max_steps`` actions; the environment then starts the
@@ -47,7 +46,7 @@ from a2data.paths import PathConfig, PathFinder
 from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer, decode_png
 from a2data.scenes import load_scene
-from a2data.sim import apply_action, replay_actions
+from a2data.sim import Simulator, replay_actions
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
 
 GOAL_SOURCES = ("clip", "pixels")
@@ -228,8 +227,7 @@ class NavEnv:
         self.tracker = RewardTracker(1, self.reward_config)
         self.episode: EpisodeSpec | None = None
         self.exhausted = False
-        self.position = np.zeros(3)
-        self.yaw = 0.0
+        self.sim: Simulator | None = None  # the current episode's agent on its level
         self.dtg = self.atg = 0.0
         h, w, _ = image_shape(config, self.dataset)
         width = goal_dim(config)
@@ -271,16 +269,17 @@ class NavEnv:
                            np.asarray(record.expert_actions), np.asarray(goal, np.float32))
 
     # -- the task -----------------------------------------------------------------------
-    def _observe(self) -> dict[str, np.ndarray]:
-        sim = self._scenes[self.episode.key[0]]
-        rgb = sim.renderer.render_agent(self.position[None], np.array([self.yaw])).rgb[0]
-        return {"rgb": rgb, "goal": self.episode.goal}
+    @property
+    def position(self) -> np.ndarray:
+        """(3,) feet position of the agent in the current episode."""
+        return self.sim.state.position
+
+    @property
+    def yaw(self) -> float:
+        return self.sim.state.yaw
 
     def _measure(self) -> tuple[float, float]:
-        navmap, pathfinder = self._scenes[self.episode.key[0]].levels[self.episode.level]
-        dtg = float(pathfinder.geodesic_distance(self.position[[0, 2]], self.episode.goal_xz[None])[0])
-        atg = float(angle_to_goal(self.yaw, self.episode.goal_yaw))
-        return dtg, atg
+        return self.sim.geodesic_distance(self.episode.goal_xz), float(angle_to_goal(self.yaw, self.episode.goal_yaw))
 
     def reset(self) -> dict[str, np.ndarray]:
         """Start the next episode; its first observation (zeros once a finite list is used up)."""
@@ -289,14 +288,14 @@ class NavEnv:
             self.exhausted, self.episode = True, None
             return dict(self._blank)
         self.episode = self._spec(key)
-        navmap, _ = self._scenes[key[0]].levels[self.episode.level]
-        xz = self.episode.start_position[[0, 2]]
-        self.position = np.array([xz[0], navmap.height_at(xz[None])[0], xz[1]])
-        self.yaw = self.episode.start_yaw
+        scene = self._scenes[key[0]]
+        navmap, pathfinder = scene.levels[self.episode.level]
+        self.sim = Simulator(navmap, self.agent, scene.renderer, pathfinder)
+        rgb = self.sim.reset(self.episode.start_position, self.episode.start_yaw)
         self.dtg, self.atg = self._measure()
         self.tracker.reset(np.array([True]), np.array([self.dtg]), np.array([self.atg]), self.position[None],
                            shortest_path=np.array([self.episode.geodesic_distance]))
-        return self._observe()
+        return {"rgb": rgb, "goal": self.episode.goal}
 
     def expert_frames(self, key: EpisodeKey) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Teacher-forcing data of one episode: the views before each expert action.
@@ -325,9 +324,8 @@ class NavEnv:
         """
         if self.episode is None:
             return dict(self._blank), 0.0, True, {"exhausted": True}
-        navmap, _ = self._scenes[self.episode.key[0]].levels[self.episode.level]
-        xz, self.yaw, collided = apply_action(navmap, self.position[[0, 2]], self.yaw, int(action), self.agent)
-        self.position = np.array([xz[0], navmap.height_at(xz[None])[0], xz[1]])
+        result = self.sim.step(int(action))
+        collided = result.collided
         dtg, atg = self._measure()
         unreachable = not np.isfinite(dtg)
         if unreachable:  # cannot happen on one island; keep the reward finite if a map has a pinch
@@ -342,7 +340,7 @@ class NavEnv:
             observation = self.reset()
             info["exhausted"] = self.exhausted
         else:
-            observation = self._observe()
+            observation = {"rgb": result.observation, "goal": self.episode.goal}
         return observation, float(out.reward[0]), done, info
 
 
