@@ -112,24 +112,22 @@ class NavMap:
         z = self.z0 + (cells[..., 0] + 0.5) * self.resolution
         return np.stack([x, z], axis=-1)
 
-    def is_navigable(self, xz: np.ndarray) -> np.ndarray:
-        """(n, 2) x-z → (n,) bool; points off the grid are not navigable."""
+    def lookup(self, grid: np.ndarray, xz: np.ndarray, fill) -> np.ndarray:
+        """Values of an (H, W) array on this map's grid at x-z points (n, 2); ``fill`` off the grid."""
         cells = self.xz_to_cells(xz)
         h, w = self.shape
         inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
-        result = np.zeros(cells.shape[:-1], dtype=bool)
-        rows, cols = cells[..., 0][inside], cells[..., 1][inside]
-        result[inside] = self.navigable[rows, cols]
+        result = np.full(cells.shape[:-1], fill, dtype=grid.dtype)
+        result[inside] = grid[cells[..., 0][inside], cells[..., 1][inside]]
         return result
+
+    def is_navigable(self, xz: np.ndarray) -> np.ndarray:
+        """(n, 2) x-z → (n,) bool; points off the grid are not navigable."""
+        return self.lookup(self.navigable, xz, False)
 
     def island_of(self, xz: np.ndarray) -> np.ndarray:
         """(n, 2) x-z → (n,) island label, -1 where not navigable."""
-        cells = self.xz_to_cells(xz)
-        h, w = self.shape
-        inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
-        result = np.full(cells.shape[:-1], -1, dtype=np.int64)
-        result[inside] = self.islands[cells[..., 0][inside], cells[..., 1][inside]]
-        return result
+        return self.lookup(self.islands, xz, -1).astype(np.int64)
 
     def height_at(self, xz: np.ndarray) -> np.ndarray:
         """(n, 2) x-z → (n,) walking-surface y (the level's floor height where unknown)."""

@@ -68,12 +68,7 @@ def _pick_region(context: SceneContext, rng: np.random.Generator, min_entrances:
 
 
 def _inside(region_ctx, level, xz: np.ndarray) -> np.ndarray:
-    cells = level.navmap.xz_to_cells(np.atleast_2d(xz))
-    h, w = region_ctx.mask.shape
-    ok = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
-    result = np.zeros(len(cells), dtype=bool)
-    result[ok] = region_ctx.mask[cells[ok, 0], cells[ok, 1]]
-    return result
+    return level.navmap.lookup(region_ctx.mask, np.atleast_2d(xz), False)
 
 
 def propose_gointo(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
