@@ -298,9 +298,11 @@ def _room_heights(rooms: list[_Room], walls: dict[str, _Wall], config: ProcTHORC
 
 
 def build_structure(
-    rooms: list[_Room], walls: dict[str, _Wall], holes: list[_Hole], ceiling_color: np.ndarray, config: ProcTHORConfig
+    rooms: list[_Room], walls: dict[str, _Wall], holes: list[_Hole], ceiling_color: np.ndarray, config: ProcTHORConfig,
+    heights: dict[str, float],
 ):
-    """Floors, walls with holes cut, ceilings → (vertices (n, 3), faces (m, 3), face_colors (m, 3) uint8)."""
+    """Floors, walls with holes cut, ceilings at ``heights`` (per room id, above its floor)
+    → (vertices (n, 3), faces (m, 3), face_colors (m, 3) uint8)."""
     import manifold3d
 
     t = config.wall_thickness
@@ -334,7 +336,6 @@ def build_structure(
     structure = manifold3d.Manifold.batch_boolean(wall_solids, manifold3d.OpType.Add) if wall_solids else None
     if structure is not None and cutters:
         structure = structure - manifold3d.Manifold.batch_boolean(cutters, manifold3d.OpType.Add)
-    heights = _room_heights(rooms, walls, config)
     slabs = []
     for room in rooms:
         floor = tag(_slab(room.xz, room.floor_y - config.floor_thickness, config.floor_thickness),
@@ -420,8 +421,8 @@ def load(uri: SceneURI) -> Scene:
     holes = _holes(path, house, walls, set(index))
     parameters = house.get("proceduralParameters") if isinstance(house.get("proceduralParameters"), dict) else {}
     ceiling_color = material_color(parameters.get("ceilingMaterial"), "ceiling")
-    vertices, faces, face_colors = build_structure(rooms, walls, holes, ceiling_color, config)
     heights = _room_heights(rooms, walls, config)
+    vertices, faces, face_colors = build_structure(rooms, walls, holes, ceiling_color, config, heights)
     regions = tuple(
         Region(
             id=i,
