@@ -1,4 +1,4 @@
-"""``a2train`` command line: ``finetune`` and ``eval``.
+"""``a2train`` command line: ``finetune``, ``eval`` and ``parse``.
 
 User errors (:class:`~a2data.errors.InputError`) print one line and exit 2.
 Run DD-PPO on K processes with ``torchrun --nproc_per_node K -m a2train.cli finetune ...``.
@@ -115,9 +115,78 @@ def _run_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_parser(parser: argparse.ArgumentParser) -> None:
+    from a2train.vln.llm import LLMConfig
+    from a2train.vln.parsing import PARSERS, ParseConfig
+
+    d, llm = ParseConfig(), LLMConfig()
+    parser.add_argument("instruction", nargs="?", help="one instruction to parse (or use --r2r)")
+    parser.add_argument("--r2r", type=Path, metavar="FILE.json", help="R2R / FG-R2R / RxR-format file to parse")
+    parser.add_argument("--out", type=Path, metavar="FILE.jsonl", help="output with --r2r: one JSON line per instruction")
+    parser.add_argument("--parser", choices=PARSERS, default=d.parser, help="rules (offline, default) or llm")
+    parser.add_argument("--json", action="store_true", help="print one instruction's sub-tasks as JSON")
+    parser.add_argument("--llm-url", default=llm.url, help="OpenAI-compatible API base URL (default %(default)s)")
+    parser.add_argument("--llm-model", default=llm.model, help="model name (default %(default)s)")
+    parser.add_argument("--llm-key-env", default=llm.api_key_env, help="environment variable with the API key (default %(default)s)")
+    parser.add_argument("--llm-timeout", type=float, default=llm.timeout_s, metavar="S", help="seconds per answer (default %(default)s)")
+    parser.add_argument("--llm-retries", type=int, default=llm.retries, help="retries after a failed answer (default %(default)s)")
+    parser.add_argument("--llm-cache", type=Path, default=llm.cache_dir, metavar="DIR", help="answer cache (default %(default)s)")
+    parser.add_argument("--no-llm-cache", action="store_true", help="ask the endpoint every time")
+    parser.add_argument("--clip-model", default=None, help="open_clip text tower for mapping invented actions (default: TF-IDF)")
+    parser.add_argument("--clip-weights", type=Path, default=None, metavar="FILE", help="weights of --clip-model")
+    parser.add_argument("--max-words", type=int, default=d.max_words, help="longest instruction accepted (default %(default)s)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_parse(args: argparse.Namespace) -> int:
+    from a2train.vln.llm import LLMConfig, LLMParser
+    from a2train.vln.parsing import ParseConfig, check_instruction, make_parser
+
+    if (args.instruction is None) == (args.r2r is None):
+        raise InputError("give one instruction or --r2r FILE.json (not both)")
+    if args.r2r is not None and args.out is None:
+        raise InputError("--r2r needs --out FILE.jsonl")
+    llm = LLMConfig(url=args.llm_url, model=args.llm_model, api_key_env=args.llm_key_env, timeout_s=args.llm_timeout,
+                    retries=args.llm_retries, cache_dir=None if args.no_llm_cache else args.llm_cache,
+                    clip_model=args.clip_model, clip_weights=args.clip_weights)
+    config = ParseConfig(instruction=args.instruction, r2r=args.r2r, out=args.out, parser=args.parser, llm=llm,
+                         max_words=args.max_words, progress=not args.no_progress)
+    parser = make_parser(config)
+    if config.r2r is None:
+        instruction = check_instruction(config.instruction, config.max_words)
+        if isinstance(parser, LLMParser):
+            result = parser.parse_detailed(instruction)
+            subtasks, mappings = result.subtasks, result.mappings
+        else:
+            subtasks, mappings = parser.parse(instruction), []
+        for m in mappings:
+            detail = f" ({m.method}{f', {m.score:.2f} to {m.nearest!r}' if m.score is not None else ''})"
+            print(f"a2train parse: action {m.source!r} → {m.action}{detail}", file=sys.stderr)
+        if args.json:
+            print(json.dumps([s.to_dict() for s in subtasks]))
+        elif not subtasks:
+            print("(no sub-tasks)")
+        for k, s in enumerate(subtasks if not args.json else []):
+            span = f"[{s.span[0]}:{s.span[1]}]" if s.span else ""
+            print(f"{k + 1}. {s.action:<9} {s.landmark}  ({s.kind}) {span}")
+        return 0
+    from tqdm import tqdm
+
+    from a2train.vln.r2r import parse_file, read_r2r
+
+    total = len(read_r2r(config.r2r))
+    with tqdm(total=total, unit="instr", disable=not config.progress, desc="parse") as bar:
+        result = parse_file(config.r2r, config.out, parser, config.max_words, bar.update)
+    print(f"a2train parse: {result.instructions} instructions → {result.subtasks} sub-tasks in {result.out}"
+          + (f"; {result.action_mappings} invented actions mapped" if result.action_mappings else "")
+          + (f"; {result.failed} instructions not parsed (see their \"error\")" if result.failed else ""))
+    return 1 if result.failed else 0
+
+
 COMMANDS = {
     "finetune": ("Fine-tune a ZSON navigator on one action's episodes (DD-PPO or behaviour cloning).", _finetune_parser, _run_finetune),
     "eval": ("Evaluate a navigator (or the random / expert reference) on a dataset's episodes.", _eval_parser, _run_eval),
+    "parse": ("Parse navigation instructions into (action, landmark) sub-tasks.", _parse_parser, _run_parse),
 }
 
 
