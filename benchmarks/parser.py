@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         texts = [x.instruction for x in labels]
         count, started = 0, time.perf_counter()
         while time.perf_counter() - started < args.speed_seconds:
+            head_noun.cache_clear()         # each pass sees its landmarks for the first time
             for text in texts:
                 parser.parse(text)
             count += len(texts)

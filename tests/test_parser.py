@@ -221,3 +221,22 @@ def test_benchmark_scores_a_labels_file(tmp_path):
     bad.write_text('{"instruction": "go", "subtasks": [["fly", "x"]]}\nnot json\n')
     with pytest.raises(InputError, match="line 1: 'subtasks'.*line 2: not JSON"):
         read_labels(bad)
+
+
+def test_random_word_salad_never_breaks_the_rules():
+    """Any sequence of lexicon words parses without an exception, into valid sub-tasks inside the text."""
+    import random
+
+    from a2train.vln import lexicon as L
+
+    vocab = sorted(set(L.VERBS) | {w for k in L.TRIGGERS for w in k} | L.DETERMINERS | L.ROOMS | L.PASSAGES
+                   | L.STAIRS | L.ADVERBS | L.CONJUNCTIONS | L.BE | L.PART_WORDS | L.NUMBERS
+                   | {".", ",", ";", "!", "couch", "it", "that", "Ü", "日本", "'"})
+    rng = random.Random(12)
+    found = 0
+    for _ in range(1500):
+        text = " ".join(rng.choice(vocab) for _ in range(rng.randint(0, 25)))
+        for s in parse_rules(text):
+            assert s.action in ACTIONS and s.landmark.strip() and 0 <= s.span[0] <= s.span[1] <= len(text)
+            found += 1
+    assert found > 100

@@ -112,6 +112,9 @@ CHAIN_TRIGGERS = frozenset({"to", "toward", "into", "through", "past", "across",
 """Triggers that start a new sub-task right after a landmark ("down the hall *to* the door");
 the others only say where that landmark is ("the door *on* the left")."""
 
+STOP_CHAIN_TRIGGERS = frozenset({"near", "front", "by", "at", "between", "behind", "before", "opposite"})
+"""After a region a stop verb named ("stop on the deck *next to* the grill"), these name the stop's object."""
+
 MODIFIER_TRIGGERS = frozenset({"from", "of", "for", "within", "against", "without", "off", "below", "above", "amid"})
 """Triggers whose noun phrase is never a landmark of its own."""
 
@@ -145,8 +148,7 @@ NUMBERS = frozenset({"zero", "one", "two", "three", "four", "five", "six", "seve
                      "several", "many", "some", "180", "90"})
 
 PART_WORDS = frozenset({"top", "bottom", "end", "corner", "side", "edge", "foot", "base", "middle", "center",
-                        "centre", "threshold", "front", "back", "head", "landing", "entrance", "far", "left",
-                        "right", "tip", "start", "beginning", "mouth", "outside", "inside", "rear", "half",
+                        "centre", "threshold", "front", "back", "head", "landing", "entrance", "far", "tip", "start", "beginning", "mouth", "outside", "inside", "rear", "half",
                         "part", "section", "area", "doorway", "door", "archway", "entry", "opening"})
 """Heads that keep an "of" phrase as a part or place on something ("top of the stairs")."""
 BARE_PARTS = frozenset({"top", "bottom", "end", "base", "foot", "landing"})
@@ -179,8 +181,8 @@ ROOMS = frozenset({
     "auditorium", "chapel", "theater", "theatre", "conservatory", "greenhouse", "gazebo", "walkway", "path",
     "passage", "passageway", "aisle", "house", "home", "building", "apartment", "outdoors", "outside", "alcove",
     "nook", "suite", "quarters", "classroom", "cafeteria", "dining", "entrance", "entranceway", "hallway's",
-    "breezeway", "loggia", "pool", "lanai", "rooftop", "roof", "lawn", "driveway", "sidewalk", "court",
-    "villa", "bar", "wine cellar", "storage", "storeroom", "utility", "boardroom", "w.c.", "wc", "tub",
+    "breezeway", "loggia", "lanai", "rooftop", "roof", "lawn", "driveway", "sidewalk", "court",
+    "villa", "storage", "storeroom", "utility", "boardroom", "wc",
 })
 """Region heads. Nouns not here are objects."""
 PASSAGES = frozenset({"door", "doors", "doorway", "doorways", "archway", "archways", "arch", "arches", "entry",
@@ -193,8 +195,8 @@ STAIRS = frozenset({"stairs", "stair", "staircase", "staircases", "stairway", "s
 ROUTES = ROOMS | PASSAGES | STAIRS | frozenset({"carpet", "rug", "runner", "bridge", "catwalk", "tiles", "floor",
                                                 "boardwalk", "track", "trail", "road", "pathway"})
 """What one goes *along* or *follows* as a route (goThrough) rather than passes (goPast)."""
-NOT_ROOMS = frozenset({"landing", "area", "space", "entrance", "tub", "pool", "path", "walkway", "outside",
-                       "house", "home", "building", "roof", "dining", "bar", "shower"})
+NOT_ROOMS = frozenset({"landing", "area", "space", "entrance", "path", "walkway", "outside",
+                       "house", "home", "building", "roof", "dining", "shower"})
 """Region heads that are not rooms one goes into when walking *to* them."""
 
 # --------------------------------------------------------------------------- spelling

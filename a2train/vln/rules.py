@@ -39,6 +39,15 @@ _TRIGGER_FIRST = frozenset(k[0] for k in L.TRIGGERS)
 _FUNCTION = (L.DETERMINERS | L.CONJUNCTIONS | L.RELATIVES | L.BE | L.AUX | L.SUBORDINATORS | _TRIGGER_FIRST
              | L.NP_BOUNDARY_VERBS | L.ADVERBS)
 _ENGLISH = _FUNCTION | frozenset(L.VERBS) | L.ROOMS | L.PASSAGES | L.STAIRS
+_NP_START_STOP = L.SUBORDINATORS - {"before", "after"}
+_TRAILING = L.TRAILING_DROP | {"of", "the", "to", "with"}
+_PARTICLE_NEXT = L.CONJUNCTIONS | (L.ADVERBS - {"back", "front"})   # "go up *and* ...": a particle, no landmark
+_PLACES = L.ROOMS | L.PASSAGES
+_STOP_REGIONS = (L.ROOMS | L.STAIRS) - L.PASSAGES   # a stop "in the hallway by the front door" is at the door
+_PARTICLES = frozenset({"up", "down", "in", "out", "inside", "around", "over"})
+_TRIGGERS_BY_FIRST: dict[str, list[tuple[tuple[str, ...], str]]] = {}
+for _key, _name in sorted(L.TRIGGERS.items(), key=lambda kv: -len(kv[0])):
+    _TRIGGERS_BY_FIRST.setdefault(_key[0], []).append((_key, _name))
 
 
 class _Tok(NamedTuple):
@@ -156,7 +165,7 @@ def _noun_phrase(toks: list[_Tok], i: int) -> tuple[list[str], int]:
                 seen_det = True
                 j += 1
                 continue
-            if w in L.CONJUNCTIONS or w in L.RELATIVES or w in L.BE or w in L.SUBORDINATORS - {"before", "after"}:
+            if w in L.CONJUNCTIONS or w in L.RELATIVES or w in L.BE or w in _NP_START_STOP:
                 break
             if (w in _TRIGGER_FIRST or w in L.AUX) and not seen_det:
                 break
@@ -210,12 +219,10 @@ def _noun_phrase(toks: list[_Tok], i: int) -> tuple[list[str], int]:
             break
         words.append(w)
         j += 1
-    while len(words) > 1 and words[-1] in L.TRAILING_DROP | {"of", "the", "to", "with"}:
+    while len(words) > 1 and words[-1] in _TRAILING:
         words.pop()
     if words and words[-1] in ("of", "the", "to", "with"):
         words = []
-    if len(words) == 2 and words[0] in L.NUMBERS and words[1] in L.STAIRS:
-        words = words[1:]                  # "climb three steps": the count only measures the climb
     return words, j
 
 
@@ -238,7 +245,8 @@ def _resolve(verb: _Verb | None, trigger: str, words: list[str]) -> str | None:
     head = _object_head(words)
     kind = verb.kind if verb else None
     if trigger == "direct":
-        assert verb is not None and verb.action is not None
+        if verb is None or verb.action is None:
+            return None
         if verb.base == "follow" and head not in L.ROUTES:
             return "goPast"
         if verb.base in ("take", "use") and head not in L.ROUTES:
@@ -281,10 +289,10 @@ def _resolve(verb: _Verb | None, trigger: str, words: list[str]) -> str | None:
 # --------------------------------------------------------------------------- the scan
 
 def _match_trigger(toks: list[_Tok], i: int) -> tuple[str, int] | None:
-    for length in range(min(L.MAX_TRIGGER_WORDS, len(toks) - i), 0, -1):
-        key = tuple(t.w for t in toks[i:i + length])
-        if key in L.TRIGGERS and not any(t.punct for t in toks[i:i + length]):
-            return L.TRIGGERS[key], length
+    """The longest trigger starting at ``toks[i]`` → (name, words), or None."""
+    for key, name in _TRIGGERS_BY_FIRST.get(toks[i].w, ()):
+        if len(key) == 1 or (i + len(key) <= len(toks) and all(toks[i + k].w == key[k] for k in range(1, len(key)))):
+            return name, len(key)
     return None
 
 
@@ -307,7 +315,7 @@ def _scan(toks: list[_Tok], sentence: int, items: list[_Item], bare: list[tuple[
         else:
             return
         for words in reversed(s.mentions):
-            if _object_head(words) in L.ROOMS | L.PASSAGES:
+            if _object_head(words) in _PLACES:
                 items.append(_Item(action, list(words), v.start, toks[min(i, n - 1)].end, sentence, v.index,
                                    v.kind, "bare"))
                 return
@@ -363,6 +371,7 @@ def _scan(toks: list[_Tok], sentence: int, items: list[_Item], bare: list[tuple[
                 cls, action = L.DIRECT, "goTo"
             s.verb = _Verb(cls, action, base, i, t.start)
             s.skip_np = False
+            s.last_trigger = None
             s.trigger = ("direct", t.start) if action else None
             s.after_np = s.after_conj = s.boundary = s.subordinate = False
             if cls == L.STOP:
@@ -372,15 +381,17 @@ def _scan(toks: list[_Tok], sentence: int, items: list[_Item], bare: list[tuple[
                 i += 1                      # "turn around" is a direction
             continue
         m = _match_trigger(toks, i)
-        if m is not None and not (m[0] in ("up", "down", "in", "out", "inside", "around", "over")
+        if m is not None and not (m[0] in _PARTICLES
                                   and (i + m[1] >= n or toks[i + m[1]].punct
-                                       or toks[i + m[1]].w in L.CONJUNCTIONS | L.ADVERBS - {"back", "front"})):
+                                       or toks[i + m[1]].w in _PARTICLE_NEXT)):
             name, length = m
             if s.suppress:
                 s.trigger = None
             elif name == "with":
                 s.suppress = True
-            elif name in L.MODIFIER_TRIGGERS or (s.after_np and name not in L.CHAIN_TRIGGERS) or (
+            elif name in L.MODIFIER_TRIGGERS or (s.after_np and name not in L.CHAIN_TRIGGERS and not (
+                    name in L.STOP_CHAIN_TRIGGERS and s.verb is not None and s.verb.kind == L.STOP and s.mentions
+                    and _object_head(s.mentions[-1]) in L.ROUTES)) or (
                     s.after_np and name == "through" and s.verb is not None and s.verb.kind == L.DIRECT
                     and s.verb.action in ("exit", "goInto")):
                 # "enter the study through the glass doors": the door is part of the enter
@@ -428,6 +439,10 @@ def _scan(toks: list[_Tok], sentence: int, items: list[_Item], bare: list[tuple[
             i = j
             continue
         action = _resolve(s.verb, trigger[0], words)
+        if len(words) == 2 and words[0] in L.NUMBERS and words[1] in L.STAIRS:
+            if s.verb is not None and s.verb.base == "take" and trigger[0] == "direct":
+                action = None              # "take two steps forward" is a pace, not stairs
+            words = words[1:]              # "climb three steps": the count only measures the climb
         if action is not None:
             if action == "goPast" and len(words) > 3 and words[0] in L.PASS_PARTS and words[1:3] == ["of", "the"]:
                 words = words[3:]             # "behind the back of the couch" passes the couch
@@ -457,6 +472,10 @@ def _merge(items: list[_Item], bare_stops: set[tuple[int, int]]) -> list[_Item]:
     # a bare part said without "of" ("wait at the top") is on the landmark just used; turning there adds nothing
     out: list[_Item] = []
     for it in items:
+        if (it.verb_kind != L.STOP and out and out[-1].action == "goThrough" and len(it.words) > 3
+                and it.words[0] in ("top", "bottom") and it.words[1:3] == ["of", "the"]
+                and _same_landmark(_object_head(it.words), _object_head(out[-1].words))):
+            continue                          # "go up the stairs. At the top of the stairs, go left"
         if len(it.words) == 1 and it.words[0] in L.BARE_PARTS and it.words[0] != "landing":
             if it.verb_kind == L.STOP and out:
                 it = replace(it, words=[it.words[0], "of", "the", *out[-1].words])
@@ -477,8 +496,8 @@ def _merge(items: list[_Item], bare_stops: set[tuple[int, int]]) -> list[_Item]:
         prev = out[-1] if out else None
         if (prev is not None and it.verb_kind == L.STOP and prev.verb_kind == L.STOP and prev.verb_id == it.verb_id
                 and prev.sentence == it.sentence and prev.action == it.action == "goTo"):
-            prev_region = _object_head(prev.words) in L.ROUTES
-            this_region = _object_head(it.words) in L.ROUTES
+            prev_region = _object_head(prev.words) in _STOP_REGIONS
+            this_region = _object_head(it.words) in _STOP_REGIONS
             if prev_region and not this_region:
                 out[-1] = it
             elif this_region and not prev_region:
@@ -522,6 +541,9 @@ def _merge(items: list[_Item], bare_stops: set[tuple[int, int]]) -> list[_Item]:
             if it.verb_kind == L.STOP and it.trigger in ("inside", "after", "past", "beyond", "outside", "in") \
                     and prev.action in ("goInto", "goThrough", "exit") and _object_head(it.words) in L.PASSAGES:
                 continue
+            if it.verb_kind == L.STOP and prev.action == "goInto" and it.words == prev.words \
+                    and _object_head(it.words) not in L.PASSAGES:
+                continue                      # "into the closet. Stop in the closet": already there
         out.append(it)
     items = out
     # a doorway stepped into and stopped in is where one stops

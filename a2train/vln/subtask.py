@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 from a2data.errors import InputError
 
@@ -26,6 +27,8 @@ KINDS = ("object", "region")
 
 _ARTICLES = frozenset({"the", "a", "an"})
 _HEAD_STOP = re.compile(r"\s+(?:of|with|to|from|going|leading)\s+")
+_AND = re.compile(r"\s+and\s+")
+_WORD = re.compile(r"[a-z0-9]+(?:[-'][a-z0-9]+)*")
 
 
 @dataclass(frozen=True)
@@ -78,17 +81,18 @@ class SubTask:
             raise InputError(f"{where}: {str(e).removeprefix('SubTask: ')}") from None
 
 
+@lru_cache(maxsize=4096)
 def head_noun(landmark: str) -> str:
     """The landmark's head noun, lower case: the last word before an ``of/with/to`` phrase.
 
     Conjoined landmarks (``"sofa and lamp"``) give their heads joined by ``" and "``.
     This is the unit on which :mod:`a2train.vln.scoring` matches landmarks.
     """
-    parts = [p for p in re.split(r"\s+and\s+", landmark.lower().strip()) if p]
+    parts = [p for p in _AND.split(landmark.lower().strip()) if p]
     heads = []
     for part in parts:
         first = _HEAD_STOP.split(" " + part + " ", maxsplit=1)[0]
-        words = [w for w in re.findall(r"[a-z0-9]+(?:[-'][a-z0-9]+)*", first) if w not in _ARTICLES]
+        words = [w for w in _WORD.findall(first) if w not in _ARTICLES]
         if words:
             heads.append(words[-1])
     return " and ".join(heads)
