@@ -6,10 +6,11 @@ GAE, PPO/DD-PPO update), :mod:`a2train.augment` (colour jitter, random shift),
 :mod:`a2train.checkpoint` (habitat-compatible ``.pt`` files), :mod:`a2train.env`
 (the image-goal task on the a2data simulator, vectorised), :mod:`a2train.finetune`
 (DD-PPO and behaviour cloning), :mod:`a2train.evaluate` (SR, SPL, angle SR, DTG) and
-:mod:`a2train.cli` (``a2train finetune`` / ``a2train eval``).
+:mod:`a2train.cli` (``a2train finetune`` / ``a2train eval`` / ``a2train parse``), and
+:mod:`a2train.vln` (instructions → ``(action, landmark)`` sub-tasks; no torch).
 
 Importing the package is cheap; torch is imported by the submodules that need it.
 a2data never imports a2train.
 """
 
-__all__ = ["policy", "reward", "ppo", "augment", "checkpoint", "env", "finetune", "evaluate", "cli"]
+__all__ = ["policy", "reward", "ppo", "augment", "checkpoint", "env", "finetune", "evaluate", "cli", "vln"]
