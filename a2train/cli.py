@@ -14,14 +14,20 @@ from pathlib import Path
 
 from a2data.errors import InputError
 
-from a2train.env import GOAL_SOURCES
+from a2train.env import GOAL_SOURCES, GoalConfig
 
 
-def _add_goal_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--goal-source", choices=GOAL_SOURCES, default="clip",
-                        help="clip: embeddings from `a2data embed` (default); pixels: random projection of the goal image (tests/dev)")
-    parser.add_argument("--clip-model", default=None, help="CLIP model of the stored embeddings (default: the only one)")
-    parser.add_argument("--pixel-goal-dim", type=int, default=32, help="goal width with --goal-source pixels")
+def _add_goal_arguments(parser: argparse.ArgumentParser, d: GoalConfig) -> None:
+    parser.add_argument("--goal-source", choices=GOAL_SOURCES, default=d.source,
+                        help="clip: embeddings from `a2data embed`; pixels: random projection of the goal image "
+                             "(tests/dev) (default %(default)s)")
+    parser.add_argument("--clip-model", default=d.clip_model, help="CLIP model of the stored embeddings (default: the only one)")
+    parser.add_argument("--pixel-goal-dim", type=int, default=d.pixel_dim, metavar="D",
+                        help="goal width with --goal-source pixels (default %(default)s)")
+
+
+def _goal_config(args: argparse.Namespace) -> GoalConfig:
+    return GoalConfig(source=args.goal_source, clip_model=args.clip_model, pixel_dim=args.pixel_goal_dim)
 
 
 def _finetune_parser(parser: argparse.ArgumentParser) -> None:
@@ -31,43 +37,53 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     d = FinetuneConfig(data=Path("."), action="goTo")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
     parser.add_argument("--action", required=True, metavar="A", help="action whose episodes to train on")
-    parser.add_argument("--init", default=d.init, metavar="FILE|scratch", help="checkpoint to start from (default scratch)")
+    parser.add_argument("--init", default=d.init, metavar="FILE|scratch", help="checkpoint to start from (default %(default)s)")
     parser.add_argument("--algo", choices=ALGOS, default=d.algo, help="ppo (DD-PPO) or bc (default %(default)s)")
-    parser.add_argument("--total-steps", type=int, default=d.total_steps, metavar="N", help="env steps (ppo) / expert frames (bc)")
+    parser.add_argument("--total-steps", type=int, default=d.total_steps, metavar="N",
+                        help="env steps (ppo) / expert frames (bc) over all ranks (default %(default)s, as A²Nav)")
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="environments per process (default %(default)s)")
     parser.add_argument("--in-process-envs", action="store_true", help="step the environments in this process (no workers)")
     parser.add_argument("--out", type=Path, default=d.out, metavar="runs/NAME", help="run directory (default %(default)s)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default=d.preset, help="architecture (default %(default)s)")
     parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
-    parser.add_argument("--split", default=None, help="dataset split to train on (default: all episodes)")
-    parser.add_argument("--num-steps", type=int, default=d.ppo.num_steps, help="PPO rollout length (default %(default)s)")
-    parser.add_argument("--lr", type=float, default=None, help="learning rate (default: PPO 2.25e-4, BC 2.5e-4)")
-    parser.add_argument("--bc-batch-episodes", type=int, default=d.bc_batch_episodes, help="episodes per BC batch")
+    parser.add_argument("--split", default=d.split, help="dataset split to train on (default: all episodes)")
+    parser.add_argument("--num-steps", type=int, default=d.ppo.num_steps, metavar="T",
+                        help="PPO rollout length (default %(default)s)")
+    parser.add_argument("--lr", type=float, default=None,
+                        help=f"learning rate (default: ppo {d.ppo.lr:g}, bc {d.bc.lr:g})")
+    parser.add_argument("--bc-batch-episodes", type=int, default=d.bc.batch_episodes, metavar="B",
+                        help="episodes per BC batch per rank (default %(default)s)")
+    parser.add_argument("--bc-cache-frames", type=int, default=d.bc.cache_frames, metavar="N",
+                        help="rendered expert frames kept in memory between epochs (default %(default)s)")
     parser.add_argument("--no-inflection-weighting", action="store_true", help="plain cross-entropy in BC")
     parser.add_argument("--no-augment", action="store_true", help="no colour jitter / random shift")
-    parser.add_argument("--checkpoint-interval", type=int, default=d.checkpoint_interval, metavar="K", help="updates between checkpoints")
-    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--checkpoint-interval", type=int, default=d.checkpoint_interval, metavar="K",
+                        help="updates between checkpoints (default %(default)s; one is always written at the end)")
+    parser.add_argument("--log-interval", type=int, default=d.log_interval, metavar="K",
+                        help="updates between metrics rows (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed of weights, episodes and sampling (default %(default)s)")
     parser.add_argument("--device", default=d.device, help="auto, cpu or cuda (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--debug-rank-hashes", action="store_true", help="each rank writes a hash of its final weights")
-    _add_goal_arguments(parser)
+    _add_goal_arguments(parser, d.goal)
 
 
 def _run_finetune(args: argparse.Namespace) -> int:
+    from a2train.bc import BCConfig
     from a2train.finetune import FinetuneConfig, finetune
     from a2train.ppo import PPOConfig
 
-    ppo = PPOConfig(num_steps=args.num_steps, **({"lr": args.lr} if args.lr and args.algo == "ppo" else {}))
+    lr = {"lr": args.lr} if args.lr is not None else {}
     config = FinetuneConfig(
         data=args.data, action=args.action, out=args.out, algo=args.algo, init=args.init, preset=args.preset,
         total_steps=args.total_steps, num_envs=args.num_envs, env_processes=not args.in_process_envs,
-        split=args.split, goal_source=args.goal_source, clip_model=args.clip_model, pixel_goal_dim=args.pixel_goal_dim,
-        seed=args.seed, device=args.device, ppo=ppo, bc_batch_episodes=args.bc_batch_episodes,
-        bc_inflection_weighting=not args.no_inflection_weighting, checkpoint_interval=args.checkpoint_interval,
+        split=args.split, goal=_goal_config(args), seed=args.seed, device=args.device,
+        ppo=PPOConfig(num_steps=args.num_steps, **(lr if args.algo == "ppo" else {})),
+        bc=BCConfig(batch_episodes=args.bc_batch_episodes, cache_frames=args.bc_cache_frames,
+                    inflection_weighting=not args.no_inflection_weighting, **(lr if args.algo == "bc" else {})),
+        checkpoint_interval=args.checkpoint_interval, log_interval=args.log_interval,
         resume=args.resume, progress=not args.no_progress, debug_rank_hashes=args.debug_rank_hashes,
     )
-    if args.lr and args.algo == "bc":
-        config = replace(config, bc_lr=args.lr)
     if args.no_augment:
         config = replace(config, augment=None)
     path = finetune(config)
@@ -77,22 +93,24 @@ def _run_finetune(args: argparse.Namespace) -> int:
 
 
 def _eval_parser(parser: argparse.ArgumentParser) -> None:
-    from a2train.evaluate import POLICIES
+    from a2train.evaluate import POLICIES, EvalConfig
 
-    parser.add_argument("--checkpoint", type=Path, metavar="FILE", help="navigator checkpoint")
+    d = EvalConfig(data=Path("."), policy="random")
+    parser.add_argument("--checkpoint", type=Path, default=d.checkpoint, metavar="FILE", help="navigator checkpoint")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
-    parser.add_argument("--split", default=None, help="only this split, e.g. val (default: all)")
-    parser.add_argument("--action", action="append", default=[], help="action to evaluate (repeatable; default all)")
-    parser.add_argument("--episodes", type=int, default=100, metavar="N", help="episodes per action (default %(default)s)")
+    parser.add_argument("--split", default=d.split, help="only this split, e.g. val (default: all)")
+    parser.add_argument("--action", action="append", default=list(d.actions), metavar="A",
+                        help="action to evaluate (repeatable; default: every action of the dataset)")
+    parser.add_argument("--episodes", type=int, default=d.episodes, metavar="N", help="episodes per action (default %(default)s)")
     parser.add_argument("--policy", choices=[p for p in POLICIES if p != "checkpoint"], default=None,
                         help="a reference policy instead of --checkpoint")
-    parser.add_argument("--num-envs", type=int, default=1, help="parallel environments (default %(default)s)")
+    parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="parallel environments (default %(default)s)")
     parser.add_argument("--env-processes", action="store_true", help="environments in worker processes")
     parser.add_argument("--deterministic", action="store_true", help="arg-max actions instead of sampling")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed of the sampled actions (default %(default)s)")
+    parser.add_argument("--device", default=d.device, help="torch device of the policy (default %(default)s)")
     parser.add_argument("--json-out", type=Path, metavar="FILE", help="write the report as JSON")
-    _add_goal_arguments(parser)
+    _add_goal_arguments(parser, d.goal)
 
 
 def _run_eval(args: argparse.Namespace) -> int:
@@ -101,8 +119,7 @@ def _run_eval(args: argparse.Namespace) -> int:
     config = EvalConfig(
         data=args.data, checkpoint=args.checkpoint, policy=args.policy or "checkpoint", split=args.split,
         actions=tuple(args.action), episodes=args.episodes, num_envs=args.num_envs, env_processes=args.env_processes,
-        deterministic=args.deterministic, goal_source=args.goal_source, clip_model=args.clip_model,
-        pixel_goal_dim=args.pixel_goal_dim, seed=args.seed, device=args.device,
+        deterministic=args.deterministic, goal=_goal_config(args), seed=args.seed, device=args.device,
     )
     report = evaluate(config)
     print(format_table(report))
@@ -122,7 +139,10 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from a2data import __version__
+
     parser = argparse.ArgumentParser(prog="a2train", description="Fine-tune and evaluate A²Nav action navigators.")
+    parser.add_argument("--version", action="version", version=f"a2train {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (help_text, add, _) in COMMANDS.items():
         add(sub.add_parser(name, help=help_text, description=help_text))

@@ -11,12 +11,12 @@ next episode by itself, as habitat's vectorised environments do.
 Observation: ``{"rgb": (H, W, 3) uint8, "goal": (D,) float32}`` per environment,
 stacked to ``(n, ...)`` by the vectorised environments.
 
-Goals (``EnvConfig.goal_source``)
+Goals (:class:`GoalConfig`, ``EnvConfig.goal``)
     ``"clip"`` (training and evaluation): the CLIP embedding of the episode's goal
     image, read with :func:`a2data.embed.load_embeddings` — run ``a2data embed``
     on the dataset first. ``"pixels"`` (tests and development only, no CLIP at all):
     the goal image shrunk to 8×8, centred and multiplied by a fixed Gaussian random
-    projection to ``pixel_goal_dim`` values (:func:`pixel_goal_embedding`).
+    projection to ``pixel_dim`` values (:func:`pixel_goal_embedding`).
 
 Episode order: deterministic given the seed (:func:`episode_order`). Environment
 ``g`` of ``G`` (over all DD-PPO ranks) plays its own share of scenes when there are
@@ -60,21 +60,36 @@ EpisodeKey = tuple[str, str, int]
 
 
 @dataclass(frozen=True)
+class GoalConfig:
+    """What the goal observation is; one of these is nested in every command's config."""
+
+    source: str = "clip"
+    """``"clip"``: stored CLIP embeddings (``a2data embed``); ``"pixels"``: random projection of the
+    goal image (tests/dev)."""
+    clip_model: str | None = None
+    """CLIP model of the stored embeddings; None: the only one the dataset has."""
+    pixel_dim: int = 32
+    """Width of the ``"pixels"`` goal embedding."""
+
+    def __post_init__(self) -> None:
+        if self.source not in GOAL_SOURCES:
+            raise InputError(f"--goal-source must be one of {GOAL_SOURCES}, got {self.source!r}")
+        if self.pixel_dim < 1:
+            raise InputError(f"--pixel-goal-dim must be >= 1, got {self.pixel_dim}")
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """Which episodes the environments play and what they observe."""
 
     data: Path
-    """Dataset directory (``a2data build``; for ``goal_source="clip"`` also ``a2data embed``)."""
+    """Dataset directory (``a2data build``; for CLIP goals also ``a2data embed``)."""
     action: str
     """Action whose episodes are played (goTo, goPast, goInto, goThrough, exit)."""
     split: str | None = None
     """Only this split (manifest stem, e.g. ``train``); None: whatever the dataset holds."""
-    goal_source: str = "clip"
-    """``"clip"``: stored CLIP embeddings; ``"pixels"``: random projection of the goal image (tests/dev)."""
-    clip_model: str | None = None
-    """CLIP model of the stored embeddings; None: the only one the dataset has."""
-    pixel_goal_dim: int = 32
-    """Width of the ``"pixels"`` goal embedding."""
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    """The goal observation."""
     image_size: int | None = None
     """Side (px) of the rendered RGB view; None: the dataset's camera (128). The field of view is kept."""
     seed: int = 0
@@ -86,10 +101,8 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "data", Path(self.data))
-        if self.goal_source not in GOAL_SOURCES:
-            raise InputError(f"goal_source must be one of {GOAL_SOURCES}, got {self.goal_source!r}")
-        if self.pixel_goal_dim < 1 or (self.image_size is not None and self.image_size < 1) or self.scene_cache < 1:
-            raise InputError("EnvConfig: pixel_goal_dim, image_size and scene_cache must be >= 1")
+        if (self.image_size is not None and self.image_size < 1) or self.scene_cache < 1:
+            raise InputError("EnvConfig: image_size and scene_cache must be >= 1")
 
 
 # --------------------------------------------------------------------------- pure functions
@@ -183,11 +196,11 @@ def dataset_selection(config: EnvConfig) -> Dataset:
 
 def goal_dim(config: EnvConfig) -> int:
     """Width of the goal observation of these environments."""
-    if config.goal_source == "pixels":
-        return config.pixel_goal_dim
+    if config.goal.source == "pixels":
+        return config.goal.pixel_dim
     from a2data.embed import embedding_info
 
-    return int(embedding_info(config.data, config.clip_model)["dim"])
+    return int(embedding_info(config.data, config.goal.clip_model)["dim"])
 
 
 def image_shape(config: EnvConfig, dataset: Dataset | None = None) -> tuple[int, int, int]:
@@ -246,10 +259,10 @@ class NavEnv:
         navmaps = build_navmaps(scene, self.agent, self._navmap_config, raycaster=shared)
         levels = {m.level: (m, PathFinder(m, self._path_config)) for m in navmaps if m.navigable.any()}
         embeddings = None
-        if self.config.goal_source == "clip":
+        if self.config.goal.source == "clip":
             from a2data.embed import load_embeddings
 
-            embeddings = load_embeddings(self.config.data, self.config.action, scene_id, self.config.clip_model)
+            embeddings = load_embeddings(self.config.data, self.config.action, scene_id, self.config.goal.clip_model)
         sim = self._scenes[scene_id] = _SceneSim(levels, renderer, embeddings)
         while len(self._scenes) > self.config.scene_cache:
             self._scenes.popitem(last=False)
@@ -262,7 +275,7 @@ class NavEnv:
         if sim.embeddings is not None:
             goal = sim.embeddings[episode_id]
         else:
-            goal = pixel_goal_embedding(decode_png(record.goal_image)[None], self.config.pixel_goal_dim)[0]
+            goal = pixel_goal_embedding(decode_png(record.goal_image)[None], self.config.goal.pixel_dim)[0]
         return EpisodeSpec(key, record.level, np.asarray(record.start_position, np.float64),
                            float(quaternion_to_yaw(record.start_rotation)), np.asarray(record.goal_position)[[0, 2]],
                            float(quaternion_to_yaw(record.goal_rotation)), float(record.geodesic_distance),
@@ -397,6 +410,8 @@ def _worker(conn, config: EnvConfig, env_index: int, num_envs: int, episodes) ->
             elif command == "close":
                 conn.send(("ok", None))
                 return
+            else:  # answer, so that the parent waiting on this pipe is not left blocked
+                conn.send(("error", (ValueError(f"unknown environment command {command!r}"), "")))
     except (KeyboardInterrupt, EOFError):
         return
     except BaseException as e:  # report to the parent, which raises it
@@ -448,7 +463,7 @@ class VecEnv:
             error, text = value
             if isinstance(error, InputError):
                 raise error
-            raise RuntimeError(f"environment worker failed:\n{text}") from error
+            raise RuntimeError(f"environment worker failed: {error}\n{text}") from error
         return value
 
     def _call(self, command: str, args: Sequence | None = None) -> list:

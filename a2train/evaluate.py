@@ -14,14 +14,14 @@ generator or taking the arg-max with ``deterministic``), and two references —
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from a2data.errors import InputError
 from a2data.reader import open_dataset
-from a2train.env import EnvConfig, goal_dim, make_vec_env
+from a2train.env import EnvConfig, GoalConfig, goal_dim, make_vec_env
 
 POLICIES = ("checkpoint", "random", "expert")
 #: Metrics reported per action (means over episodes).
@@ -52,12 +52,8 @@ class EvalConfig:
     """Environments in worker processes."""
     deterministic: bool = False
     """Take the most likely action instead of sampling."""
-    goal_source: str = "clip"
-    """``clip`` or ``pixels`` (must be what the policy was trained with)."""
-    clip_model: str | None = None
-    """CLIP model of the stored embeddings; None: the only one there."""
-    pixel_goal_dim: int = 32
-    """Goal width with ``goal_source="pixels"``."""
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    """The goal observation (must be what the policy was trained with)."""
     seed: int = 0
     """Seed of the sampled actions."""
     device: str = "cpu"
@@ -114,7 +110,7 @@ def evaluate_action(config: EvalConfig, action: str) -> dict:
     dataset = open_dataset(config.data).filter(action=action, split=config.split)
     keys = select_episodes(list(dataset.keys()), config.episodes)
     num_envs = min(config.num_envs, len(keys))
-    probe = EnvConfig(config.data, action, config.split, config.goal_source, config.clip_model, config.pixel_goal_dim)
+    probe = EnvConfig(config.data, action, split=config.split, goal=config.goal)
     image_size, act = _policy_actor(config, num_envs, goal_dim(probe))
     env_config = replace(probe, image_size=image_size)
     envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=[keys[i::num_envs] for i in range(num_envs)])

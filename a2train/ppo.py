@@ -27,6 +27,7 @@ import torch
 from torch import distributed as distrib
 from torch import nn
 
+from a2data.errors import InputError
 from a2train.policy import ActResult, ZSONPolicy
 
 
@@ -66,14 +67,14 @@ class PPOConfig:
     """Added to the advantage std when normalising."""
 
     def __post_init__(self) -> None:
-        for name in ("num_steps", "ppo_epochs", "num_minibatches"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("gamma", "tau"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"PPOConfig.{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.lr <= 0 or self.clip_param <= 0 or self.max_grad_norm <= 0:
-            raise ValueError("PPOConfig.lr, clip_param and max_grad_norm must be > 0")
+        problems = [f"PPO {name} must be >= 1, got {getattr(self, name)}"
+                    for name in ("num_steps", "ppo_epochs", "num_minibatches") if getattr(self, name) < 1]
+        problems += [f"PPO {name} must be in [0, 1], got {getattr(self, name)}"
+                     for name in ("gamma", "tau") if not 0 <= getattr(self, name) <= 1]
+        problems += [f"PPO {name} must be > 0, got {getattr(self, name)}"
+                     for name in ("lr", "clip_param", "max_grad_norm") if not getattr(self, name) > 0]
+        if problems:  # user values (--num-steps, --lr): exit 2 from the CLI
+            raise InputError("; ".join(problems))
 
     def to_dict(self) -> dict:
         return asdict(self)

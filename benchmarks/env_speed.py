@@ -11,7 +11,7 @@ Prints
     python benchmarks/env_speed.py [--data DIR] [--scenes 2] [--steps 600]
 
 Without ``--data`` it builds a small goTo dataset from the first scenes of
-manifests/train.txt in a temporary folder. Goals use ``goal_source="pixels"`` (no
+manifests/train.txt in a temporary folder. Goals use ``GoalConfig("pixels")`` (no
 CLIP weights here); the cost of a goal lookup is the same either way.
 """
 
@@ -70,7 +70,7 @@ def main() -> None:
 
     import torch
 
-    from a2train.env import EnvConfig, InProcessVecEnv, NavEnv, VecEnv, make_vec_env
+    from a2train.env import EnvConfig, GoalConfig, InProcessVecEnv, NavEnv, VecEnv, make_vec_env
     from a2train.policy import PolicyConfig, ZSONPolicy
     from a2train.ppo import PPO, PPOConfig, RolloutStorage, bootstrap_value
 
@@ -79,7 +79,7 @@ def main() -> None:
         print(f"dataset {data}; {os.cpu_count()} CPU core(s), torch threads {torch.get_num_threads()}")
         rng = np.random.default_rng(0)
         for size in (64, 128):
-            config = EnvConfig(data, "goTo", goal_source="pixels", image_size=size)
+            config = EnvConfig(data, "goTo", goal=GoalConfig("pixels"), image_size=size)
             one = InProcessVecEnv([NavEnv(config)])
             rate1 = env_rate(one, args.steps, rng, args.stop_every)
             two = VecEnv(config, 2)
@@ -111,7 +111,7 @@ def main() -> None:
         print(f"PPO update (small preset, {ppo_cfg.num_steps} steps x {n} envs, {ppo_cfg.ppo_epochs} epochs x "
               f"{ppo_cfg.num_minibatches} minibatches): {per_update:.2f} s = {1 / per_update:.2f} updates/s")
 
-        config = EnvConfig(data, "goTo", goal_source="pixels", image_size=cfg.image_size)
+        config = EnvConfig(data, "goTo", goal=GoalConfig("pixels"), image_size=cfg.image_size)
         for processes in (False, True):
             envs = make_vec_env(config, n, processes)
             try:

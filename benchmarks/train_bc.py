@@ -81,7 +81,7 @@ def main() -> None:
     from a2data.embed import EmbedConfig, embed_dataset
     from a2data.sampling.core import SamplingConfig
     from a2train.cli import main as a2train
-    from a2train.finetune import latest_checkpoint
+    from a2train.run import latest_checkpoint
 
     timings, cpu = {}, {}
     datasets = {}

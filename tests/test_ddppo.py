@@ -10,7 +10,7 @@ from pathlib import Path
 
 from a2data.cli import main as a2data_main
 from a2train.checkpoint import load_policy
-from a2train.finetune import latest_checkpoint, weights_sha256
+from a2train.run import latest_checkpoint, weights_sha256
 
 ROOT = Path(__file__).resolve().parents[1]
 

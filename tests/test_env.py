@@ -17,7 +17,7 @@ from a2data.paths import PathFinder
 from a2data.reader import open_dataset
 from a2data.scenes import load_scene
 from a2data.sim import Simulator
-from a2train.env import EnvConfig, InProcessVecEnv, NavEnv, VecEnv, episode_order, pixel_goal_embedding
+from a2train.env import EnvConfig, GoalConfig, InProcessVecEnv, NavEnv, VecEnv, episode_order, pixel_goal_embedding
 from a2train.reward import RewardConfig
 
 SCENES = ("procedural:5", "procedural:6")
@@ -37,7 +37,7 @@ def dataset(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def config(dataset):
-    return EnvConfig(dataset, "goTo", goal_source="pixels", pixel_goal_dim=16, image_size=32)
+    return EnvConfig(dataset, "goTo", goal=GoalConfig("pixels", pixel_dim=16), image_size=32)
 
 
 def reference(dataset, key):
@@ -189,5 +189,15 @@ def test_worker_processes_match_the_in_process_variant(config):
             episodes += int(da.sum())
         assert episodes > 0  # random actions STOP now and then: auto-reset was exercised
         assert [s.key for s in local.current_episodes()] == [s.key for s in remote.current_episodes()]
+    finally:
+        remote.close()
+
+
+def test_a_worker_answers_an_unknown_command_with_an_error(config):
+    remote = VecEnv(config, 1)
+    try:
+        with pytest.raises(RuntimeError, match="unknown environment command 'jump'"):
+            remote._call("jump")
+        assert remote.reset()["rgb"].shape == (1, 32, 32, 3)  # the worker is still serving
     finally:
         remote.close()

@@ -12,6 +12,7 @@ import pytest
 from dataset_fixtures import build_dataset
 
 from a2train import evaluate as evaluate_module
+from a2train.env import GoalConfig
 from a2train.evaluate import EvalConfig, evaluate_action
 
 
@@ -31,7 +32,7 @@ def test_first_step_of_every_episode_is_flagged_as_a_start(dataset, monkeypatch)
         return 32, act
 
     monkeypatch.setattr(evaluate_module, "_policy_actor", recording_actor)
-    result = evaluate_action(EvalConfig(dataset, policy="random", episodes=3, num_envs=2, goal_source="pixels"), "goTo")
+    result = evaluate_action(EvalConfig(dataset, policy="random", episodes=3, num_envs=2, goal=GoalConfig("pixels")), "goTo")
     assert result["episodes"] == 3 and result["success"] == 1.0
     dones, steps, exhausted = (np.stack(column) for column in zip(*calls))
     # a start flag exactly where the step counter is 0 (every episode's first action), nowhere else

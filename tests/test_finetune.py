@@ -16,7 +16,8 @@ from a2data.cli import main as a2data_main
 from a2data.embed import EmbedConfig, embed_dataset
 from a2train.checkpoint import read_checkpoint
 from a2train.cli import main
-from a2train.finetune import inflection_coefficient, inflection_weights, latest_checkpoint
+from a2train.bc import inflection_coefficient, inflection_weights
+from a2train.run import latest_checkpoint
 
 SCENES = ("procedural:7", "procedural:8")
 TINY = ["--num-envs", "2", "--num-steps", "8", "--in-process-envs", "--no-progress"]
@@ -97,6 +98,12 @@ def test_bad_inputs_exit_2(dataset, tmp_path, capsys):
     assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--goal-source", "clip",
                  "--clip-model", "RN50", "--out", str(tmp_path / "r")]) == 2
     assert "a2data embed" in capsys.readouterr().err
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--num-steps", "0",
+                 "--out", str(tmp_path / "r0")]) == 2
+    assert "num_steps must be >= 1, got 0" in capsys.readouterr().err
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--lr", "-1",
+                 "--out", str(tmp_path / "r1")]) == 2
+    assert "lr" in capsys.readouterr().err
 
 
 def test_inflection_weights():

@@ -1,0 +1,185 @@
+"""Behaviour cloning, ``a2train finetune --algo bc``: teacher forcing on the episodes'
+``expert_actions``.
+
+The views along the expert trajectory are rendered by the simulator (one renderer
+call per episode), kept in memory up to ``BCConfig.cache_frames`` frames and re-used by
+later epochs; whole episodes go through the recurrent policy with the expert's
+previous actions; the loss is the (optionally inflection-weighted) cross-entropy of
+the expert actions. Episodes are split over ranks; gradients are averaged over them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from a2data.errors import InputError
+from a2train.env import NavEnv, dataset_selection
+from a2train.ppo import all_reduce_gradients, broadcast_module, is_distributed
+from a2train.run import Run, all_ranks_sum
+
+BC_STATS = ("loss", "accuracy")
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour-cloning hyper-parameters."""
+
+    lr: float = 2.5e-4
+    """Adam learning rate."""
+    batch_episodes: int = 4
+    """Episodes per batch (per rank)."""
+    inflection_weighting: bool = True
+    """Weight steps whose action differs from the previous one by the inverse inflection
+    frequency (VLN-CE's inflection weighting)."""
+    cache_frames: int = 200_000
+    """Rendered expert frames kept in memory between epochs (per rank); the rest is re-rendered."""
+    max_grad_norm: float = 0.2
+    """Global gradient-norm clip."""
+
+    def __post_init__(self) -> None:
+        if self.lr <= 0 or self.max_grad_norm <= 0:
+            raise InputError(f"BC lr and max_grad_norm must be > 0, got {self.lr} and {self.max_grad_norm}")
+        if self.batch_episodes < 1 or self.cache_frames < 0:
+            raise InputError(f"--bc-batch-episodes must be >= 1 and cache_frames >= 0, got "
+                             f"{self.batch_episodes} and {self.cache_frames}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def inflection_weights(actions: np.ndarray, coef: float) -> np.ndarray:
+    """(m,) expert actions → (m,) weights: ``coef`` where the action differs from the
+    previous one (step 0 counts as a change), 1 elsewhere.
+
+    >>> inflection_weights(np.array([1, 1, 2, 2, 0]), 3.0).tolist()
+    [3.0, 1.0, 3.0, 1.0, 3.0]
+    """
+    changed = np.ones(len(actions), bool)
+    changed[1:] = actions[1:] != actions[:-1]
+    return np.where(changed, coef, 1.0)
+
+
+def inflection_coefficient(action_lists: list[np.ndarray]) -> float:
+    """Steps per inflection over a set of episodes (VLN-CE's ``inflection_weight_coef``)."""
+    total = sum(len(a) for a in action_lists)
+    changes = sum(int(inflection_weights(a, 2.0).sum() - len(a)) for a in action_lists)
+    return total / max(changes, 1)
+
+
+class ImitationBatch(NamedTuple):
+    """B padded episodes, flattened time-major (T·B rows)."""
+
+    observations: dict[str, torch.Tensor]
+    prev_actions: torch.Tensor
+    masks: torch.Tensor
+    """False at t = 0 (episode start)."""
+    targets: torch.Tensor
+    """The expert's actions."""
+    weights: torch.Tensor
+    """Inflection weights; 0 on padding."""
+    num_episodes: int
+
+
+def bc_batch(episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], coef: float | None, device: torch.device,
+             prev_actions: list[np.ndarray] | None = None):
+    """B episodes (rgb (m, H, W, 3), goal (D,), actions (m,)) → time-major T·B tensors padded to T = max m.
+
+    ``prev_actions`` (m,) per episode: the action taken before each step (DAgger: the
+    learner's); None: the target actions shifted by one (teacher forcing). Padded rows weigh 0."""
+    b, t_max = len(episodes), max(len(e[2]) for e in episodes)
+    h, w, _ = episodes[0][0].shape[1:]
+    rgb = np.zeros((t_max, b, h, w, 3), np.uint8)
+    goal = np.zeros((t_max, b, len(episodes[0][1])), np.float32)
+    actions = np.zeros((t_max, b), np.int64)
+    weights = np.zeros((t_max, b), np.float32)
+    prev = np.zeros_like(actions)
+    for i, (frames, g, acts) in enumerate(episodes):
+        m = len(acts)
+        rgb[:m, i], goal[:, i], actions[:m, i] = frames, g, acts
+        weights[:m, i] = inflection_weights(acts, coef) if coef else 1.0
+        if prev_actions is None:
+            prev[1:m, i] = acts[:-1]
+        else:
+            prev[:m, i] = prev_actions[i]
+    masks = np.ones((t_max, b), bool)
+    masks[0] = False
+
+    def flat(x):
+        return torch.from_numpy(x.reshape(t_max * b, *x.shape[2:])).to(device)
+
+    return ImitationBatch({"rgb": flat(rgb), "goal": flat(goal)}, flat(prev), flat(masks), flat(actions),
+                          flat(weights), b)
+
+
+def imitation_step(run: Run, optimizer: torch.optim.Optimizer, batch: ImitationBatch,
+                   max_grad_norm: float) -> tuple[float, float, int]:
+    """One weighted cross-entropy step → (loss, accuracy, frames over all ranks)."""
+    policy, targets, weights = run.policy, batch.targets, batch.weights
+    hidden = policy.initial_hidden(batch.num_episodes, run.device)
+    dist, _, _ = policy(batch.observations, hidden, batch.prev_actions, batch.masks, run.augment)
+    loss = -(dist.log_prob(targets) * weights).sum() / weights.sum()
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if is_distributed():
+        all_reduce_gradients([p for p in policy.parameters() if p.requires_grad])
+    torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+    optimizer.step()
+    valid = weights > 0
+    accuracy = (dist.probs.argmax(-1) == targets)[valid].float().mean().item()
+    frames = int(all_ranks_sum([float(valid.sum())], run.device)[0])
+    return loss.item(), accuracy, frames
+
+
+def imitation_optimizer(run: Run, lr: float) -> torch.optim.Adam:
+    """Adam over the trainable parameters, its state restored when resuming; weights synced over ranks."""
+    optimizer = torch.optim.Adam([p for p in run.policy.parameters() if p.requires_grad], lr=lr)
+    if run.resumed is not None and run.resumed.optimizer:
+        optimizer.load_state_dict(run.resumed.optimizer)
+    if is_distributed():
+        broadcast_module(run.policy)
+    return optimizer
+
+
+def train_bc(run: Run) -> torch.optim.Optimizer:
+    """Epochs over the selection's expert trajectories until ``total_steps`` frames."""
+    config, cfg = run.config, run.config.bc
+    optimizer = imitation_optimizer(run, cfg.lr)
+    simulator = NavEnv(run.env_config)
+    keys = sorted(dataset_selection(run.env_config).keys())
+    per_rank = len(keys) // run.ranks.world
+    if per_rank < cfg.batch_episodes:
+        raise InputError(f"{len(keys)} episodes over {run.ranks.world} rank(s) make no batch of {cfg.batch_episodes}")
+    coef = inflection_coefficient([simulator.dataset.record(*k).expert_actions for k in keys]) \
+        if cfg.inflection_weighting else None
+    cache: dict = {}
+    cached_frames = 0
+    epoch = run.update  # a resumed run re-seeds its shuffle from the update count
+    run.policy.train()
+    while not run.done:
+        order = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
+        mine = [keys[i] for i in order[run.ranks.rank * per_rank:(run.ranks.rank + 1) * per_rank]]
+        for start in range(0, per_rank - cfg.batch_episodes + 1, cfg.batch_episodes):
+            batch = []
+            for key in mine[start:start + cfg.batch_episodes]:
+                if key in cache:
+                    batch.append(cache[key])
+                    continue
+                item = simulator.expert_frames(key)
+                if cached_frames + len(item[2]) <= cfg.cache_frames:
+                    cache[key] = item
+                    cached_frames += len(item[2])
+                batch.append(item)
+            loss, accuracy, frames = imitation_step(run, optimizer, bc_batch(batch, coef, run.device), cfg.max_grad_norm)
+            run.advance(frames)
+            if run.log_due():
+                run.log({"epoch": epoch, "loss": loss, "accuracy": accuracy}, loss=f"{loss:.3f}", acc=f"{accuracy:.2f}")
+            run.checkpoint(optimizer)
+            if run.done:
+                break
+        epoch += 1
+    run.policy.eval()
+    return optimizer

@@ -1,0 +1,251 @@
+"""What every training loop of ``a2train finetune`` shares: ranks, the run folder, the
+policy it starts from, seeds, metrics.csv + TensorBoard, the progress bar and checkpoints.
+
+A loop (``train_ppo``, ``train_bc``, ``train_dagger``) gets an open :class:`Run`, trains
+``run.policy``, calls :meth:`Run.advance` after each update and :meth:`Run.log` /
+:meth:`Run.checkpoint` when they are due, and returns its optimiser; :func:`open_run`
+and :meth:`Run.close` do the rest. Only rank 0 writes.
+
+Run layout::
+
+    <out>/config.json                 the FinetuneConfig of the run
+    <out>/checkpoints/ckpt-000010.pt  every checkpoint_interval updates and at the end
+    <out>/metrics.csv                 one row per logged update
+    <out>/tb/                         TensorBoard events
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import distributed as distrib
+
+from a2train.augment import ImageAugment
+from a2train.checkpoint import Checkpoint, load_policy, save_checkpoint
+from a2train.env import EnvConfig, goal_dim
+from a2train.policy import PRESETS, ZSONPolicy
+from a2train.ppo import is_distributed
+
+if TYPE_CHECKING:
+    from a2train.finetune import FinetuneConfig
+
+SCRATCH = "scratch"
+CHECKPOINT_DIR = "checkpoints"
+CHECKPOINT_NAME = "ckpt-{update:06d}.pt"
+CHECKPOINT_PATTERN = re.compile(r"ckpt-(\d+)\.pt")
+#: Episode metrics averaged into the logs (keys of RewardTracker metrics).
+EPISODE_METRICS = ("success", "angle_success", "spl", "soft_spl", "distance_to_goal", "num_steps", "return")
+
+
+@dataclass(frozen=True)
+class Ranks:
+    rank: int
+    world: int
+    local_rank: int
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed(device_name: str) -> tuple[Ranks, torch.device]:
+    """Read torchrun's RANK/WORLD_SIZE/LOCAL_RANK; join the process group (gloo on CPU, nccl on GPU)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+    if device_name == "auto":
+        device_name = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
+    elif device_name == "cuda":
+        device_name = f"cuda:{local_rank}"
+    device = torch.device(device_name)
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    if world > 1 and not distrib.is_initialized():
+        distrib.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        if device.type == "cpu":
+            torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", world))))
+    return Ranks(rank, world, local_rank), device
+
+
+def latest_checkpoint(out: Path) -> Path | None:
+    """Newest ``ckpt-N.pt`` of a run directory (highest N), None if there is none."""
+    found = [(int(m.group(1)), p) for p in (Path(out) / CHECKPOINT_DIR).glob("ckpt-*.pt")
+             if (m := CHECKPOINT_PATTERN.fullmatch(p.name))]
+    return max(found)[1] if found else None
+
+
+def build_policy(config: "FinetuneConfig", env_goal_dim: int, device: torch.device
+                 ) -> tuple[ZSONPolicy, Checkpoint | None, int, int]:
+    """Policy from scratch, from ``init``, or from the newest checkpoint when resuming.
+
+    Returns (policy, the resumed checkpoint or None, step, update)."""
+    resume_from = latest_checkpoint(config.out) if config.resume else None
+    source = resume_from or (None if config.init == SCRATCH else Path(config.init))
+    torch.manual_seed(config.seed)
+    if source is None:
+        policy_cfg = PRESETS[config.preset](goal_dim=env_goal_dim)
+        return ZSONPolicy(policy_cfg).to(device), None, 0, 0
+    # strict: actor, critic and normaliser all come from the checkpoint
+    policy, ckpt = load_policy(source, default_cfg=PRESETS[config.preset](goal_dim=env_goal_dim), goal_dim=env_goal_dim)
+    if resume_from is None:
+        return policy.to(device), None, 0, 0
+    return policy.to(device), ckpt, ckpt.step, ckpt.update
+
+
+def weights_sha256(policy: ZSONPolicy) -> str:
+    """sha256 over every parameter and buffer (sorted names), to compare ranks."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(policy.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def all_ranks_sum(values: list[float], device: torch.device) -> list[float]:
+    """Element-wise sum over ranks (identity in one process)."""
+    if not is_distributed():
+        return list(values)
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    distrib.all_reduce(t)
+    return t.tolist()
+
+
+class RunLog:
+    """metrics.csv + TensorBoard, written by rank 0 only."""
+
+    def __init__(self, out: Path, columns: list[str], enabled: bool):
+        self.enabled, self.columns = enabled, columns
+        if not enabled:
+            return
+        from torch.utils.tensorboard import SummaryWriter
+
+        path = out / "metrics.csv"
+        new = not path.exists()
+        self.file = open(path, "a", newline="")
+        self.csv = csv.DictWriter(self.file, fieldnames=columns, extrasaction="ignore")
+        if new:
+            self.csv.writeheader()
+        self.tb = SummaryWriter(str(out / "tb"))
+
+    def write(self, row: dict) -> None:
+        if not self.enabled:
+            return
+        self.csv.writerow({k: row.get(k, "") for k in self.columns})
+        self.file.flush()
+        for k, v in row.items():
+            if k not in ("update", "step") and isinstance(v, (int, float)) and np.isfinite(v):
+                self.tb.add_scalar(k, v, row["step"])
+
+    def close(self) -> None:
+        if self.enabled:
+            self.file.close()
+            self.tb.close()
+
+
+class EpisodeStats:
+    """Sums of :data:`EPISODE_METRICS` over the episodes finished since the last log row."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self.sums, self.count = dict.fromkeys(EPISODE_METRICS, 0.0), 0
+
+    def add(self, infos: list[dict]) -> None:
+        for info in infos:
+            if "metrics" in info:
+                self.count += 1
+                for k in EPISODE_METRICS:
+                    self.sums[k] += info["metrics"][k]
+
+    def means(self, device: torch.device) -> dict:
+        """Means over every rank's episodes (NaN when none finished) and ``episodes``; resets."""
+        sums = all_ranks_sum([self.count, *self.sums.values()], device)
+        row = {k: sums[i + 1] / sums[0] if sums[0] else float("nan") for i, k in enumerate(EPISODE_METRICS)}
+        row["episodes"] = int(sums[0])
+        self.reset()
+        return row
+
+
+class Run:
+    """One training run as the loops see it: the policy, counters, seeded generators,
+    logs, progress bar and checkpoints. Built by :func:`open_run`."""
+
+    def __init__(self, config: "FinetuneConfig", ranks: Ranks, device: torch.device, stats: tuple[str, ...]):
+        self.config, self.ranks, self.device = config, ranks, device
+        probe = config.env_config()
+        self.policy, self.resumed, self.step, self.update = build_policy(config, goal_dim(probe), device)
+        # a resumed run draws new episode streams and samples: seeds derive from (seed, rank, update)
+        seeds = np.random.SeedSequence([config.seed, ranks.rank, self.update]).generate_state(3)
+        self.env_config: EnvConfig = config.env_config(
+            image_size=self.policy.cfg.image_size,
+            seed=int(np.random.SeedSequence([config.seed, self.update]).generate_state(1)[0]))
+        self.generator = torch.Generator(device=device).manual_seed(int(seeds[0]))  # action sampling
+        self.shuffle = torch.Generator().manual_seed(int(seeds[2]))  # minibatch split (randperm runs on the CPU)
+        self.augment = ImageAugment(config.augment, torch.Generator(device=device).manual_seed(int(seeds[1]))) \
+            if config.augment is not None else None
+        if ranks.main:
+            config.out.mkdir(parents=True, exist_ok=True)
+            (config.out / "config.json").write_text(json.dumps(config.to_dict(), indent=1) + "\n")
+        self._log = RunLog(config.out, ["update", "step", "time_s", "steps_per_s", "episodes", *EPISODE_METRICS,
+                                        *stats, "epoch"], ranks.main)
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=config.total_steps, initial=min(self.step, config.total_steps), unit="step",
+                        dynamic_ncols=True, disable=not (ranks.main and config.progress),
+                        desc=f"{config.algo} {config.action}")
+        self.last_path: Path | None = None
+        self.started, self.start_step = time.perf_counter(), self.step
+
+    @property
+    def done(self) -> bool:
+        return self.step >= self.config.total_steps
+
+    def advance(self, steps: int) -> None:
+        """One update that trained on ``steps`` environment steps / frames (all ranks)."""
+        self.step += steps
+        self.update += 1
+        self.bar.update(steps)
+
+    def log_due(self) -> bool:
+        return self.update % self.config.log_interval == 0
+
+    def log(self, row: dict, **postfix: str) -> None:
+        """Write a metrics row (update, step, time and speed added) and show ``postfix`` on the bar."""
+        elapsed = time.perf_counter() - self.started
+        self._log.write({**row, "update": self.update, "step": self.step, "time_s": round(elapsed, 2),
+                         "steps_per_s": (self.step - self.start_step) / elapsed})
+        if postfix:
+            self.bar.set_postfix(**postfix)
+
+    def checkpoint(self, optimizer: torch.optim.Optimizer | None, force: bool = False) -> Path | None:
+        """Save (rank 0) when due after this update, or always with ``force``."""
+        if not self.ranks.main or not (force or self.update % self.config.checkpoint_interval == 0):
+            return None
+        path = self.config.out / CHECKPOINT_DIR / CHECKPOINT_NAME.format(update=self.update)
+        self.last_path = save_checkpoint(path, self.policy, config=self.config, optimizer=optimizer,
+                                         step=self.step, update=self.update)
+        return self.last_path
+
+    def finish(self, optimizer: torch.optim.Optimizer | None) -> Path | None:
+        """Final checkpoint (unless this update's is written) and the rank hashes."""
+        if self.ranks.main and (self.last_path is None
+                                or self.last_path.name != CHECKPOINT_NAME.format(update=self.update)):
+            self.checkpoint(optimizer, force=True)
+        if self.config.debug_rank_hashes:
+            self.config.out.mkdir(parents=True, exist_ok=True)
+            (self.config.out / f"rank-{self.ranks.rank}.sha256").write_text(weights_sha256(self.policy) + "\n")
+        return self.last_path
+
+    def close(self) -> None:
+        self.bar.close()
+        self._log.close()
