@@ -1,10 +1,12 @@
 """The expert follower: the discrete action list that walks a shortest path.
 
 It drives the agent with exactly the simulator's motion model
-(:func:`a2data.sim.apply_action`), so replaying its actions in a
+(:func:`a2data.sim.forward_xz` and :func:`a2data.sim.turn`, what
+:func:`a2data.sim.apply_action` runs), so replaying its actions in a
 :class:`~a2data.sim.Simulator` reproduces its poses bit for bit.
 
-Per step (pure pursuit on the path, no distance fields):
+Per step (pure pursuit on the path; line of sight and collisions are the navigable
+map's point tests, made cheap by its clearance field):
 
 1. Within ``goal_tolerance`` of the path end: turn towards ``goal_yaw`` (when given)
    until within ``heading_tolerance_deg``, then STOP.
@@ -23,16 +25,16 @@ The follower gives up (returns None; the caller rejects the episode) after
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle, yaw_from_direction
 from .navmap import NavMap
-from .paths import Path, PathFinder
-from .sim import LEFT, RIGHT, apply_action, forward_step, turn
+from .paths import PathFinder, Polyline
+from .sim import LEFT, RIGHT, forward_xz, turn
 
 
 @dataclass(frozen=True)
@@ -89,50 +91,10 @@ class ExpertResult:
     replans: int = 0
 
 
-class _Track:
-    """A path with cumulative arc lengths, for projection and look-ahead points.
-
-    Paths have a handful of segments, so plain Python floats beat numpy's per-call cost here.
-    """
-
-    def __init__(self, path: Path):
-        points = np.asarray(path.points, np.float64)
-        self.xs, self.zs = points[:, 0].tolist(), points[:, 1].tolist()
-        self.seg_len = np.linalg.norm(np.diff(points, axis=0), axis=1).tolist()
-        self.arc = [0.0] + np.cumsum(self.seg_len).tolist()
-        self.length = self.arc[-1]
-
-    def project(self, xz: np.ndarray, s_from: float, window: float) -> tuple[float, float]:
-        """Arc length in [s_from, s_from + window] of the closest path point, and its distance."""
-        px, pz = float(xz[0]), float(xz[1])
-        s_to = min(s_from + window, self.length)
-        best_s, best_d = s_from, math.inf
-        for i, length in enumerate(self.seg_len):
-            a0, a1 = self.arc[i], self.arc[i + 1]
-            if a1 < s_from or a0 > s_to:
-                continue
-            dx, dz = self.xs[i + 1] - self.xs[i], self.zs[i + 1] - self.zs[i]
-            t = ((px - self.xs[i]) * dx + (pz - self.zs[i]) * dz) / (length * length) if length > 0 else 0.0
-            s = min(max(a0 + min(max(t, 0.0), 1.0) * length, s_from), s_to)
-            x, z = self.at(s)
-            d = math.hypot(px - x, pz - z)
-            if d < best_d:
-                best_s, best_d = s, d
-        return best_s, best_d
-
-    def at(self, s: float) -> tuple[float, float]:
-        """Point (x, z) at arc length ``s`` (clamped to the path)."""
-        s = min(max(s, 0.0), self.length)
-        i = min(max(bisect.bisect_right(self.arc, s) - 1, 0), len(self.seg_len) - 1)
-        t = (s - self.arc[i]) / self.seg_len[i] if self.seg_len[i] > 0 else 0.0
-        t = min(max(t, 0.0), 1.0)
-        return (self.xs[i] + t * (self.xs[i + 1] - self.xs[i]), self.zs[i] + t * (self.zs[i + 1] - self.zs[i]))
-
-
 def follow_path(
     navmap: NavMap,
     pathfinder: PathFinder,
-    path: Path,
+    path: Polyline,
     start_yaw: float,
     goal_yaw: float | None = None,
     agent: AgentConfig = AgentConfig(),
@@ -141,133 +103,188 @@ def follow_path(
     """Actions that walk ``path`` from its first point facing ``start_yaw`` to within
     ``config.goal_tolerance`` of its last (then face ``goal_yaw`` if given) and STOP.
     None when that takes more than ``agent.max_steps`` actions or re-planning fails."""
-    half_turn = math.radians(agent.turn_deg) / 2
-    heading_tolerance = math.radians(config.heading_tolerance_deg)
-    goal = np.asarray(path.points[-1], np.float64)
-    position = np.asarray(path.points[0], np.float64).copy()
-    yaw = float(wrap_angle(start_yaw))
-    track = _Track(path)
-    s, replans = 0.0, 0
-    best_remaining, stalled = math.inf, 0
-    actions: list[int] = []
-    positions, yaws = [position], [yaw]
+    return _Follower(navmap, pathfinder, path, float(wrap_angle(start_yaw)), agent, config).run(goal_yaw)
 
-    def act(action: int) -> None:
-        nonlocal position, yaw
-        position, yaw, _ = apply_action(navmap, position, yaw, action, agent)
-        actions.append(action)
-        positions.append(position)
-        yaws.append(yaw)
 
-    def replan() -> bool:
-        nonlocal track, s, replans, best_remaining, stalled
-        replans += 1
-        if replans > config.max_replans:
+class _Follower:
+    """One run of :func:`follow_path`: the pose as plain floats, stepped with
+    :func:`a2data.sim.forward_xz` and :func:`a2data.sim.turn` (the simulator's motion
+    model), and the look-ahead aim kept while the agent turns on the spot."""
+
+    def __init__(self, navmap: NavMap, pathfinder: PathFinder, path: Polyline, yaw: float, agent: AgentConfig,
+                 config: ExpertConfig):
+        self.navmap, self.pathfinder, self.agent, self.config = navmap, pathfinder, agent, config
+        self.goal = (float(path.points[-1, 0]), float(path.points[-1, 1]))
+        self.x, self.z, self.yaw = float(path.points[0, 0]), float(path.points[0, 1]), yaw
+        self.actions: list[int] = []
+        self.poses = [(self.x, self.z, yaw)]
+        self.replans = 0
+        # aim candidates at lookahead·(1, (n−1)/n, …, 1/n), farthest first
+        fractions = np.arange(config.lookahead_samples, 0, -1) / config.lookahead_samples
+        self.lookaheads = [config.lookahead * f for f in fractions.tolist()]
+        # detour headings in the order they are tried: 0, +1, −1, +2, −2, …
+        self.heading_order = sorted(range(-config.detour_turns, config.detour_turns + 1), key=lambda k: (abs(k), -k))
+        # the forward step the heading choice tested, reused by the MOVE_FORWARD that follows it
+        self._planned_move: tuple[float, float, float] | None = None
+        self._follow(path)
+
+    def _follow(self, path: Polyline) -> None:
+        self.path, self.s, self.best_remaining, self.stalled = path, 0.0, math.inf, 0
+        self._aim_key: tuple[float, float, float] | None = None  # (x, z, s) the kept aim was found at
+        self._aim_yaw: float | None = None
+
+    def act(self, action: int) -> None:
+        if action == MOVE_FORWARD:
+            planned = self._planned_move
+            if planned is not None and planned[2] == self.yaw:
+                self.x, self.z = planned[0], planned[1]
+            else:
+                self.x, self.z, _ = forward_xz(self.navmap, self.x, self.z, self.yaw, self.agent)
+        elif action == TURN_LEFT:
+            self.yaw = turn(self.yaw, LEFT, self.agent)
+        elif action == TURN_RIGHT:
+            self.yaw = turn(self.yaw, RIGHT, self.agent)
+        self._planned_move = None
+        self.actions.append(action)
+        self.poses.append((self.x, self.z, self.yaw))
+
+    def replan(self) -> bool:
+        self.replans += 1
+        if self.replans > self.config.max_replans:
             return False
-        new_path = pathfinder.shortest_path(position, goal)
+        new_path = self.pathfinder.shortest_path(np.array([self.x, self.z]), np.array(self.goal))
         if new_path is None:
             return False
-        track, s, best_remaining, stalled = _Track(new_path), 0.0, math.inf, 0
+        self._follow(new_path)
         return True
 
-    while len(actions) < agent.max_steps:
-        if math.hypot(goal[0] - position[0], goal[1] - position[1]) <= config.goal_tolerance:
-            if goal_yaw is not None:
-                error = float(wrap_angle(goal_yaw - yaw))
-                direction = TURN_LEFT if error > 0 else TURN_RIGHT
-                if abs(error) > heading_tolerance and abs(wrap_angle(error - math.copysign(2 * half_turn, error))) < abs(error):
-                    act(direction)
-                    continue
-                if abs(error) > heading_tolerance:
-                    return None
-            act(STOP)
-            break
+    def run(self, goal_yaw: float | None) -> ExpertResult | None:
+        agent, config = self.agent, self.config
+        half_turn = math.radians(agent.turn_deg) / 2
+        heading_tolerance = math.radians(config.heading_tolerance_deg)
+        gx, gz = self.goal
+        while len(self.actions) < agent.max_steps:
+            if math.hypot(gx - self.x, gz - self.z) <= config.goal_tolerance:
+                if goal_yaw is not None:
+                    error = float(wrap_angle(goal_yaw - self.yaw))
+                    direction = TURN_LEFT if error > 0 else TURN_RIGHT
+                    if abs(error) > heading_tolerance and abs(wrap_angle(error - math.copysign(2 * half_turn, error))) < abs(error):
+                        self.act(direction)
+                        continue
+                    if abs(error) > heading_tolerance:
+                        return None
+                self.act(STOP)
+                break
 
-        s, off_path = track.project(position, s, config.projection_window)
-        remaining = track.length - s + off_path
-        if remaining < best_remaining - config.min_progress:
-            best_remaining, stalled = remaining, 0
-        else:
-            stalled += 1
-            if stalled > config.stall_steps:
-                if not replan():
+            self.s, off_path = self.path.project(self.x, self.z, self.s, config.projection_window)
+            remaining = self.path.arc_lengths[-1] - self.s + off_path
+            if remaining < self.best_remaining - config.min_progress:
+                self.best_remaining, self.stalled = remaining, 0
+            else:
+                self.stalled += 1
+                if self.stalled > config.stall_steps:
+                    if not self.replan():
+                        return None
+                    continue
+
+            desired = self.aim_yaw()
+            if desired is None:
+                if not self.replan():
                     return None
                 continue
+            error = float(wrap_angle(desired - self.yaw))
+            if abs(error) > half_turn:
+                self.act(TURN_LEFT if error > 0 else TURN_RIGHT)
+                continue
 
-        aim = _aim(navmap, track, position, s, config)
-        if aim is None:
-            if not replan():
-                return None
-            continue
-        desired = float(yaw_from_direction(aim[0] - position[0], aim[1] - position[1]))
-        error = float(wrap_angle(desired - yaw))
-        if abs(error) > half_turn:
-            act(TURN_LEFT if error > 0 else TURN_RIGHT)
-            continue
+            turns = self.best_heading()
+            if turns is None:
+                if not self.replan():
+                    return None
+                continue
+            move = self._planned_move
+            for _ in range(abs(turns)):
+                self.act(TURN_LEFT if turns > 0 else TURN_RIGHT)
+                self._planned_move = move
+            self.act(MOVE_FORWARD)
+        else:
+            return None
+        return self.result()
 
-        turns = _best_heading(navmap, track, position, yaw, s, agent, config)
-        if turns is None:
-            if not replan():
-                return None
-            continue
-        for _ in range(abs(turns)):
-            act(TURN_LEFT if turns > 0 else TURN_RIGHT)
-        act(MOVE_FORWARD)
-    else:
+    def result(self) -> ExpertResult | None:
+        if len(self.actions) > self.agent.max_steps:
+            return None
+        poses = np.array(self.poses)
+        positions_xz = poses[:, :2]
+        heights = self.navmap.height_at(positions_xz)
+        positions_3d = np.stack([positions_xz[:, 0], heights, positions_xz[:, 1]], axis=1)
+        return ExpertResult(
+            actions=np.array(self.actions, np.int8),
+            positions=positions_3d,
+            yaws=poses[:, 2].copy(),
+            final_position=positions_3d[-1].copy(),
+            final_yaw=float(poses[-1, 2]),
+            replans=self.replans,
+        )
+
+    def aim_yaw(self) -> float | None:
+        """Yaw towards the farthest in-sight look-ahead point on the path, or None when none
+        is in sight. The same pose and arc length give the same aim: turning on the spot
+        does not look again."""
+        key = (self.x, self.z, self.s)
+        if key != self._aim_key:
+            aim = self._aim()
+            self._aim_key = key
+            self._aim_yaw = None if aim is None else float(yaw_from_direction(aim[0] - self.x, aim[1] - self.z))
+        return self._aim_yaw
+
+    def _aim(self) -> tuple[float, float] | None:
+        """The farthest look-ahead point in sight: ``NavMap.segment_free`` from the agent to
+        each candidate, sampled as it samples them all at once (one count of points, set by
+        the longest), tested farthest first."""
+        x, z, s, path = self.x, self.z, self.s, self.path
+        candidates = [path.at(s + ahead)[:2] for ahead in self.lookaheads]
+        deltas = [(cx - x, cz - z) for cx, cz in candidates]
+        longest = max(math.sqrt(dx * dx + dz * dz) for dx, dz in deltas)
+        fractions = _segment_fractions(max(int(math.ceil(longest / (self.navmap.resolution / 4))) + 1, 2))
+        field = self.navmap.clearance_field
+        for candidate, (dx, dz) in zip(candidates, deltas):
+            if field.samples_free(x, z, dx, dz, fractions):
+                return candidate
         return None
 
-    if len(actions) > agent.max_steps:
-        return None
-    positions_xz = np.array(positions)
-    heights = navmap.height_at(positions_xz)
-    positions_3d = np.stack([positions_xz[:, 0], heights, positions_xz[:, 1]], axis=1)
-    return ExpertResult(
-        actions=np.array(actions, np.int8),
-        positions=positions_3d,
-        yaws=np.array(yaws, np.float64),
-        final_position=positions_3d[-1].copy(),
-        final_yaw=float(yaws[-1]),
-        replans=replans,
-    )
+    def best_heading(self) -> int | None:
+        """Signed number of turns (+ left) before a forward step: 0 when moving straight on is
+        free and shortens the remaining path, else the free heading within ``detour_turns``
+        turns that leaves the least remaining path (``(L − s') + |p' − P(s')|``), even when
+        that is no shorter (the stall counter then triggers a re-plan). None if all are blocked.
+        The chosen heading's step is kept in ``_planned_move``."""
+        here = self._remaining(self.x, self.z)
+        yaws = {0: self.yaw}  # headings reached by repeated turn() calls, as the executed turns give
+        best, best_remaining = None, math.inf
+        for turns in self.heading_order:
+            if turns not in yaws:
+                step = LEFT if turns > 0 else RIGHT
+                yaws[turns] = turn(yaws[turns - step], step, self.agent)
+            x, z, collided = forward_xz(self.navmap, self.x, self.z, yaws[turns], self.agent)
+            if collided:
+                continue
+            remaining = self._remaining(x, z)
+            if turns == 0 and remaining < here:
+                self._planned_move = (x, z, yaws[turns])
+                return 0
+            if remaining < best_remaining:
+                best, best_remaining = turns, remaining
+                self._planned_move = (x, z, yaws[turns])
+        return best
+
+    def _remaining(self, x: float, z: float) -> float:
+        """Path length left from ``(x, z)``: to its projection on the path, then along it."""
+        s_new, off_path = self.path.project(x, z, self.s, self.config.projection_window)
+        return self.path.arc_lengths[-1] - s_new + off_path
 
 
-def _aim(navmap: NavMap, track: _Track, position: np.ndarray, s: float, config: ExpertConfig) -> np.ndarray | None:
-    """Farthest in-sight look-ahead point on the path, or None when none is in sight."""
-    fractions = np.arange(config.lookahead_samples, 0, -1) / config.lookahead_samples
-    candidates = np.array([track.at(s + config.lookahead * f) for f in fractions.tolist()])
-    visible = navmap.segment_free(np.broadcast_to(position, candidates.shape), candidates)
-    if not visible.any():
-        return None
-    return candidates[int(np.argmax(visible))]
-
-
-def _best_heading(
-    navmap: NavMap, track: _Track, position: np.ndarray, yaw: float, s: float, agent: AgentConfig, config: ExpertConfig
-) -> int | None:
-    """Signed number of turns (+ left) before a forward step: 0 when moving straight on is
-    free and shortens the remaining path, else the free heading within ``detour_turns``
-    turns that leaves the least remaining path (``(L − s') + |p' − P(s')|``), even when
-    that is no shorter (the stall counter then triggers a re-plan). None if all are blocked."""
-    here = _remaining(track, position, s, config)
-    # headings reached by repeated turn() calls, exactly as the executed turns will give
-    headings = {0: yaw}
-    for k in range(1, config.detour_turns + 1):
-        headings[k] = turn(headings[k - 1], LEFT, agent)
-        headings[-k] = turn(headings[-k + 1], RIGHT, agent)
-    best, best_remaining = None, math.inf
-    for turns in sorted(headings, key=lambda k: (abs(k), -k)):
-        new_position, collided = forward_step(navmap, position, headings[turns], agent)
-        if collided:
-            continue
-        remaining = _remaining(track, new_position, s, config)
-        if turns == 0 and remaining < here:
-            return 0
-        if remaining < best_remaining:
-            best, best_remaining = turns, remaining
-    return best
-
-
-def _remaining(track: _Track, position: np.ndarray, s: float, config: ExpertConfig) -> float:
-    """Path length left from ``position``: to its projection on the path, then along it."""
-    s_new, off_path = track.project(position, s, config.projection_window)
-    return track.length - s_new + off_path
+@lru_cache(maxsize=256)
+def _segment_fractions(samples: int) -> tuple[float, ...]:
+    """``np.linspace(0, 1, samples)``: the sample fractions of ``NavMap.segment_free``."""
+    return tuple(np.linspace(0.0, 1.0, samples).tolist())

@@ -16,7 +16,12 @@ Floors are the heights with the most up-facing surface area.
 
 from __future__ import annotations
 
+import math
+from array import array
+from bisect import bisect_left
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -155,6 +160,24 @@ class NavMap:
         free = self.is_navigable(points.reshape(-1, 2)).reshape(len(a), -1).all(axis=1)
         return free if np.ndim(a_xz) > 1 else bool(free[0])
 
+    @cached_property
+    def clearance(self) -> np.ndarray:
+        """(H, W) float64: distance (m) from each cell centre to the nearest centre of a cell
+        that is not navigable (cells off the grid count as such); 0 on those cells.
+        The exact Euclidean distance transform, computed on first use and kept."""
+        from scipy.ndimage import distance_transform_edt
+
+        padded = np.zeros((self.shape[0] + 2, self.shape[1] + 2), bool)
+        padded[1:-1, 1:-1] = self.navigable
+        clearance = distance_transform_edt(padded)[1:-1, 1:-1] * self.resolution
+        clearance.setflags(write=False)
+        return clearance
+
+    @cached_property
+    def clearance_field(self) -> ClearanceField:
+        """Scalar navigability queries through :attr:`clearance` (built on first use, kept)."""
+        return ClearanceField(self)
+
     def to_npz_dict(self, prefix: str = "") -> dict[str, np.ndarray]:
         return {
             f"{prefix}navigable": self.navigable,
@@ -163,6 +186,52 @@ class NavMap:
             f"{prefix}floor_y": np.array(self.floor_y),
             f"{prefix}islands": self.islands,
         }
+
+
+_FREE_RADIUS_EPSILON = 1e-9
+"""Margin (m) taken off every free radius, far above the rounding of the sample points."""
+
+
+class ClearanceField:
+    """:meth:`NavMap.is_navigable` for runs of points along one segment, in plain Python
+    floats: the per-step queries of the motion model and the expert cost microseconds
+    instead of numpy's per-call overhead, and the points within the free radius of one
+    looked-up point are accepted without a lookup of their own.
+
+    The free radius of a navigable cell is ``clearance − res/√2``: every point of a cell
+    that is not navigable lies within ``res/√2`` of that cell's centre, so no such point
+    is nearer the navigable cell's centre than that. A point ``p`` in the cell is then at
+    least ``radius − |p − centre|`` from every point that is not navigable, and so are the
+    sample points nearer ``p`` than that. The answers equal ``is_navigable(points).all()``
+    exactly: points are formed and binned with the same float arithmetic.
+    """
+
+    def __init__(self, navmap: NavMap):
+        self.x0, self.z0, self.resolution = navmap.x0, navmap.z0, navmap.resolution
+        self.rows, self.cols = navmap.shape
+        radius = np.where(navmap.navigable, navmap.clearance - navmap.resolution / math.sqrt(2), 0.0)
+        self._radius = array("d")
+        self._radius.frombytes(np.ascontiguousarray(radius, np.float64).tobytes())
+
+    def samples_free(self, ax: float, az: float, dx: float, dz: float, fractions: Sequence[float]) -> bool:
+        """Whether every point ``(ax + dx·t, az + dz·t)`` for ``t`` in ``fractions``
+        (increasing) lies on a navigable cell; points off the grid do not."""
+        x0, z0, res, rows, cols, radius = self.x0, self.z0, self.resolution, self.rows, self.cols, self._radius
+        length = math.sqrt(dx * dx + dz * dz)
+        per_metre = 1.0 / length if length > 0 else math.inf  # fraction of the segment per metre
+        n, i = len(fractions), 0
+        while i < n:
+            t = fractions[i]
+            x, z = ax + dx * t, az + dz * t
+            col, row = math.floor((x - x0) / res), math.floor((z - z0) / res)
+            if row < 0 or row >= rows or col < 0 or col >= cols:
+                return False
+            free = radius[row * cols + col]
+            if free <= 0:
+                return False
+            free -= math.hypot(x - (x0 + (col + 0.5) * res), z - (z0 + (row + 0.5) * res)) + _FREE_RADIUS_EPSILON
+            i = bisect_left(fractions, t + free * per_metre, i + 1) if free > 0 else i + 1
+        return True
 
 
 # --------------------------------------------------------------------------------------

@@ -32,7 +32,10 @@ most blocked segments first; it only ever rejects.
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -92,11 +95,15 @@ class PathConfig:
 
 
 @dataclass(frozen=True)
-class Path:
-    """A polyline on the navigable map.
+class Polyline:
+    """A path on the navigable map, with arc-length queries.
 
     points : (k, 2) float64 x-z from start to goal inclusive (k ≥ 2).
     length : float, sum of segment lengths (m).
+
+    Arc length ``s`` runs from 0 at the start to :attr:`arc_lengths` ``[-1]`` (the
+    cumulative sum, equal to ``length`` up to rounding) at the goal. The queries work
+    on plain floats: the expert asks them every step.
     """
 
     points: np.ndarray
@@ -104,6 +111,60 @@ class Path:
 
     def __post_init__(self) -> None:
         self.points.setflags(write=False)
+
+    @cached_property
+    def segment_lengths(self) -> tuple[float, ...]:
+        """(k − 1) length (m) of each segment."""
+        return tuple(np.linalg.norm(np.diff(self.points, axis=0), axis=1).tolist())
+
+    @cached_property
+    def arc_lengths(self) -> tuple[float, ...]:
+        """(k) arc length (m) at each point: 0, then the running sum of the segment lengths."""
+        return (0.0, *np.cumsum(self.segment_lengths).tolist())
+
+    @cached_property
+    def _coordinates(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        return tuple(self.points[:, 0].tolist()), tuple(self.points[:, 1].tolist())
+
+    def at(self, s: float) -> tuple[float, float, int]:
+        """Point ``(x, z)`` at arc length ``s`` (clamped to the path) and the index of its segment."""
+        arc, lengths = self.arc_lengths, self.segment_lengths
+        xs, zs = self._coordinates
+        # conditional expressions clamp like min/max, without their call cost
+        s = 0.0 if s < 0.0 else arc[-1] if s > arc[-1] else s
+        i = bisect_right(arc, s) - 1
+        i = 0 if i < 0 else len(lengths) - 1 if i > len(lengths) - 1 else i
+        t = (s - arc[i]) / lengths[i] if lengths[i] > 0 else 0.0
+        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+        return xs[i] + t * (xs[i + 1] - xs[i]), zs[i] + t * (zs[i + 1] - zs[i]), i
+
+    def project(self, x: float, z: float, s_from: float, window: float) -> tuple[float, float]:
+        """Arc length in ``[s_from, s_from + window]`` of the path point closest to ``(x, z)``,
+        and its distance (m); the first segment wins a tie."""
+        arc, lengths = self.arc_lengths, self.segment_lengths
+        xs, zs = self._coordinates
+        s_to = s_from + window
+        s_to = arc[-1] if s_to > arc[-1] else s_to
+        best_s, best_d = s_from, math.inf
+        # segments ending before s_from are skipped, and the loop stops past s_to
+        first = bisect_left(arc, s_from) - 1
+        for i in range(first if first > 0 else 0, len(lengths)):
+            a0 = arc[i]
+            if a0 > s_to:
+                break
+            if arc[i + 1] < s_from:
+                continue
+            length = lengths[i]
+            dx, dz = xs[i + 1] - xs[i], zs[i + 1] - zs[i]
+            t = ((x - xs[i]) * dx + (z - zs[i]) * dz) / (length * length) if length > 0 else 0.0
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            s = a0 + t * length
+            s = s_from if s < s_from else s_to if s > s_to else s
+            px, pz, _ = self.at(s)
+            d = math.hypot(x - px, z - pz)
+            if d < best_d:
+                best_s, best_d = s, d
+        return best_s, best_d
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -326,7 +387,7 @@ class PathFinder:
 
     # -- queries --------------------------------------------------------------------------
 
-    def shortest_path(self, start_xz: np.ndarray, goal_xz: np.ndarray) -> Path | None:
+    def shortest_path(self, start_xz: np.ndarray, goal_xz: np.ndarray) -> Polyline | None:
         """Shortest path ``start → goal`` (both (2,) x-z), or None where the goal cannot be
         reached (not navigable, another island, or only through diagonal pinches)."""
         start = np.asarray(start_xz, np.float64).reshape(2)
@@ -336,17 +397,17 @@ class PathFinder:
         if island[0] < 0 or island[0] != island[1]:
             return None
         if _exact_free(self._nav_grid, start[None], goal[None], self.config)[0]:
-            return Path(np.stack([start, goal]), float(np.linalg.norm(goal - start)))
+            return Polyline(np.stack([start, goal]), float(np.linalg.norm(goal - start)))
         start_cost, start_node = self._start_costs(start, int(island[0]))
         distance, node = self._goal_search(start_cost, goal[None], int(island[0]))
         if np.isfinite(distance[0]):
             chain = self._node_chain(int(start_node[node[0]]), int(node[0]))
             points = np.concatenate([start[None], self.nodes[chain], goal[None]])
             if _exact_free(self._nav_grid, points[:-1], points[1:], self.config).all():
-                return Path(points, polyline_length(points))
+                return Polyline(points, polyline_length(points))
         self.fallback_count += 1
         points = self._grid_path(start, goal)
-        return None if points is None else Path(points, polyline_length(points))
+        return None if points is None else Polyline(points, polyline_length(points))
 
     def geodesic_distance(self, start_xz: np.ndarray, goals_xz: np.ndarray) -> np.ndarray:
         """Geodesic distances from one start (2,) to many goals (n, 2) → (n,) float64, inf where

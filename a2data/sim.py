@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
@@ -35,13 +36,35 @@ def forward_step(navmap: NavMap, position_xz: np.ndarray, yaw: float, agent: Age
     Returns (new position (2,) float64, collided).
     """
     position = np.asarray(position_xz, dtype=np.float64).reshape(2)
-    move = agent.forward_step * heading_vector(float(yaw))
-    substeps = max(int(math.ceil(agent.forward_step / agent.collision_substep)), 1)
-    fractions = np.arange(substeps + 1, dtype=np.float64) / substeps
-    samples = position[None, :] + fractions[:, None] * move[None, :]
-    if not navmap.is_navigable(samples).all():
-        return position.copy(), True
-    return position + move, False
+    x, z, collided = forward_xz(navmap, float(position[0]), float(position[1]), float(yaw), agent)
+    return np.array([x, z]), collided
+
+
+def forward_xz(navmap: NavMap, x: float, z: float, yaw: float, agent: AgentConfig) -> tuple[float, float, bool]:
+    """:func:`forward_step` on plain floats → (x, z, collided): what the expert calls per step.
+
+    The samples are ``position + (k / substeps) · move``, k = 0 … substeps, tested with
+    :meth:`NavMap.clearance_field`'s exact per-point lookup."""
+    # the cache would merge yaw −0.0 with 0.0, whose heading vectors differ in a zero's sign
+    hx, hz = _heading(yaw) if yaw != 0 else heading_vector(yaw).tolist()
+    mx, mz = agent.forward_step * hx, agent.forward_step * hz
+    if navmap.clearance_field.samples_free(x, z, mx, mz, _substep_fractions(agent.forward_step, agent.collision_substep)):
+        return x + mx, z + mz, False
+    return x, z, True
+
+
+@lru_cache(maxsize=4096)
+def _heading(yaw: float) -> tuple[float, float]:
+    """:func:`heading_vector` of one yaw as floats, kept: an episode visits a few yaws many times."""
+    hx, hz = heading_vector(yaw).tolist()
+    return hx, hz
+
+
+@lru_cache(maxsize=64)
+def _substep_fractions(forward_step: float, collision_substep: float) -> tuple[float, ...]:
+    """(k / substeps for k = 0 … substeps), substeps = ``ceil(forward_step / collision_substep)``."""
+    substeps = max(int(math.ceil(forward_step / collision_substep)), 1)
+    return tuple((np.arange(substeps + 1, dtype=np.float64) / substeps).tolist())
 
 
 def turn(yaw: float, direction: int, agent: AgentConfig) -> float:
@@ -49,7 +72,13 @@ def turn(yaw: float, direction: int, agent: AgentConfig) -> float:
     or :data:`RIGHT` (−1). The result is wrapped to (−π, π]."""
     if direction not in (LEFT, RIGHT):
         raise ValueError(f"turn direction must be LEFT (+1) or RIGHT (-1), got {direction!r}")
-    return float(wrap_angle(float(yaw) + direction * math.radians(agent.turn_deg)))
+    return _turned(float(yaw), direction * math.radians(agent.turn_deg))
+
+
+@lru_cache(maxsize=4096)
+def _turned(yaw: float, angle: float) -> float:
+    """``wrap_angle(yaw + angle)`` as a float, kept: turns revisit the same few yaws."""
+    return float(wrap_angle(yaw + angle))
 
 
 def apply_action(navmap: NavMap, position_xz: np.ndarray, yaw: float, action: int, agent: AgentConfig) -> tuple[np.ndarray, float, bool]:
@@ -65,7 +94,6 @@ def apply_action(navmap: NavMap, position_xz: np.ndarray, yaw: float, action: in
     if action == STOP:
         return position.copy(), float(yaw), False
     raise ValueError(f"action must be one of STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT (0-3), got {action!r}")
-
 
 
 def replay_actions(

@@ -1,74 +1,196 @@
-"""Episode sampling speed: episodes/s per core for each action (proposals, paths,
-goal-view rendering, PNG encoding and the expert included; scene preparation
-reported apart), then the wall-clock speed-up of a whole ``a2data build`` from 1 to
-2 workers on the same manifest.
+"""Episode sampling speed, against the render bound, and whole-build scaling and memory.
 
-    python benchmarks/build.py [--houses 4] [--episodes 100]
+    python benchmarks/build.py [--houses 4] [--episodes 100] [--scaling-houses 10]
+                               [--repeats 2] [--procthor DIR]
+
+1. Per core (the process pinned to one CPU): scene preparation per house (load, maps,
+   entrances, path graphs, renderer), then the **render bound** — goal-view renders
+   plus PNG encodes per second at random navigable poses, the floor of one episode —
+   then each action's episodes/s (proposals, paths, goal views, PNG, expert) and its
+   ratio to that bound, all in the same run.
+2. Whole ``a2data build`` (goPast) with 1 and 2 workers on the same manifest, run
+   alternately ``--repeats`` times, with the load average around each run and the CPU
+   seconds the build's processes used (extra CPU with 2 workers is work repeated per
+   worker; wall time beyond half the 1-worker time with no extra CPU is idle cores).
+3. Peak RSS of a one-worker build process on a 12-room two-storey generated house and
+   on the largest ProcTHOR house (by floor area) in ``--procthor``.
+
+Both rates are printed per CPU-second of this process and per wall-second: on a shared
+machine the CPU-second figure is the one that compares across runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import resource
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from a2data.build import BuildConfig, build
+from a2data.render import encode_png
 from a2data.sampling import ACTIONS, prepare_scene, sample_episodes
 from a2data.scenes import load_scene
 
+TWO_STOREY = "procedural:2100?rooms=12&floors=2"
+"""The 12-room two-storey house of the memory figure."""
 
-def per_core(houses: int, episodes: int) -> None:
-    print(f"per core, {houses} generated houses × {episodes} episodes per action")
-    prepare = []
-    contexts = []
+
+class Clock:
+    """Wall and CPU seconds of this process since construction."""
+
+    def __init__(self) -> None:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def elapsed(self) -> tuple[float, float]:
+        return time.perf_counter() - self.wall, time.process_time() - self.cpu
+
+
+def render_bound(contexts, renders_per_house: int) -> tuple[float, float]:
+    """Goal-view renders + PNG encodes per (CPU, wall) second at random navigable poses."""
+    poses = []
+    for i, context in enumerate(contexts):
+        rng = np.random.default_rng(i)
+        for _ in range(renders_per_house):
+            level = context.levels[int(rng.integers(len(context.levels)))]
+            cell = level.cells[rng.integers(len(level.cells))]
+            xz = level.navmap.cells_to_xz(cell)
+            y = float(level.navmap.height_at(xz[None])[0])
+            poses.append((context, np.array([[xz[0], y, xz[1]]]), np.array([rng.uniform(-np.pi, np.pi)])))
+    clock = Clock()
+    for context, position, yaw in poses:
+        encode_png(context.renderer.render_agent(position, yaw).rgb[0])
+    wall, cpu = clock.elapsed()
+    return len(poses) / cpu, len(poses) / wall
+
+
+def per_core(houses: int, episodes: int, renders_per_house: int) -> None:
+    print(f"per core, {houses} generated houses × {episodes} episodes per action "
+          f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+    contexts, prepare = [], []
     for seed in range(2000, 2000 + houses):
-        start = time.perf_counter()
+        clock = Clock()
         contexts.append(prepare_scene(load_scene(f"procedural:{seed}")))
-        prepare.append(time.perf_counter() - start)
-    print(f"  scene load + navmap + entrances + path graph + renderer: {sum(prepare) / houses:.2f} s per house")
-    print(f"  {'action':<10}{'episodes/s':>12}{'proposals/episode':>20}")
+        prepare.append(clock.elapsed())
+    wall, cpu = np.mean(prepare, axis=0)
+    print(f"  scene preparation (load + navmaps + entrances + path graphs + renderer): "
+          f"{cpu:.2f} CPU-s, {wall:.2f} s per house (once per scene per worker)")
+    bound_cpu, bound_wall = render_bound(contexts, renders_per_house)
+    print(f"  render bound (goal-view render + PNG encode): {bound_cpu:.0f} per CPU-s, {bound_wall:.0f} per s")
+    print(f"  {'action':<10}{'ep/CPU-s':>10}{'÷ bound':>9}{'ep/s':>8}{'÷ bound':>9}{'proposals/ep':>14}")
     for action in ACTIONS:
-        start = time.perf_counter()
+        clock = Clock()
         made = rejected = 0
         for i, context in enumerate(contexts):
             records, stats = sample_episodes(context, action, episodes, 0, seed=i)
             made += len(records)
             rejected += sum(stats.values())
-        seconds = time.perf_counter() - start
-        print(f"  {action:<10}{made / seconds:>12.1f}{(made + rejected) / made:>20.2f}")
+        wall, cpu = clock.elapsed()
+        print(f"  {action:<10}{made / cpu:>10.1f}{made / cpu / bound_cpu:>9.2f}{made / wall:>8.1f}"
+              f"{made / wall / bound_wall:>9.2f}{(made + rejected) / made:>14.2f}")
 
 
-def scaling(houses: int, episodes: int) -> None:
+def children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def scaling(houses: int, episodes: int, repeats: int) -> None:
     tmp = Path(tempfile.mkdtemp())
     manifest = tmp / "m.txt"
     manifest.write_text("\n".join(f"procedural:{s}" for s in range(3000, 3000 + houses)))
-    times = {}
-    for workers in (1, 2):
-        out = tmp / f"w{workers}"
-        start = time.perf_counter()
-        build(BuildConfig("goPast", manifest, out, episodes_per_scene=episodes, shard_size=max(episodes // 2, 1),
-                          workers=workers, progress=False), log=lambda *_: None)
-        times[workers] = time.perf_counter() - start
-    total = houses * episodes
-    print(f"whole build, goPast, {houses} houses × {episodes} episodes: 1 worker {times[1]:.1f} s "
-          f"({total / times[1]:.1f} ep/s), 2 workers {times[2]:.1f} s ({total / times[2]:.1f} ep/s), "
-          f"speed-up {times[1] / times[2]:.2f}× (cores available: {len(os.sched_getaffinity(0))})")
+    print(f"whole build, goPast, {houses} houses × {episodes} episodes, shards of {max(episodes // 2, 1)}")
+    speedups = []
+    for repeat in range(repeats):
+        seconds = {}
+        for workers in (1, 2):
+            out = tmp / f"w{workers}"
+            shutil.rmtree(out, ignore_errors=True)
+            load_before = os.getloadavg()[0]
+            clock, child_cpu = Clock(), children_cpu()
+            build(BuildConfig("goPast", manifest, out, episodes_per_scene=episodes, shard_size=max(episodes // 2, 1),
+                              workers=workers, progress=False), log=lambda *_: None)
+            wall, cpu = clock.elapsed()
+            cpu += children_cpu() - child_cpu
+            seconds[workers] = wall
+            print(f"  run {repeat + 1}, {workers} worker(s): {wall:.1f} s, {houses * episodes / wall:.1f} ep/s, "
+                  f"{cpu:.1f} CPU-s in all (load average {load_before:.1f} → {os.getloadavg()[0]:.1f})")
+        speedups.append(seconds[1] / seconds[2])
+        print(f"  run {repeat + 1}: speed-up 1 → 2 workers {speedups[-1]:.2f}×")
+    print(f"  speed-up: {', '.join(f'{s:.2f}×' for s in speedups)} (cores available: {len(os.sched_getaffinity(0))})")
     shutil.rmtree(tmp)
+
+
+def largest_procthor(folder: Path) -> Path | None:
+    """The house JSON with the largest total room floor area (shoelace over floorPolygon)."""
+    best, best_area = None, -1.0
+    for path in sorted(folder.glob("*.json")):
+        area = 0.0
+        for room in json.loads(path.read_text()).get("rooms", []):
+            poly = np.array([[p["x"], p["z"]] for p in room.get("floorPolygon", [])], dtype=np.float64).reshape(-1, 2)
+            if len(poly) >= 3:
+                x, z = poly[:, 0], poly[:, 1]
+                area += abs(float(np.dot(x, np.roll(z, -1)) - np.dot(z, np.roll(x, -1)))) / 2
+        if area > best_area:
+            best, best_area = path, area
+    return best
+
+
+def peak_rss(uri: str, episodes: int) -> float:
+    """Peak RSS (MiB) of a one-worker ``a2data build`` (goPast) of one scene, in a fresh process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        manifest = Path(tmp) / "m.txt"
+        manifest.write_text(uri + "\n")
+        process = subprocess.Popen(
+            [sys.executable, "-m", "a2data.cli", "build", "--action", "goPast", "--scenes", str(manifest),
+             "--out", str(Path(tmp) / "ds"), "--episodes-per-scene", str(episodes), "--workers", "1", "--no-progress"],
+            stdout=subprocess.DEVNULL,
+        )
+        _, status, usage = os.wait4(process.pid, 0)
+        if status != 0:
+            raise RuntimeError(f"build of {uri} failed (status {status})")
+    return usage.ru_maxrss / 1024
+
+
+def memory(episodes: int, procthor: Path) -> None:
+    print(f"peak RSS of a one-worker build process (goPast, {episodes} episodes):")
+    scenes = [("12-room two-storey generated house", TWO_STOREY)]
+    house = largest_procthor(procthor) if procthor.is_dir() else None
+    if house is not None:
+        scenes.append((f"largest ProcTHOR house ({house.name})", f"procthor:{house}"))
+    else:
+        print(f"  (no ProcTHOR houses in {procthor})")
+    for name, uri in scenes:
+        print(f"  {name}: {peak_rss(uri, episodes):.0f} MiB")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--houses", type=int, default=4)
-    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--houses", type=int, default=4, help="houses of the per-core figures")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per house and action")
+    parser.add_argument("--renders", type=int, default=100, help="renders per house of the render bound")
+    parser.add_argument("--scaling-houses", type=int, default=10, help="houses of the 1 → 2 worker build")
+    parser.add_argument("--repeats", type=int, default=2, help="alternating 1- and 2-worker builds")
+    parser.add_argument("--procthor", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared/data/procthor",
+                        help="folder of ProcTHOR house JSONs (default: ../shared/data/procthor beside the repository)")
+    parser.add_argument("--skip", nargs="*", default=[], choices=["per-core", "scaling", "memory"])
     args = parser.parse_args()
-    cores = sorted(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cores[0]})  # the per-core figures use one core
-    per_core(args.houses, args.episodes)
-    os.sched_setaffinity(0, set(cores))
-    scaling(args.houses, args.episodes)
+    if "per-core" not in args.skip:
+        cores = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cores[0]})  # the per-core figures use one core
+        per_core(args.houses, args.episodes, args.renders)
+        os.sched_setaffinity(0, set(cores))
+    if "scaling" not in args.skip:
+        scaling(args.scaling_houses, args.episodes, args.repeats)
+    if "memory" not in args.skip:
+        memory(args.episodes, args.procthor)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from a2data.paths import Path, PathConfig, PathFinder
+from a2data.paths import PathConfig, PathFinder, Polyline
 from navgrids import (
     RES,
     empty_room,
@@ -25,7 +25,7 @@ def cell_xz(row: float, col: float) -> np.ndarray:
     return np.array([col * RES, row * RES])
 
 
-def assert_valid(navmap, path: Path, start, goal) -> None:
+def assert_valid(navmap, path: Polyline, start, goal) -> None:
     assert path.points.shape[1] == 2 and len(path.points) >= 2
     np.testing.assert_array_equal(path.points[0], start)
     np.testing.assert_array_equal(path.points[-1], goal)

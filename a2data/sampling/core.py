@@ -20,7 +20,7 @@ from ..agent import AgentConfig, yaw_from_direction, yaw_to_quaternion
 from ..entrances import Entrance, EntranceConfig, find_entrances, region_mask
 from ..expert import ExpertConfig, follow_path
 from ..navmap import NavMap, NavMapConfig, build_navmaps
-from ..paths import Path, PathConfig, PathFinder
+from ..paths import PathConfig, PathFinder, Polyline
 from ..render import RenderConfig, Renderer, encode_png
 from ..scenes.model import Region, Scene
 from ..shards import EpisodeRecord
@@ -227,7 +227,7 @@ def island_cells(level: LevelContext, xz: np.ndarray) -> np.ndarray:
     return level.islands[island] if island >= 0 else level.cells[:0]
 
 
-def plan(level: LevelContext, start: np.ndarray, goal: np.ndarray, config: SamplingConfig, min_geodesic: float) -> Path:
+def plan(level: LevelContext, start: np.ndarray, goal: np.ndarray, config: SamplingConfig, min_geodesic: float) -> Polyline:
     """The shortest path with habitat's checks: same floor and island, geodesic range."""
     navmap = level.navmap
     heights = navmap.height_at(np.stack([start, goal]))
@@ -246,7 +246,7 @@ def plan(level: LevelContext, start: np.ndarray, goal: np.ndarray, config: Sampl
     return path
 
 
-def near_straight_check(path: Path, config: SamplingConfig, rng: np.random.Generator) -> None:
+def near_straight_check(path: Polyline, config: SamplingConfig, rng: np.random.Generator) -> None:
     if not config.reject_near_straight:
         return
     euclid = float(np.linalg.norm(path.points[-1] - path.points[0]))
@@ -255,19 +255,14 @@ def near_straight_check(path: Path, config: SamplingConfig, rng: np.random.Gener
         raise Rejected("near_straight")
 
 
-def point_at_arc_length(path: Path, fraction: float) -> tuple[np.ndarray, float]:
+def point_at_arc_length(path: Polyline, fraction: float) -> tuple[np.ndarray, float]:
     """The x-z point at ``fraction`` of the path's arc length and the travel yaw there."""
-    seg = np.diff(path.points, axis=0)
-    lengths = np.linalg.norm(seg, axis=1)
-    cumulative = np.concatenate([[0.0], np.cumsum(lengths)])
-    target = fraction * cumulative[-1]
-    i = int(np.clip(np.searchsorted(cumulative, target, side="right") - 1, 0, len(seg) - 1))
-    t = (target - cumulative[i]) / max(lengths[i], 1e-12)
-    point = path.points[i] + t * seg[i]
-    return point, float(yaw_from_direction(seg[i, 0], seg[i, 1]))
+    x, z, i = path.at(fraction * path.arc_lengths[-1])
+    d = path.points[i + 1] - path.points[i]
+    return np.array([x, z]), float(yaw_from_direction(d[0], d[1]))
 
 
-def final_heading(path: Path) -> float:
+def final_heading(path: Polyline) -> float:
     """Travel yaw along the last segment of the path."""
     d = path.points[-1] - path.points[-2]
     return float(yaw_from_direction(d[0], d[1]))
@@ -308,7 +303,7 @@ class Proposal:
     """What an action sampler decides; the core does the rest."""
 
     level: LevelContext
-    path: Path
+    path: Polyline
     start_yaw: float
     goal_yaw: float | None
     """Heading the expert turns to before STOP and the goal rotation (None: keep the
