@@ -114,3 +114,40 @@ def test_one_sided_surface_above_does_not_block():
     scene = Scene("upper", "test", vertices, faces, np.r_[room.face_object_ids, [-1, -1]], levels=room.levels)
     covered = build_navmaps(scene)[0]
     assert abs(covered.navigable_area - build_navmaps(room)[0].navigable_area) < 1e-9
+
+
+def test_clearance_is_the_distance_to_the_nearest_cell_that_is_not_navigable():
+    from navgrids import navmap_from_grid, pillar_room
+
+    grid = pillar_room(30, 40, pillar=(10, 16, 12, 20))
+    grid[5, 30] = False
+    navmap = navmap_from_grid(grid, resolution=0.1)
+    rows, cols = np.mgrid[-1 : grid.shape[0] + 1, -1 : grid.shape[1] + 1]
+    padded = np.zeros((grid.shape[0] + 2, grid.shape[1] + 2), bool)
+    padded[1:-1, 1:-1] = grid
+    blocked = np.stack([rows[~padded], cols[~padded]], axis=1)  # off-grid ring included
+    for cell in [(1, 1), (5, 29), (20, 5), (13, 11), (12, 25)]:
+        expected = np.hypot(*(blocked - np.array(cell)).T).min() * 0.1
+        assert navmap.clearance[cell] == pytest.approx(expected, abs=1e-12)
+    assert (navmap.clearance[~grid] == 0).all() and (navmap.clearance[grid] >= 0.1 - 1e-12).all()
+
+
+def test_clearance_field_answers_exactly_as_is_navigable():
+    from navgrids import multi_room, navmap_from_grid
+
+    navmap = navmap_from_grid(multi_room(np.random.default_rng(3), 60, 80, 3), x0=-1.3, z0=0.7)
+    field = navmap.clearance_field
+    rng = np.random.default_rng(0)
+    lo, hi = np.array([navmap.x0, navmap.z0]) - 0.2, np.array([navmap.x0, navmap.z0]) + np.array([80, 60]) * 0.05 + 0.2
+    starts = rng.uniform(lo, hi, (3000, 2))
+    starts[:1000] = navmap.cells_to_xz(np.argwhere(navmap.navigable)[rng.integers(navmap.navigable.sum(), size=1000)])
+    deltas = rng.normal(0, 1.0, (3000, 2)) * rng.choice([0.05, 0.3, 2.0], size=(3000, 1))
+    deltas[:10] = 0.0  # a segment of length zero
+    answers = []
+    for (ax, az), (dx, dz), n in zip(starts.tolist(), deltas.tolist(), rng.integers(2, 200, 3000).tolist()):
+        fractions = np.linspace(0.0, 1.0, n)
+        points = np.array([ax, az]) + np.array([dx, dz]) * fractions[:, None]
+        expected = bool(navmap.is_navigable(points).all())
+        assert field.samples_free(ax, az, dx, dz, fractions.tolist()) == expected, (ax, az, dx, dz, n)
+        answers.append(expected)
+    assert 0.2 < np.mean(answers) < 0.8  # both answers are exercised

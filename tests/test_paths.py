@@ -155,3 +155,17 @@ def test_graph_paths_are_close_to_the_grid_reference_in_a_house():
     # the 16-connected reference overestimates by up to ~2.7 %; the graph path pays a few cm
     # of wall margin where an end lies close to an obstacle corner
     assert ratios and np.median(ratios) <= 1.0 and max(ratios) <= 1.03 and min(ratios) >= 0.95
+
+
+def test_polyline_arc_length_queries():
+    path = Polyline(np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]]), 7.0)
+    assert path.arc_lengths == (0.0, 3.0, 7.0) and path.segment_lengths == (3.0, 4.0)
+    assert path.at(1.5) == (1.5, 0.0, 0)
+    assert path.at(5.0) == (3.0, 2.0, 1)
+    assert path.at(-1.0) == (0.0, 0.0, 0) and path.at(99.0) == (3.0, 4.0, 1)  # clamped to the ends
+    # the closest point, searched only within [s_from, s_from + window]
+    assert path.project(2.0, 1.0, 0.0, 10.0) == (2.0, 1.0)
+    s, d = path.project(2.0, 1.0, 4.0, 1.0)
+    assert s == 4.0 and d == pytest.approx(np.hypot(1.0, 0.0))
+    s, d = path.project(3.5, 6.0, 0.0, 2.0)  # past the window's end: its end point
+    assert s == 2.0 and d == pytest.approx(np.hypot(1.5, 6.0))
