@@ -134,7 +134,7 @@ class ShardResult:
     row: dict | None = None
     rejections: dict = field(default_factory=dict)
     scene: dict = field(default_factory=dict)
-    """source, navigable_area_m2, num_regions, num_entrances (when the scene loaded)."""
+    """source, navigable_area_m2, num_regions, num_entrances, regions_inferred (when the scene loaded)."""
     seconds: float = 0.0
 
 
@@ -192,6 +192,7 @@ def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> 
             "navigable_area_m2": round(context.navigable_area, 3),
             "num_regions": len(context.scene.regions),
             "num_entrances": len(context.entrances),
+            "regions_inferred": bool(context.scene.metadata.get("regions_inferred", False)),
         }
         problem = eligibility_problem(context, task.action)
         if problem is not None:
@@ -438,7 +439,8 @@ def _scene_rows(config, uris, results, kept, old_scenes) -> list[dict]:
         error = failed[0].error if failed else skipped[0].error if skipped else ""
         episodes = sum(r.row["rows"] for r in mine if r.row) + sum(row["rows"] for row in kept_rows)
         if not scene and uri.scene_id in old:
-            scene = {k: old[uri.scene_id].get(k) for k in ("source", "navigable_area_m2", "num_regions", "num_entrances")}
+            scene = {k: old[uri.scene_id].get(k)
+                     for k in ("source", "navigable_area_m2", "num_regions", "num_entrances", "regions_inferred")}
         rows.append(
             {
                 "scene_id": uri.scene_id,
@@ -450,6 +452,7 @@ def _scene_rows(config, uris, results, kept, old_scenes) -> list[dict]:
                 "navigable_area_m2": scene.get("navigable_area_m2"),
                 "num_regions": scene.get("num_regions"),
                 "num_entrances": scene.get("num_entrances"),
+                "regions_inferred": scene.get("regions_inferred"),
                 "episodes": int(episodes),
             }
         )

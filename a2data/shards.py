@@ -114,10 +114,11 @@ _SCENE_FIELDS = [
     pa.field("num_regions", pa.int32()),
     pa.field("num_entrances", pa.int32()),
     pa.field("episodes", pa.int64()),
+    pa.field("regions_inferred", pa.bool_()),  # regions from a2data.rooms (URI option regions=)
 ]
 SCENES_KEY = ("scene_id", "action")
 """Unique key of a scenes-table row; rows are stored sorted by it."""
-SCENES_OPTIONAL = ("error", "navigable_area_m2", "num_regions", "num_entrances", "episodes")
+SCENES_OPTIONAL = ("error", "navigable_area_m2", "num_regions", "num_entrances", "episodes", "regions_inferred")
 """Scenes-table columns that may be left out of a row (a failed scene has no map)."""
 
 _SHARD_FIELDS = [
@@ -635,6 +636,10 @@ def write_shard(path: Path | str, records: Sequence[EpisodeRecord], fmt: Parquet
     return ShardInfo(path=path, rows=len(records), sha256=digest)
 
 
+ADDED_COLUMNS = {"scenes": ("regions_inferred",)}
+"""Columns added to a table within its schema version: files written before read them as null."""
+
+
 def _schema_problems(schema: pa.Schema, expected: pa.Schema, table: str) -> list[str]:
     """What is wrong with a file schema against ``expected`` (empty if it matches)."""
     raw = (schema.metadata or {}).get(A2DATA_METADATA_KEY)
@@ -650,6 +655,8 @@ def _schema_problems(schema: pa.Schema, expected: pa.Schema, table: str) -> list
     problems = [] if kind == table else [f"holds a {kind!r} table, expected {table!r}"]
     for f in expected:
         index = schema.get_field_index(f.name)
+        if index < 0 and f.name in ADDED_COLUMNS.get(table, ()):
+            continue
         if index < 0:
             problems.append(f"missing column {f.name!r} ({f.type})")
         elif schema.field(index).type != f.type:
@@ -814,6 +821,9 @@ def _read_rows(path: Path, schema: pa.Schema, table: str, missing_ok: bool) -> l
     if missing_ok and not path.exists():
         return []
     data = _read_table(path, schema, table)
+    for name in ADDED_COLUMNS.get(table, ()):
+        if data.schema.get_field_index(name) < 0:
+            data = data.append_column(schema.field(name), pa.nulls(len(data), schema.field(name).type))
     return data.select(schema.names).to_pylist()
 
 

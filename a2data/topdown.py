@@ -28,13 +28,17 @@ def draw_level(ax, navmap: NavMap, regions=(), entrances=(), doors=(), paths=(),
     rgba[..., 3] = np.where(np.isnan(islands), 0.0, 0.55)
     ax.imshow(rgba, extent=extent, interpolation="nearest")
     for region in regions:
+        # Inferred rooms (a2data.rooms) in purple, without their box (it says nothing new).
+        colour = "tab:purple" if region.inferred else "tab:blue"
         lo, hi = region.aabb_min, region.aabb_max
-        ax.add_patch(plt.Rectangle((lo[0], lo[2]), hi[0] - lo[0], hi[2] - lo[2], fill=False, ec="tab:blue", lw=0.8, ls="--"))
+        if not region.inferred or region.floor_polygon is None:
+            ax.add_patch(plt.Rectangle((lo[0], lo[2]), hi[0] - lo[0], hi[2] - lo[2], fill=False, ec=colour, lw=0.8, ls="--"))
         if region.floor_polygon is not None:
             poly = np.vstack([region.floor_polygon, region.floor_polygon[:1]])
-            ax.plot(poly[:, 0], poly[:, 1], color="tab:blue", lw=1.2)
+            ax.plot(poly[:, 0], poly[:, 1], color=colour, lw=1.2)
         centre = region.floor_polygon.mean(axis=0) if region.floor_polygon is not None else (lo[[0, 2]] + hi[[0, 2]]) / 2
-        ax.text(centre[0], centre[1], f"{region.id}:{region.label}", fontsize=6, ha="center", va="center", color="navy")
+        text = f"{region.id}:{region.label}" + (f" {region.score:.2f}" if region.score is not None else "")
+        ax.text(centre[0], centre[1], text, fontsize=6, ha="center", va="center", color="indigo" if region.inferred else "navy")
     for door in doors:
         ax.plot(door.center[0], door.center[2], marker="s", ms=5, mfc="none", mec="black", mew=1.2)
     for entrance in entrances:

@@ -7,7 +7,9 @@ import json
 from pathlib import Path
 
 from ..entrances import MODES, EntranceConfig, find_entrances
+from ..errors import InputError
 from ..navmap import NavMapConfig, build_navmaps, save_navmaps
+from ..rooms import RoomLabelConfig, label_rooms_clip
 from ..scenes import load_scene
 
 
@@ -20,6 +22,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--entrance-mode", choices=MODES, default=EntranceConfig.mode, help="entrance rule (default %(default)s)")
     parser.add_argument("--export", type=Path, metavar="DIR", help="write the scene as <DIR>/<scene>.glb + regions JSON")
     parser.add_argument("--data-root", type=Path, help="folder relative scene paths are resolved against")
+    labels = parser.add_argument_group("room labels (for rooms inferred with ?regions=infer or ?regions=auto)")
+    labels.add_argument("--room-labels", choices=("room", "clip"), default="room",
+                        help="'room' (default) or 'clip': zero-shot CLIP classification of rendered views")
+    labels.add_argument("--clip-model", default=RoomLabelConfig.clip_model, help="open_clip model name (default %(default)s)")
+    weights = labels.add_mutually_exclusive_group()
+    weights.add_argument("--clip-weights", type=Path, metavar="FILE", help="local weights file for the model")
+    weights.add_argument("--clip-pretrained", metavar="TAG",
+                         help="open_clip pretrained tag already in its cache; 'none' = random weights, for tests")
 
 
 def describe(scene, navmaps, entrances) -> dict:
@@ -44,6 +54,8 @@ def describe(scene, navmaps, entrances) -> dict:
                 "level": r.level,
                 "aabb_min": [round(float(v), 4) for v in r.aabb_min],
                 "aabb_max": [round(float(v), 4) for v in r.aabb_max],
+                **({"inferred": True} if r.inferred else {}),
+                **({"score": round(r.score, 4)} if r.score is not None else {}),
             }
             for r in scene.regions
         ],
@@ -62,11 +74,14 @@ def run(args: argparse.Namespace) -> int:
     from ..topdown import save_topdown
 
     if args.resolution <= 0:
-        from ..errors import InputError
-
         raise InputError(f"--resolution must be > 0 m, got {args.resolution}")
     scene = load_scene(args.uri, base=args.data_root)
     navmaps = build_navmaps(scene, config=NavMapConfig(resolution=args.resolution))
+    if args.room_labels == "clip":
+        if not any(r.inferred for r in scene.regions):
+            raise InputError("--room-labels clip names inferred rooms; add ?regions=infer (or ?regions=auto) to the scene URI")
+        config = RoomLabelConfig(clip_model=args.clip_model, weights=args.clip_weights, pretrained=args.clip_pretrained)
+        scene = label_rooms_clip(scene, config, navmaps)
     entrances = find_entrances(scene, navmaps, EntranceConfig(mode=args.entrance_mode))
     summary = describe(scene, navmaps, entrances)
     if args.json:
@@ -80,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
             )
         for region in scene.regions:
             count = sum(e.region_id == region.id for e in entrances)
-            print(f"  region {region.id:>3} {region.label:<14} level {region.level}  entrances {count}")
+            how = " (inferred" + (f", score {region.score:.2f})" if region.score is not None else ")") if region.inferred else ""
+            print(f"  region {region.id:>3} {region.label:<14} level {region.level}  entrances {count}{how}")
     if args.png:
         save_topdown(args.png, navmaps, scene.regions, entrances, scene.doors, title=scene.scene_id)
     if args.save_navmap:

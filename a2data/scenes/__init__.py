@@ -39,4 +39,11 @@ def load_scene(uri: str | SceneURI, base: Path | None = None) -> Scene:
         raise AssertionError(parsed.scheme)
     if parsed.scheme != "procedural" and not parsed.path.exists():
         raise SceneError(f"scene {parsed.text!r}: file {parsed.path} does not exist")
-    return loader(parsed)
+    if parsed.region_mode is None:
+        return loader(parsed)
+    from dataclasses import replace
+
+    from ..rooms import with_inferred_rooms
+
+    scene = replace(loader(parsed.source_uri()), scene_id=parsed.scene_id, uri=parsed.text)
+    return with_inferred_rooms(scene, parsed.region_mode)

@@ -25,6 +25,8 @@ class Region:
 
     ``aabb_min`` / ``aabb_max`` : (3,) float, world-frame axis-aligned box.
     ``floor_polygon`` : (k, 2) float x-z polygon (counter-clockwise or not), or None.
+    ``inferred`` : the region was inferred from geometry (:mod:`a2data.rooms`), not annotated.
+    ``score`` : confidence of a classified label (e.g. CLIP's probability), None when not classified.
     """
 
     id: int
@@ -33,6 +35,8 @@ class Region:
     aabb_min: np.ndarray
     aabb_max: np.ndarray
     floor_polygon: np.ndarray | None = None
+    inferred: bool = False
+    score: float | None = None
 
     def __post_init__(self) -> None:
         lo = np.asarray(self.aabb_min, dtype=np.float64).reshape(3)

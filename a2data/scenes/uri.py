@@ -9,14 +9,17 @@ A scene is named by a URI, the same string a manifest line holds:
   read as HM3D;
 - or the same with an explicit scheme: ``mesh:``, ``mp3d:``, ``hm3d:``, ``procthor:``.
 
-Options follow ``?`` as ``key=value`` pairs joined by ``&`` (e.g. ``?up=z``).
+Options follow ``?`` as ``key=value`` pairs joined by ``&`` (e.g. ``?up=z``). Every
+source takes ``regions=infer`` (replace the scene's regions by rooms inferred from its
+geometry, :mod:`a2data.rooms`) and ``regions=auto`` (infer them only when the scene has
+none); the other options belong to the source.
 Manifests: one URI per line, ``#`` starts a comment, blank lines ignored, relative
 paths resolved against the manifest's folder (or ``data_root`` when given).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from urllib.parse import parse_qsl
 
@@ -25,6 +28,11 @@ from ..errors import InputError
 SCHEMES = ("procedural", "mesh", "mp3d", "hm3d", "procthor")
 MESH_EXTENSIONS = (".glb", ".gltf", ".ply", ".obj")
 EXTENSION_SCHEMES = {**{ext: "mesh" for ext in MESH_EXTENSIONS}, ".house": "mp3d", ".json": "procthor"}
+REGIONS_OPTION = "regions"
+"""The option every source takes: how regions are obtained (see :data:`REGION_MODES`)."""
+REGION_MODES = ("infer", "auto")
+"""``infer``: rooms inferred from geometry replace the scene's regions; ``auto``: only
+when the scene has none."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +58,16 @@ class SceneURI:
         query = "&".join(f"{k}={v}" for k, v in self.options.items())
         target = self.target if self.scheme == "procedural" else str(Path(self.target).resolve())
         return f"{self.scheme}:{target}" + (f"?{query}" if query else "")
+
+    @property
+    def region_mode(self) -> str | None:
+        """``infer``, ``auto`` or None (the source's own regions)."""
+        return self.options.get(REGIONS_OPTION)
+
+    def source_uri(self) -> SceneURI:
+        """The URI less the options every source takes, as the source's loader reads it."""
+        options = {k: v for k, v in self.options.items() if k != REGIONS_OPTION}
+        return replace(self, options=options)
 
     @property
     def scene_id(self) -> str:
@@ -82,6 +100,9 @@ def parse_uri(text: str, base: Path | None = None) -> SceneURI:
         options = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)))
     except ValueError:
         raise InputError(f"scene URI {raw!r}: options after '?' must be key=value pairs joined by '&'") from None
+    mode = options.get(REGIONS_OPTION)
+    if mode is not None and mode not in REGION_MODES:
+        raise InputError(f"scene URI {raw!r}: option {REGIONS_OPTION}={mode!r}, expected one of {', '.join(REGION_MODES)}")
     scheme, sep, rest = body.partition(":")
     # A Windows drive letter or a plain path has no scheme of ours.
     if sep and len(scheme) > 1 and "/" not in scheme:

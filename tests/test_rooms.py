@@ -1,0 +1,160 @@
+"""Rooms from geometry (a2data.rooms): splits at framed doorways and narrow passages
+between walls, not at furniture; inferred regions through URIs, the scene CLI (with
+CLIP labels from random weights), and goInto / goThrough / exit built on a plain mesh
+with no sidecar."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from a2data.cli import main
+from a2data.entrances import find_entrances, region_mask
+from a2data.errors import InputError
+from a2data.navmap import build_navmaps
+from a2data.rooms import ROOM_VOCABULARY, RoomConfig, infer_rooms, with_inferred_rooms
+from a2data.scenes import Level, Scene, load_scene, parse_uri
+from a2data.scenes.mesh import export_scene, sidecar_path
+from a2data.shards import DatasetLayout, read_scenes_table, read_shard_records
+
+HOUSE = "procedural:5?rooms=5&open_plan=0"
+
+
+def _box(lo, hi) -> trimesh.Trimesh:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2))
+
+
+def two_rooms(gap: float, divider_height: float = 2.5) -> Scene:
+    """Two 4 × 4 m rooms side by side, no ceiling, joined by a gap of ``gap`` m in the
+    dividing wall (x in [4, 4.15]); the divider is ``divider_height`` tall (a low one is
+    furniture, not a wall). The gap has no header: only the clearance field can split."""
+    t, h = 0.15, 2.5
+    parts = [
+        _box([-t, -0.1, -t], [8.15 + t, 0.0, 4 + t]),
+        _box([-t, 0, -t], [0, h, 4 + t]),
+        _box([8.15, 0, -t], [8.15 + t, h, 4 + t]),
+        _box([-t, 0, -t], [8.15 + t, h, 0]),
+        _box([-t, 0, 4], [8.15 + t, h, 4 + t]),
+        _box([4, 0, 0], [4.15, divider_height, 2 - gap / 2]),
+        _box([4, 0, 2 + gap / 2], [4.15, divider_height, 4]),
+    ]
+    mesh = trimesh.util.concatenate(parts)
+    return Scene("two-rooms", "test", mesh.vertices, mesh.faces, np.full(len(mesh.faces), -1), levels=(Level(0, 0.0),))
+
+
+def _navigable_iou(a, b, navmap) -> float:
+    ma = region_mask(a, navmap, True) & navmap.navigable
+    mb = region_mask(b, navmap, True) & navmap.navigable
+    return np.count_nonzero(ma & mb) / np.count_nonzero(ma | mb)
+
+
+@pytest.fixture(scope="module")
+def house():
+    scene = load_scene(HOUSE)
+    navmaps = build_navmaps(scene)
+    return scene, navmaps, infer_rooms(scene, navmaps)
+
+
+def test_generated_house_rooms_match_the_generator(house):
+    scene, navmaps, rooms = house
+    navmap = navmaps[0]
+    assert len(rooms) == len(scene.regions)
+    for truth in scene.regions:
+        best = max(_navigable_iou(truth, r, navmap) for r in rooms)
+        assert best >= 0.9, (truth.label, best)
+    for room in rooms:
+        assert room.inferred and room.label == "room" and room.score is None and room.level == 0
+        assert room.floor_polygon.shape[1] == 2 and np.all(room.aabb_min <= room.aabb_max)
+        assert room.aabb_max[1] - room.aabb_min[1] > 2.0  # up to the ceiling seen above
+    # The same scene gives the same rooms.
+    again = infer_rooms(scene, navmaps)
+    assert [r.floor_polygon.tolist() for r in again] == [r.floor_polygon.tolist() for r in rooms]
+
+
+def test_every_door_becomes_an_entrance_of_both_inferred_rooms(house):
+    scene, navmaps, rooms = house
+    entrances = find_entrances(scene, navmaps, regions=rooms)
+    for door in scene.doors:
+        near = {e.region_id for e in entrances if np.linalg.norm(e.center[[0, 2]] - door.center[[0, 2]]) <= 0.5}
+        assert len(near) == 2, door
+
+
+def test_narrow_gap_between_walls_splits_a_wide_opening_does_not():
+    for gap, expected in ((0.9, 2), (3.0, 1)):
+        scene = two_rooms(gap)
+        rooms = infer_rooms(scene)
+        assert len(rooms) == expected, (gap, len(rooms))
+    # Header cue off: the clearance field alone still finds the doorway.
+    assert len(infer_rooms(two_rooms(0.9), config=RoomConfig(use_headers=False))) == 2
+    # Passage cue off, no header: nothing says where a room ends.
+    assert len(infer_rooms(two_rooms(0.9), config=RoomConfig(use_passages=False))) == 1
+
+
+def test_furniture_narrowing_a_room_is_not_a_doorway():
+    # The same gap, but between pieces 0.8 m tall: no full-height structure at its ends.
+    rooms = infer_rooms(two_rooms(0.9, divider_height=0.8))
+    assert len(rooms) == 1
+
+
+def test_region_uri_options(tmp_path):
+    assert parse_uri("procedural:3?regions=infer").region_mode == "infer"
+    assert parse_uri("procedural:3?rooms=4&regions=auto").source_uri().options == {"rooms": "4"}
+    with pytest.raises(InputError, match="regions='guess', expected one of infer, auto"):
+        parse_uri("procedural:3?regions=guess")
+    annotated = load_scene("procedural:3?rooms=4")
+    auto = load_scene("procedural:3?rooms=4&regions=auto")
+    assert [r.label for r in auto.regions] == [r.label for r in annotated.regions]
+    assert not auto.metadata["regions_inferred"]
+    inferred = load_scene("procedural:3?rooms=4&regions=infer")
+    assert inferred.metadata["regions_inferred"] and all(r.inferred for r in inferred.regions)
+    assert inferred.scene_id == "procedural-3-regionsinfer-rooms4" and inferred.uri == "procedural:3?rooms=4&regions=infer"
+    assert inferred.doors == () and all(o.region_id == -1 for o in inferred.objects)
+    # A plain mesh without a sidecar has no regions: auto infers them.
+    bare = dataclasses.replace(two_rooms(0.9), regions=())
+    glb, side = export_scene(bare, tmp_path)
+    side.unlink()
+    assert len(load_scene(f"{glb}?regions=auto").regions) == 2
+    with pytest.raises(InputError, match="regions="):
+        with_inferred_rooms(bare, "sometimes")
+
+
+def test_scene_cli_draws_and_labels_inferred_rooms(tmp_path, capsys):
+    png = tmp_path / "map.png"
+    uri = "procedural:3?rooms=4&regions=infer"
+    assert main(["scene", uri, "--png", str(png), "--room-labels", "clip", "--clip-model", "ViT-S-32",
+                 "--clip-pretrained", "none", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert png.stat().st_size > 10_000
+    assert len(summary["regions"]) == 4
+    for region in summary["regions"]:
+        assert region["inferred"] and region["label"] in ROOM_VOCABULARY and 0 < region["score"] <= 1
+    assert main(["scene", "procedural:3?rooms=4", "--room-labels", "clip", "--clip-pretrained", "none"]) == 2
+    assert "add ?regions=infer" in capsys.readouterr().err
+    assert main(["scene", "procedural:3?regions=maybe"]) == 2
+    assert "expected one of infer, auto" in capsys.readouterr().err
+
+
+def test_region_actions_build_on_a_mesh_without_sidecar(tmp_path):
+    glb, side = export_scene(load_scene(HOUSE), tmp_path / "meshes")
+    side.unlink()
+    assert not sidecar_path(glb).exists()
+    manifest = tmp_path / "m.txt"
+    manifest.write_text(f"meshes/{glb.name}?regions=infer\n")
+    out = tmp_path / "ds"
+    for action in ("goInto", "goThrough", "exit"):
+        assert main(["build", "--action", action, "--scenes", str(manifest), "--out", str(out),
+                     "--episodes-per-scene", "3", "--shard-size", "3", "--workers", "1", "--no-progress"]) == 0
+    rows = read_scenes_table(DatasetLayout(out))
+    assert len(rows) == 3
+    for row in rows:
+        assert row["status"] == "ok" and row["episodes"] == 3 and row["regions_inferred"] is True
+        assert row["num_regions"] == 5
+    for action in ("goInto", "goThrough", "exit"):
+        shard = next((out / "data" / action).rglob("shard-*.parquet"))
+        episodes = read_shard_records(shard)
+        assert len(episodes) == 3 and all(e.region_label == "room" and e.region_id >= 0 for e in episodes)
