@@ -411,7 +411,10 @@ def with_inferred_rooms(scene: Scene, mode: str, agent: AgentConfig = AgentConfi
                         navmap_config: NavMapConfig = NavMapConfig(), config: RoomConfig = RoomConfig()) -> Scene:
     """The scene with inferred rooms as its regions (``mode="infer"``), or only when it
     has none (``"auto"``). References to the regions it replaces (doors, objects'
-    ``region_id``) are cleared; ``metadata["regions_inferred"]`` says what was done."""
+    ``region_id``) are cleared; ``metadata["regions_inferred"]`` says what was done.
+
+    Rooms are inferred on maps of ``navmap_config`` (the defaults when a URI asks): their
+    polygons are in metres, so maps of another resolution use them as well."""
     if mode not in REGION_MODES:
         raise InputError(f"scene {scene.uri or scene.scene_id}: regions={mode!r}, expected one of {', '.join(REGION_MODES)}")
     if mode == "auto" and scene.regions:
@@ -465,6 +468,9 @@ def room_viewpoints(scene: Scene, navmaps: tuple[NavMap, ...]) -> dict[int, np.n
     from .entrances import region_mask
 
     by_level = {m.level: m for m in navmaps}
+    clearances = {
+        m.level: cv2.distanceTransform(m.navigable.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) for m in navmaps
+    }
     points = {}
     for region in scene.regions:
         navmap = by_level.get(region.level)
@@ -473,7 +479,7 @@ def room_viewpoints(scene: Scene, navmaps: tuple[NavMap, ...]) -> dict[int, np.n
         mask = region_mask(region, navmap, True) & navmap.navigable
         if not mask.any():
             continue
-        clearance = cv2.distanceTransform(navmap.navigable.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        clearance = clearances[region.level]
         cell = np.unravel_index(int(np.argmax(np.where(mask, clearance, -1))), mask.shape)
         xz = navmap.cells_to_xz(np.array([cell]))
         points[region.id] = np.array([xz[0, 0], navmap.height_at(xz)[0], xz[0, 1]])
@@ -484,12 +490,12 @@ def label_rooms_clip(scene: Scene, config: RoomLabelConfig, navmaps: tuple[NavMa
     """The scene with each inferred region labelled by CLIP zero-shot classification of
     ``views`` rendered views against ``vocabulary``; ``Region.score`` keeps the softmax
     probability of the chosen label. Regions not inferred are kept as they are."""
+    import open_clip
     import torch
+    from PIL import Image
 
     from .embed import load_clip
     from .render import RenderConfig, Renderer
-
-    import open_clip
 
     model, preprocess, _ = load_clip(config.clip_model, config.weights, config.pretrained)
     tokenizer = open_clip.get_tokenizer(config.clip_model)
@@ -497,8 +503,6 @@ def label_rooms_clip(scene: Scene, config: RoomLabelConfig, navmaps: tuple[NavMa
     points = room_viewpoints(scene, navmaps)
     renderer = Renderer(scene, config.agent, RenderConfig())
     yaws = np.arange(config.views) * (2 * np.pi / config.views)
-    from PIL import Image
-
     with torch.no_grad():
         text = model.encode_text(tokenizer([config.prompt.format(v) for v in config.vocabulary]))
         text = text / text.norm(dim=-1, keepdim=True)

@@ -173,9 +173,9 @@ def main() -> None:
     report(f"open-plan houses (seeds {seeds[0]}-{seeds[-1]}, open_plan=1), headers on",
            total(run_houses(seeds, "?open_plan=1", config).values()))
     no_headers = dataclasses.replace(config, use_headers=False)
-    report(f"open-plan houses (open_plan=1), header cue off (clearance field and jambs only)",
+    report("open-plan houses (open_plan=1), header cue off (clearance field and jambs only)",
            total(run_houses(seeds, "?open_plan=1", no_headers).values()))
-    report(f"held-out houses (open_plan=0), header cue off (clearance field and jambs only)",
+    report("held-out houses (open_plan=0), header cue off (clearance field and jambs only)",
            total(run_houses(HELD_OUT, "?open_plan=0", no_headers).values()))
 
     if args.procthor:
