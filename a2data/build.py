@@ -40,6 +40,8 @@ from .shards import (
     write_shard,
     write_shards_table,
 )
+from .vln import VLN_ACTION, VLNConfig, sample_vln_episodes, write_vln_shard
+from .vln.chain import eligibility_problem as vln_eligibility_problem
 
 EXECUTORS = ("local", "ray")
 
@@ -49,7 +51,7 @@ class BuildConfig:
     """Everything ``a2data build`` does; the CLI parses into this."""
 
     action: str
-    """One of goTo, goPast, goInto, goThrough, exit."""
+    """One of goTo, goPast, goInto, goThrough, exit, or vln (chains of them with instructions)."""
     scenes: Path
     """Manifest of scene URIs (one per line)."""
     out: Path = Path("a2nav-dataset")
@@ -81,9 +83,12 @@ class BuildConfig:
     render: RenderConfig = field(default_factory=RenderConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
+    vln: VLNConfig = field(default_factory=VLNConfig)
+    """Chains and instructions of ``--action vln`` (recorded in the settings of vln only)."""
 
     def __post_init__(self) -> None:
-        check_action(self.action)
+        if self.action != VLN_ACTION:
+            check_action(self.action)
         if self.episodes_per_scene < 1:
             raise InputError(f"--episodes-per-scene must be >= 1, got {self.episodes_per_scene}")
         if self.shard_size < 1:
@@ -111,6 +116,7 @@ class BuildConfig:
             "render": asdict(self.render),
             "sampling": asdict(self.sampling),
             "expert": asdict(self.expert),
+            **({"vln": asdict(self.vln)} if self.action == VLN_ACTION else {}),
         }))
 
 
@@ -194,14 +200,20 @@ def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> 
             "num_entrances": len(context.entrances),
             "regions_inferred": bool(context.scene.metadata.get("regions_inferred", False)),
         }
-        problem = eligibility_problem(context, task.action)
+        vln = task.action == VLN_ACTION
+        problem = vln_eligibility_problem(context, config.vln) if vln else eligibility_problem(context, task.action)
         if problem is not None:
             return ShardResult(task, "skipped", problem, scene=scene_info, seconds=time.perf_counter() - started)
-        records, rejections = sample_episodes(
-            context, task.action, task.count, task.first_episode_id, task.seed, config.sampling, config.expert, progress
-        )
+        if vln:
+            records, rejections = sample_vln_episodes(context, task.count, task.first_episode_id, task.seed,
+                                                      config.sampling, config.vln, config.expert, progress)
+        else:
+            records, rejections = sample_episodes(
+                context, task.action, task.count, task.first_episode_id, task.seed, config.sampling, config.expert,
+                progress)
         layout = DatasetLayout(out)
-        info = write_shard(layout.shard_path(task.action, task.scene_id, task.shard_index), records)
+        write = write_vln_shard if vln else write_shard
+        info = write(layout.shard_path(task.action, task.scene_id, task.shard_index), records)
         row = info.as_row(layout, task.action, task.scene_id, task.shard_index, task.seed, rejections)
         return ShardResult(task, "ok", row=row, rejections=dict(rejections), scene=scene_info,
                            seconds=time.perf_counter() - started)

@@ -13,7 +13,7 @@ _DEFAULTS = BuildConfig(action="goTo", scenes=Path("."))
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = _DEFAULTS
-    parser.add_argument("--action", required=True, metavar="ACTION", help=f"one of {', '.join(ACTIONS)}")
+    parser.add_argument("--action", required=True, metavar="ACTION", help=f"one of {', '.join(ACTIONS)}, or vln (instructions over chains of them)")
     parser.add_argument("--scenes", required=True, type=Path, metavar="MANIFEST", help="text file of scene URIs")
     parser.add_argument("--out", type=Path, default=d.out, help="dataset directory (default %(default)s)")
     parser.add_argument("--episodes-per-scene", type=int, default=d.episodes_per_scene, metavar="N",

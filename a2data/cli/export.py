@@ -1,13 +1,16 @@
-"""``a2data export habitat DATASET --out DIR``: the dataset as habitat-lab PointNav-v1 episodes."""
+"""``a2data export habitat|vlnce DATASET --out DIR``: the dataset as habitat-lab PointNav-v1 episodes,
+or its VLN episodes as VLN-CE's R2R-Habitat files."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from ..errors import InputError
 from ..export import SCENE_FILE_MODES, HabitatExportConfig, export_habitat
+from ..vln.vlnce import VLNCEExportConfig, export_vlnce
 
-FORMATS = ("habitat",)
+FORMATS = ("habitat", "vlnce")
 _DEFAULTS = HabitatExportConfig(dataset=Path("."), out=Path("."))
 
 
@@ -33,10 +36,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clip-model", default=d.clip_model, metavar="MODEL",
                         help="write ZSON goal caches from the `a2data embed` embeddings of this model "
                              "(default: the one model embedded, if any)")
+    parser.add_argument("--max-tokens", type=int, default=VLNCEExportConfig.max_tokens, metavar="N",
+                        help="vlnce: instruction_tokens padded to N (default %(default)s, as VLN-CE's R2R)")
     parser.add_argument("--overwrite", action="store_true", help="replace <out>/<split> if it exists")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.format == "vlnce":
+        if args.actions or args.numeric_ids or args.clip_model or args.scene_dataset_config:
+            raise InputError("a2data export vlnce: --action, --numeric-ids, --clip-model and --scene-dataset-config "
+                             "are habitat options")
+        export_vlnce(VLNCEExportConfig(
+            dataset=args.dataset, out=args.out, split=args.split, data_root=args.data_root, scenes_dir=args.scenes_dir,
+            scene_files=args.scene_files, max_tokens=args.max_tokens, overwrite=args.overwrite))
+        return 0
     config = HabitatExportConfig(
         dataset=args.dataset,
         out=args.out,

@@ -1,0 +1,187 @@
+"""Export VLN episodes to VLN-CE's R2R-Habitat layout (``a2data export vlnce``).
+
+::
+
+    <out>/<split>/<split>.json.gz      {"episodes": [...], "instruction_vocab": {...}}
+    <out>/<split>/<split>_gt.json.gz   {"<episode_id>": {"locations", "forward_steps", "actions"}}
+    <out>/scenes/<scene>.glb           generated scenes, as for the habitat export
+
+Episodes carry only the keys VLN-CE's ``VLNEpisode`` accepts (:data:`EPISODE_KEYS`):
+``episode_id`` and ``trajectory_id`` (integers from 1, one instruction per path, in
+(scene, episode) order), ``scene_id``, ``start_position``, ``start_rotation``,
+``goals`` ``[{"position", "radius": 3.0}]``, ``reference_path`` (the stored path),
+``instruction`` ``{"instruction_text", "instruction_tokens"}`` and ``info``: the
+geodesic distance (VLN-CE reads it), our scene and episode id and the sub-task
+annotations (action, landmark, kind, span of the text, span of the reference path,
+goal-image pose). Tokens follow habitat's ``VocabDict.tokenize_and_index``: lower
+case, split on ``[^\\w-]+``, commas and question marks dropped, ``<unk>`` for words
+not in the vocabulary; ``instruction_tokens`` is padded with ``<pad>`` (index 0) to
+``max_tokens`` as in VLN-CE's R2R files. The ground-truth file holds, per episode, the
+expert's actions replayed with the simulator's motion model (``locations`` one per
+pose, ``forward_steps`` the number of MOVE_FORWARD).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..agent import MOVE_FORWARD, quaternion_to_yaw
+from ..errors import DatasetError, InputError
+from ..export import JSON_GZ, SCENE_FILE_MODES, _manifest_folder, _scene_path_text, _split_name, _write_atomic, \
+    json_gz_bytes, scene_file
+from ..scenes.uri import parse_uri
+from ..shards import DatasetLayout, read_info, read_scenes_table, read_shards_table, verify_shard_against
+from ..sim import replay_actions
+from .chain import VLN_ACTION
+from .record import VLNRecord, read_vln_shard
+
+EPISODE_KEYS = ("episode_id", "trajectory_id", "scene_id", "start_position", "start_rotation", "goals",
+                "reference_path", "instruction", "info")
+"""Top-level keys of an exported episode (all accepted by VLN-CE's ``VLNEpisode``)."""
+PAD_TOKEN, UNK_TOKEN = "<pad>", "<unk>"
+"""habitat ``VocabDict``'s padding and unknown-word tokens (indices 0 and 1 here)."""
+SPLIT_REGEX = re.compile(r"([^\w-]+)")
+"""habitat's ``SENTENCE_SPLIT_REGEX``."""
+
+
+@dataclass(frozen=True)
+class VLNCEExportConfig:
+    """What ``a2data export vlnce`` writes; the CLI parses into this."""
+
+    dataset: Path
+    """The a2data dataset holding ``vln`` episodes."""
+    out: Path
+    """Folder the R2R-Habitat layout is written to."""
+    split: str | None = None
+    """Split name; None: the stem of the vln build's manifest (``train`` if none is recorded)."""
+    data_root: Path | None = None
+    """Folder relative scene URIs resolve against (as given to ``a2data build``)."""
+    scenes_dir: Path | None = None
+    """Write ``scene_id`` relative to this folder (habitat's ``scenes_dir``); None: absolute paths."""
+    scene_files: str = "source"
+    """``source``: reference loadable source meshes, export generated scenes; ``export``: export every scene."""
+    max_tokens: int = 200
+    """``instruction_tokens`` are padded to this length (VLN-CE's R2R: 200); longer instructions are an error."""
+    overwrite: bool = False
+    """Replace ``<out>/<split>`` if it exists."""
+
+    def __post_init__(self) -> None:
+        if self.scene_files not in SCENE_FILE_MODES:
+            raise InputError(f"--scene-files must be one of {', '.join(SCENE_FILE_MODES)}, got {self.scene_files!r}")
+        if self.split is not None and (not self.split or "/" in self.split or self.split.startswith(".")):
+            raise InputError(f"--split must be a folder name, got {self.split!r}")
+        if self.max_tokens < 1:
+            raise InputError(f"--max-tokens must be >= 1, got {self.max_tokens}")
+
+
+def tokenize(text: str) -> list[str]:
+    """habitat's ``tokenize``: lower case, `` 's`` split off, ``,`` and ``?`` dropped, split
+    on :data:`SPLIT_REGEX` keeping the separators, blanks dropped.
+
+    >>> tokenize("Exit the bedroom, then stop.")
+    ['exit', 'the', 'bedroom', 'then', 'stop', '.']
+    """
+    text = text.lower().replace("'s", " 's").replace(",", "").replace("?", "")
+    return [t.strip() for t in SPLIT_REGEX.split(text) if t.strip()]
+
+
+def instruction_vocab(texts: list[str]) -> dict:
+    """VLN-CE's ``instruction_vocab`` of the instructions: ``<pad>``, ``<unk>``, then sorted words."""
+    words = [PAD_TOKEN, UNK_TOKEN] + sorted({t for text in texts for t in tokenize(text)})
+    index = {w: i for i, w in enumerate(words)}
+    return {"word_list": words, "word2idx_dict": index, "itos": words, "stoi": index, "num_vocab": len(words),
+            "UNK_INDEX": index[UNK_TOKEN], "PAD_INDEX": index[PAD_TOKEN]}
+
+
+def _floats(values) -> list:
+    return np.asarray(values, dtype=np.float64).tolist()
+
+
+def vlnce_episode(record: VLNRecord, number: int, scene_path: str, vocab: dict, max_tokens: int) -> dict:
+    """One VLN-CE episode (keys :data:`EPISODE_KEYS`) of a stored VLN record."""
+    episode = record.episode
+    tokens = [vocab["stoi"].get(t, vocab["UNK_INDEX"]) for t in tokenize(record.instruction)]
+    if len(tokens) > max_tokens:
+        raise InputError(f"{episode.scene_id} vln episode {episode.episode_id}: {len(tokens)} tokens, "
+                         f"more than --max-tokens {max_tokens}")
+    return {
+        "episode_id": number,
+        "trajectory_id": number,
+        "scene_id": scene_path,
+        "start_position": _floats(episode.start_position),
+        "start_rotation": _floats(episode.start_rotation),
+        "goals": [{"position": _floats(episode.goal_position), "radius": float(episode.goal_radius)}],
+        "reference_path": _floats(episode.path),
+        "instruction": {"instruction_text": record.instruction,
+                        "instruction_tokens": tokens + [vocab["PAD_INDEX"]] * (max_tokens - len(tokens))},
+        "info": {
+            "geodesic_distance": float(episode.geodesic_distance),
+            "scene": episode.scene_id,
+            "episode_index": int(episode.episode_id),
+            "level": int(episode.level),
+            "subtasks": [{
+                "action": s.action, "landmark": s.landmark, "kind": s.kind, "category": s.category,
+                "region_id": s.region_id, "object_id": s.object_id, "span": list(s.span),
+                "path_start": s.path_start, "path_end": s.path_end,
+                "goal_image_position": _floats(s.goal_image_position),
+                "goal_image_rotation": _floats(s.goal_image_rotation),
+            } for s in record.subtasks],
+        },
+    }
+
+
+def ground_truth(record: VLNRecord, navmap, agent) -> dict:
+    """VLN-CE's ground truth of one episode: the expert's poses and actions."""
+    episode = record.episode
+    yaw = float(quaternion_to_yaw(episode.start_rotation))
+    positions, _, _ = replay_actions(navmap, episode.start_position[[0, 2]], yaw, episode.expert_actions, agent)
+    actions = [int(a) for a in episode.expert_actions]
+    return {"locations": _floats(positions), "actions": actions,
+            "forward_steps": int(sum(a == MOVE_FORWARD for a in actions))}
+
+
+def export_vlnce(config: VLNCEExportConfig, log: Callable[[str], None] = print) -> Path:
+    """Write the R2R-Habitat layout of a dataset's VLN episodes; returns the split folder."""
+    from ..reader import open_dataset
+
+    layout = DatasetLayout(Path(config.dataset))
+    info = read_info(layout)
+    if VLN_ACTION not in info.get("actions", {}):
+        raise InputError(f"dataset at {layout.root} has no vln episodes (build them with "
+                         f"`a2data build --action vln`); it holds {', '.join(sorted(info.get('actions', {}))) or 'none'}")
+    split = _split_name(config, info, [VLN_ACTION])
+    split_dir = Path(config.out) / split
+    if split_dir.exists() and any(split_dir.iterdir()):
+        if not config.overwrite:
+            raise InputError(f"{split_dir} exists; pass --overwrite to replace it or choose another --split / --out")
+        shutil.rmtree(split_dir)
+    base = Path(config.data_root) if config.data_root is not None else _manifest_folder(info, [VLN_ACTION])
+    ok = {r["scene_id"]: r["uri"] for r in read_scenes_table(layout) if r["action"] == VLN_ACTION and r["status"] == "ok"}
+    rows = sorted((r for r in read_shards_table(layout) if r["action"] == VLN_ACTION and r["scene_id"] in ok),
+                  key=lambda r: (r["scene_id"], r["shard_index"]))
+    records: list[VLNRecord] = []
+    for row in rows:
+        problems = verify_shard_against(row, layout)
+        if problems:
+            raise DatasetError("; ".join(problems))
+        records.extend(read_vln_shard(layout.resolve(row["path"])))
+    vocab = instruction_vocab([r.instruction for r in records])
+    dataset = open_dataset(layout.root)
+    scene_paths = {s: _scene_path_text(scene_file(parse_uri(ok[s], base=base), config), config.scenes_dir)
+                   for s in sorted({r.episode.scene_id for r in records})}
+    episodes, gt = [], {}
+    for number, record in enumerate(records, 1):
+        episodes.append(vlnce_episode(record, number, scene_paths[record.episode.scene_id], vocab, config.max_tokens))
+        navmap = dataset.scene_maps(record.episode.scene_id).navmap(record.episode.level)
+        gt[str(number)] = ground_truth(record, navmap, dataset.agent)
+    _write_atomic(split_dir / f"{split}{JSON_GZ}", json_gz_bytes({"episodes": episodes, "instruction_vocab": vocab}))
+    _write_atomic(split_dir / f"{split}_gt{JSON_GZ}", json_gz_bytes(gt))
+    log(f"a2data export vlnce: {len(episodes)} episodes of {len(scene_paths)} scenes, "
+        f"{vocab['num_vocab']} words → {split_dir}")
+    return split_dir
