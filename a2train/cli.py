@@ -200,10 +200,61 @@ def _run_parse(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
+def _vln_eval_parser(parser: argparse.ArgumentParser) -> None:
+    from a2train.vln.evaluation import GOALS, ROWS, SUBTASK_SOURCES, VLNEvalConfig
+
+    d = VLNEvalConfig(episodes=Path("."), rows=("random",))
+    parser.add_argument("--episodes", required=True, type=Path, metavar="DATA", help="dataset with vln episodes")
+    parser.add_argument("--navigator", action="append", default=[], metavar="ACTION=CKPT",
+                        help="a navigator checkpoint per action (repeatable; goTo is the fallback)")
+    parser.add_argument("--goal", choices=GOALS, default=d.goal, help="image: sub-task goal images; text: CLIP text "
+                        "of the landmark (default %(default)s)")
+    parser.add_argument("--subtasks", choices=SUBTASK_SOURCES, default=d.subtasks,
+                        help="gold (the episode's) or parsed from the instruction (default %(default)s)")
+    parser.add_argument("--m-s", type=int, default=d.m_s, help="steps per sub-task before moving on (default %(default)s)")
+    parser.add_argument("--m-e", type=int, default=d.m_e, help="steps per episode (default %(default)s)")
+    parser.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS), help="rows of the table (default: all)")
+    parser.add_argument("--split", default=None, help="only this split")
+    parser.add_argument("--limit", type=int, default=None, metavar="N", help="first N episodes (default: all)")
+    parser.add_argument("--clip-model", default=d.clip_model, help="open_clip model for text / CLIP image goals")
+    parser.add_argument("--clip-weights", type=Path, default=None, metavar="FILE", help="local CLIP weights")
+    parser.add_argument("--clip-pretrained", default=None, help="open_clip tag in the cache, or none (random weights)")
+    parser.add_argument("--goal-source", choices=("clip", "pixels"), default=None,
+                        help="how image goals are encoded (default: as each checkpoint was trained)")
+    parser.add_argument("--llm-url", default=None, help="chat-completions endpoint for --subtasks llm")
+    parser.add_argument("--llm-model", default=None, help="model for --subtasks llm")
+    parser.add_argument("--deterministic", action="store_true", help="arg-max actions")
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed (default %(default)s)")
+    parser.add_argument("--device", default=d.device, help="torch device (default %(default)s)")
+    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_vln_eval(args: argparse.Namespace) -> int:
+    from a2train.vln.evaluation import VLNEvalConfig, format_table, parse_navigator, report_json, vln_eval
+
+    config = VLNEvalConfig(
+        episodes=args.episodes, navigators=tuple(parse_navigator(n) for n in args.navigator), goal=args.goal,
+        subtasks=args.subtasks, m_s=args.m_s, m_e=args.m_e, rows=tuple(args.rows), split=args.split,
+        limit=args.limit, clip_model=args.clip_model, clip_weights=args.clip_weights,
+        clip_pretrained=args.clip_pretrained, goal_source=args.goal_source, llm_url=args.llm_url,
+        llm_model=args.llm_model, deterministic=args.deterministic, seed=args.seed, device=args.device,
+        progress=not args.no_progress)
+    report = vln_eval(config)
+    if args.json:
+        report.pop("per_episode")
+        print(report_json(report))
+    else:
+        print(format_table(report))
+    return 0
+
+
 COMMANDS = {
     "finetune": ("Fine-tune a ZSON navigator on one action's episodes (DD-PPO or behaviour cloning).", _finetune_parser, _run_finetune),
     "eval": ("Evaluate a navigator (or the random / expert reference) on a dataset's episodes.", _eval_parser, _run_eval),
     "parse": ("Parse navigation instructions into (action, landmark) sub-tasks.", _parse_parser, _run_parse),
+    "vln-eval": ("Play VLN episodes: random, goTo-only (ZSON), action-aware (A²Nav) and expert rows.",
+                 _vln_eval_parser, _run_vln_eval),
 }
 
 

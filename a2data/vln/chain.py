@@ -66,6 +66,9 @@ class VLNConfig:
     """Most sub-tasks of a chain."""
     max_path_length: float = 30.0
     """Longest reference path (m), all sub-paths together (R2R paths are ~10 m)."""
+    min_goal_distance: float = 5.0
+    """The final goal is at least this geodesic distance (m) from the start (R2R: > 5 m), so
+    that success within ``success_distance`` means following the instruction."""
     object_reach: float = 1.0
     """goTo: the sub-path ends within this x-z distance (m) of the object's footprint."""
     pass_distance: float = 1.0
@@ -305,6 +308,8 @@ def record_chain(context: SceneContext, level: LevelContext, steps: list[Step], 
     """The stored VLN episode of a sampled chain (the expert may still reject it)."""
     navmap = level.navmap
     xz, bounds = join_paths([s.path for s in steps])
+    if float(level.pathfinder.geodesic_distance(xz[0], xz[-1:])[0]) < config.min_goal_distance:
+        raise Rejected("vln_goal_too_close")
     joined = Polyline(xz, polyline_length(xz))
     start_yaw = float(rng.uniform(-np.pi, np.pi))
     goal_yaw = final_heading(joined)

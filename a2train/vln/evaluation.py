@@ -1,0 +1,352 @@
+"""``a2train vln-eval``: VLN episodes played by random, goTo-only (ZSON), action-aware (A²Nav) and expert.
+
+Rows: ``random`` (uniform actions under the same m_s / m_e rules), ``goto`` (every
+sub-task by the goTo navigator: ZSON's baseline), ``a2nav`` (each sub-task by its
+action's navigator, goTo as fallback) and ``expert`` (replays the expert along the
+reference path). Sub-tasks come from the episode (``gold``) or from parsing its
+instruction (``rules`` / ``llm``). Goals: ``image`` gives each sub-task the goal image
+of its gold sub-task (parsed sub-tasks are aligned to the gold ones in order on the
+landmark's head noun, :func:`a2train.vln.scoring._lcs_pairs`; an unaligned one takes the
+gold sub-task at its relative position), encoded as the navigator was trained
+(``clip`` with local CLIP weights, or ``pixels``); ``text`` gives the CLIP text
+embedding of the landmark (the paper's zero-shot mode; needs real CLIP weights for
+meaningful figures).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from a2data.errors import InputError
+
+from .metrics import SUCCESS_DISTANCE, csr, episode_metrics, mean_interval
+
+GOALS = ("image", "text")
+SUBTASK_SOURCES = ("gold", "rules", "llm")
+ROWS = ("random", "goto", "a2nav", "expert")
+REPORTED = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success", "path_length",
+            "steps")
+
+
+@dataclass(frozen=True)
+class VLNEvalConfig:
+    """What ``a2train vln-eval`` does; the CLI parses into this."""
+
+    episodes: Path
+    """Dataset holding ``vln`` episodes (``a2data build --action vln``)."""
+    navigators: tuple[tuple[str, Path], ...] = ()
+    """(action, checkpoint) pairs; a goTo navigator is needed for the goto and a2nav rows."""
+    goal: str = "image"
+    """``image``: the sub-task's goal image; ``text``: CLIP text embedding of its landmark."""
+    subtasks: str = "gold"
+    """``gold`` (the episode's), ``rules`` or ``llm`` (parsed from the instruction)."""
+    m_s: int = 100
+    """Steps after which the executor moves to the next sub-task (R2R: 100, RxR: 50)."""
+    m_e: int = 500
+    """Steps after which the episode ends."""
+    rows: tuple[str, ...] = ROWS
+    """Which rows to evaluate."""
+    split: str | None = None
+    """Only this split; None: every vln episode."""
+    limit: int | None = None
+    """Evaluate the first N episodes (round-robin over scenes); None: all."""
+    clip_model: str = "RN50"
+    """open_clip model for ``--goal text`` and for image goals of CLIP-trained navigators."""
+    clip_weights: Path | None = None
+    """Local CLIP weights file; None with ``clip_pretrained='none'`` gives random weights (plumbing only)."""
+    clip_pretrained: str | None = None
+    """open_clip tag already in the cache, or ``none`` for random weights."""
+    goal_source: str | None = None
+    """How image goals are encoded (``clip`` / ``pixels``); None: as each checkpoint's run config says."""
+    pixel_dim: int = 32
+    """Goal width of ``pixels`` goals when the checkpoint does not say."""
+    success_distance: float = SUCCESS_DISTANCE
+    """Success radius (m) of the final goal (VLN-CE: 3 m)."""
+    subtask_success_distance: float = 1.0
+    """Radius (m) of per-sub-task success (the navigators' own success distance)."""
+    llm_url: str | None = None
+    """Chat-completions endpoint for ``--subtasks llm``."""
+    llm_model: str | None = None
+    """Model name for ``--subtasks llm``."""
+    deterministic: bool = False
+    """Arg-max actions instead of sampling."""
+    seed: int = 0
+    """Seed of sampled and random actions."""
+    device: str = "cpu"
+    """torch device of the navigators."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "episodes", Path(self.episodes))
+        if self.goal not in GOALS:
+            raise InputError(f"--goal must be one of {', '.join(GOALS)}, got {self.goal!r}")
+        if self.subtasks not in SUBTASK_SOURCES:
+            raise InputError(f"--subtasks must be one of {', '.join(SUBTASK_SOURCES)}, got {self.subtasks!r}")
+        if self.m_s < 1 or self.m_e < 1:
+            raise InputError("--m-s and --m-e must be >= 1")
+        bad = [r for r in self.rows if r not in ROWS]
+        if bad or not self.rows:
+            raise InputError(f"--rows: expected some of {', '.join(ROWS)}, got {', '.join(self.rows) or 'none'}")
+        actions = [a for a, _ in self.navigators]
+        if len(set(actions)) != len(actions):
+            raise InputError(f"--navigator: an action is given twice ({', '.join(actions)})")
+        needs = {"goto", "a2nav"} & set(self.rows)
+        if needs and "goTo" not in actions:
+            raise InputError(f"rows {', '.join(sorted(needs))} need --navigator goTo=CHECKPOINT")
+        if self.limit is not None and self.limit < 1:
+            raise InputError("--limit must be >= 1")
+
+
+def parse_navigator(text: str) -> tuple[str, Path]:
+    """``"goTo=runs/goTo/ckpt.pt"`` → ("goTo", path); :class:`InputError` otherwise."""
+    from .subtask import ACTIONS
+
+    action, sep, path = text.partition("=")
+    if not sep or action not in ACTIONS or not path:
+        raise InputError(f"--navigator {text!r}: expected ACTION=CHECKPOINT with ACTION one of {', '.join(ACTIONS)}")
+    return action, Path(path)
+
+
+def align_to_gold(parsed: list, gold: list) -> list[int]:
+    """For each parsed sub-task, the index of the gold sub-task whose goal it takes."""
+    from .scoring import _lcs_pairs
+    from .subtask import head_noun
+
+    pairs = dict(_lcs_pairs([head_noun(s.landmark) for s in parsed], [head_noun(s.landmark) for s in gold],
+                            lambda a, b: a == b))
+    n = max(len(parsed), 1)
+    return [pairs.get(i, min(len(gold) - 1, round(i * len(gold) / n))) for i in range(len(parsed))]
+
+
+def select(records: list, limit: int | None) -> list:
+    """The first ``limit`` records in (episode id, scene) order: round-robin over scenes."""
+    ordered = sorted(records, key=lambda r: (r.episode.episode_id, r.episode.scene_id))
+    return ordered if limit is None else ordered[:limit]
+
+
+def summarise(per_episode: list[dict]) -> dict:
+    """Means and 95 % half-widths of the reported metrics over episodes."""
+    out: dict = {"episodes": len(per_episode)}
+    for name in REPORTED:
+        if name == "subtask_success":
+            values = [v for e in per_episode for v in e["subtask_success"]]
+        else:
+            values = [e[name] for e in per_episode]
+        mean, half = mean_interval(values)
+        out[name], out[name + "_ci95"] = mean, half
+    return out
+
+
+def format_table(report: dict) -> str:
+    """The rows as an aligned text table (mean ± 95 % half-width)."""
+    columns = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success")
+    heads = ("SR", "SPL", "NE (m)", "OSR", "nDTW", "SDTW", "sub-task SR")
+    lines = [f"{'row':<8} {'n':>4} " + " ".join(f"{h:>14}" for h in heads)]
+    for row, summary in report["rows"].items():
+        cells = [f"{summary[c]:.3f}±{summary[c + '_ci95']:.3f}" for c in columns]
+        lines.append(f"{row:<8} {summary['episodes']:>4} " + " ".join(f"{c:>14}" for c in cells))
+    if "csr_a2nav_goto" in report:
+        lines.append(f"CSR(a2nav, goto) = {report['csr_a2nav_goto']:.3f}")
+    return "\n".join(lines)
+
+
+@dataclass
+class _Scene:
+    navmaps: dict
+    pathfinders: dict
+    renderer: object
+
+
+@dataclass
+class VLNEvaluator:
+    """Plays VLN episodes of a dataset (see the module docstring)."""
+
+    config: VLNEvalConfig
+    _scenes: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from a2data.reader import open_dataset
+        from a2data.vln.record import vln_records
+
+        self.dataset = open_dataset(self.config.episodes)
+        if "vln" not in self.dataset.actions:
+            raise InputError(f"{self.config.episodes}: no vln episodes (build them with `a2data build --action vln`)")
+        selection = self.dataset.filter(action="vln", split=self.config.split)
+        self.records = select(vln_records(selection), self.config.limit)
+        self.policies = self._load_navigators()
+        sizes = {p.cfg.image_size for p, _ in self.policies.values()}
+        if len(sizes) > 1:
+            raise InputError(f"--navigator: the checkpoints see images of different sizes {sorted(sizes)}")
+        self.image_size = sizes.pop() if sizes else 32
+        self._clip = None
+        self._text = None
+
+    # -- navigators and goals -----------------------------------------------------------
+    def _load_navigators(self) -> dict:
+        from a2train.checkpoint import load_policy
+
+        out = {}
+        for action, path in self.config.navigators:
+            policy, ckpt = load_policy(path, map_location=self.config.device)
+            policy.to(self.config.device).eval()
+            goal = (ckpt.config or {}).get("goal", {}) if isinstance(ckpt.config, dict) else {}
+            source = self.config.goal_source or goal.get("source", "clip")
+            if source not in ("clip", "pixels"):
+                raise InputError(f"--navigator {action}={path}: goal source {source!r} cannot take image goals here "
+                                 f"(clip or pixels)")
+            out[action] = (policy, {"source": source, "pixel_dim": int(goal.get("pixel_dim", self.config.pixel_dim))})
+        return out
+
+    def _clip_model(self):
+        if self._clip is None:
+            from a2data.embed import load_clip
+
+            self._clip = load_clip(self.config.clip_model, weights=self.config.clip_weights,
+                                   pretrained=self.config.clip_pretrained)
+        return self._clip
+
+    def goal_vector(self, action_source: dict, subtask, gold_subtask) -> np.ndarray:
+        """The goal observation of one sub-task for a navigator trained with ``action_source``."""
+        if self.config.goal == "text":
+            if self._text is None:
+                from .actionmap import ClipTextEmbedder
+
+                self._text = ClipTextEmbedder(self.config.clip_model, self.config.clip_weights,
+                                              self.config.clip_pretrained)
+            vector = self._text.embed([subtask.landmark])[0]
+        elif action_source["source"] == "pixels":
+            from a2data.render import decode_png
+            from a2train.env import pixel_goal_embedding
+
+            vector = pixel_goal_embedding(decode_png(gold_subtask.goal_image)[None], action_source["pixel_dim"])[0]
+        else:
+            from a2data.embed import encode_images
+
+            model, preprocess, _ = self._clip_model()
+            vector = encode_images(model, preprocess, [gold_subtask.goal_image])[0]
+        vector = np.asarray(vector, np.float32)
+        return vector / max(float(np.linalg.norm(vector)), 1e-12)
+
+    def subtasks_of(self, record) -> tuple[list, list[int]]:
+        """(sub-tasks to run, index of the gold sub-task each takes its goal from)."""
+        from .subtask import SubTask
+
+        gold = [SubTask(s.action, s.landmark, s.kind, s.span) for s in record.subtasks]
+        if self.config.subtasks == "gold":
+            return gold, list(range(len(gold)))
+        if self.config.subtasks == "rules":
+            from .rules import parse_rules
+
+            parsed = parse_rules(record.instruction)
+        else:
+            from .llm import LLMConfig, LLMParser
+
+            if getattr(self, "_llm", None) is None:
+                llm = {k: v for k, v in (("url", self.config.llm_url), ("model", self.config.llm_model)) if v}
+                self._llm = LLMParser(LLMConfig(**llm))
+            parsed = self._llm.parse(record.instruction)
+        return parsed, align_to_gold(parsed, gold) if parsed else []
+
+    # -- scenes -------------------------------------------------------------------------
+    def scene(self, scene_id: str) -> _Scene:
+        if scene_id not in self._scenes:
+            from dataclasses import replace
+
+            from a2data.paths import PathConfig, PathFinder
+            from a2data.reader import config_from_json
+            from a2data.render import RenderConfig, Renderer
+
+            self._scenes.clear()  # one scene at a time: records are grouped by scene
+            maps = self.dataset.scene_maps(scene_id)
+            settings = self.dataset.settings("vln")
+            agent = replace(self.dataset.agent, image_width=self.image_size, image_height=self.image_size)
+            renderer = Renderer(maps.scene, agent, config_from_json(RenderConfig, settings.get("render", {})))
+            path_config = config_from_json(PathConfig, settings.get("paths", {}))
+            self._scenes[scene_id] = _Scene({m.level: m for m in maps.navmaps},
+                                            {m.level: PathFinder(m, path_config) for m in maps.navmaps}, renderer)
+        return self._scenes[scene_id]
+
+    # -- one episode --------------------------------------------------------------------
+    def run_episode(self, record, row: str, seed: int) -> dict:
+        from a2data.agent import quaternion_to_yaw
+        from a2data.sim import Simulator, replay_actions
+
+        from .executor import ActionAwareAgent, PolicyNavigator, RandomNavigator
+
+        episode = record.episode
+        scene = self.scene(episode.scene_id)
+        navmap, pathfinder = scene.navmaps[episode.level], scene.pathfinders[episode.level]
+        start_yaw = float(quaternion_to_yaw(episode.start_rotation))
+        goal_xz = episode.goal_position[[0, 2]]
+        subtasks, gold_index = self.subtasks_of(record)
+        goal_points = [record.subtasks[g].goal_position[[0, 2]] for g in gold_index]
+        if row == "expert":
+            positions, _, _ = replay_actions(navmap, episode.start_position[[0, 2]], start_yaw,
+                                             episode.expert_actions, self.dataset.agent)
+            xz = positions[:, [0, 2]]
+            ends = [int(np.argmin(np.linalg.norm(xz - record.subtasks[k].goal_position[[0, 2]], axis=1)))
+                    for k in range(len(record.subtasks))]
+            end_distances = [float(np.linalg.norm(xz[e] - record.subtasks[k].goal_position[[0, 2]]))
+                             for k, e in enumerate(ends)]
+            stopped, n_sub = True, len(record.subtasks)
+        else:
+            if row == "random":
+                navigators = {"goTo": RandomNavigator(seed)}
+            else:
+                chosen = self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
+                navigators = {a: PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
+                              for a, (p, _) in chosen.items()}
+            agent = ActionAwareAgent(navigators, "goTo", self.config.m_s, self.config.m_e)
+            sources = {a: s for a, (_, s) in self.policies.items()}
+            goals = []
+            for subtask, g in zip(subtasks, gold_index):
+                source = sources.get(subtask.action if row == "a2nav" else "goTo", sources.get("goTo"))
+                goals.append(self.goal_vector(source, subtask, record.subtasks[g]) if source else np.zeros(1, np.float32))
+            sim = Simulator(navmap, self.dataset.agent, scene.renderer if row != "random" else None, pathfinder)
+            trajectory = agent.run(sim, episode.start_position, start_yaw, [s.action for s in subtasks], goals)
+            xz = np.asarray(trajectory.positions)[:, [0, 2]]
+            end_distances = [float(np.linalg.norm(xz[e] - goal_points[k])) for k, (e, _) in enumerate(trajectory.ends)]
+            stopped, n_sub = trajectory.stopped, len(subtasks)
+        along = pathfinder.geodesic_distance(goal_xz, xz)  # geodesic distance is symmetric: one query
+        shortest = float(pathfinder.geodesic_distance(episode.start_position[[0, 2]], goal_xz[None])[0])
+        metrics = episode_metrics(xz, along, stopped, shortest, episode.path[:, [0, 2]], end_distances, n_sub,
+                                  self.config.success_distance, self.config.subtask_success_distance,
+                                  self.dataset.agent.forward_step)
+        return {"key": [episode.scene_id, int(episode.episode_id)], **metrics.as_dict()}
+
+    def evaluate(self) -> dict:
+        from tqdm import tqdm
+
+        rows = {}
+        total = len(self.records) * len(self.config.rows)
+        bar = tqdm(total=total, desc="vln-eval", unit="ep", disable=not self.config.progress)
+        per_row = {}
+        for row in self.config.rows:
+            episodes = []
+            for i, record in enumerate(self.records):
+                episodes.append(self.run_episode(record, row, self.config.seed + i))
+                bar.update(1)
+            per_row[row] = episodes
+            rows[row] = summarise(episodes)
+        bar.close()
+        report = {"config": {"episodes": str(self.config.episodes), "goal": self.config.goal,
+                             "subtasks": self.config.subtasks, "m_s": self.config.m_s, "m_e": self.config.m_e,
+                             "navigators": {a: str(p) for a, p in self.config.navigators}},
+                  "rows": rows, "per_episode": per_row}
+        if "a2nav" in rows and "goto" in rows:
+            report["csr_a2nav_goto"] = csr(rows["a2nav"]["success"], rows["goto"]["success"])
+        return report
+
+
+def vln_eval(config: VLNEvalConfig) -> dict:
+    """The report of ``a2train vln-eval`` (rows, per-episode metrics)."""
+    return VLNEvaluator(config).evaluate()
+
+
+def report_json(report: dict) -> str:
+    return json.dumps(report, indent=2, default=float)

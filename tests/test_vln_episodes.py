@@ -1,0 +1,174 @@
+"""VLN episodes: chains joined end to end, each sub-path by its action's rule; instructions the
+rule parser recovers; VLN shards beside the other actions; the VLN-CE R2R export."""
+
+from __future__ import annotations
+
+import gzip
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dataset_fixtures import build_dataset, run_command
+
+from a2data.paths import Polyline, polyline_length
+from a2data.reader import open_dataset
+from a2data.sampling import SamplingConfig, prepare_scene
+from a2data.scenes import load_scene
+from a2data.scenes.furniture import CATEGORY_COLOURS
+from a2data.scenes.procedural import ROOM_TYPES
+from a2data.shards import read_shards_table, DatasetLayout
+from a2data.vln.chain import VLNConfig, footprint_distance
+from a2data.vln.instructions import FINAL_PHRASES, PHRASES, write_instruction
+from a2data.vln.record import vln_records
+from a2data.vln.vlnce import EPISODE_KEYS, tokenize
+
+SCENE = "procedural:3"
+EPISODES = 6
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return build_dataset(tmp_path_factory.mktemp("vln"), [SCENE], ["vln"], EPISODES, shard_size=3, manifest_name="val.txt")
+
+
+@pytest.fixture(scope="module")
+def records(dataset):
+    return vln_records(open_dataset(dataset))
+
+
+@pytest.fixture(scope="module")
+def context():
+    return prepare_scene(load_scene(SCENE))
+
+
+def test_chains_join_end_to_end_and_obey_each_rule(records, context):
+    sampling, config = SamplingConfig(), VLNConfig()
+    assert len(records) == EPISODES
+    objects = {o.id: o for o in context.scene.objects}
+    regions = {r.region.id: r for r in context.regions}
+    tol = 1e-6
+    seen = set()
+    for record in records:
+        level = context.level(record.episode.level)
+        assert config.min_subtasks <= len(record.subtasks) <= config.max_subtasks
+        assert record.subtasks[0].path_start == 0 and record.subtasks[-1].path_end == len(record.episode.path) - 1
+        for k, sub in enumerate(record.subtasks):
+            seen.add(sub.action)
+            xz = record.subpath(k)[:, [0, 2]]
+            if k:
+                assert sub.path_start == record.subtasks[k - 1].path_end
+                assert np.array_equal(record.subpath(k)[0], record.subpath(k - 1)[-1])
+            length = float(np.linalg.norm(np.diff(xz, axis=0), axis=1).sum())
+            assert sampling.min_geodesic - tol <= length <= sampling.max_geodesic
+            assert np.allclose(sub.goal_position, record.subpath(k)[-1])
+            if sub.kind == "object":
+                obj = objects[sub.object_id]
+                assert sub.category == obj.category and sub.landmark.endswith(obj.category) or obj.category in sub.landmark
+            if sub.action == "goTo":
+                assert footprint_distance(xz[-1:], objects[sub.object_id])[0] <= config.object_reach + tol
+            elif sub.action == "goPast":
+                path = Polyline(np.ascontiguousarray(xz), polyline_length(xz))
+                a, b = config.pass_window  # the closest approach lies in the middle part, not at the end
+                window = np.array([path.at(s)[:2] for s in np.linspace(a, b, 16) * path.length])
+                assert footprint_distance(window, objects[sub.object_id]).min() <= config.pass_distance + tol
+                assert footprint_distance(xz[-1:], objects[sub.object_id])[0] > config.pass_distance
+            else:
+                region = regions[sub.region_id]
+                assert sub.landmark == region.region.label
+                inside = level.navmap.lookup(region.mask, xz, False)
+                near = [np.linalg.norm(e.center[[0, 2]] - xz, axis=1) <= sampling.entrance_radius + tol
+                        for e in region.entrances]
+                if sub.action == "goInto":
+                    assert inside[-1] and any(n[0] for n in near)
+                elif sub.action == "exit":
+                    assert inside[0] and not inside[-1] and any(n[-1] for n in near)
+                else:  # goThrough: from near entrance A, across R, out near entrance B
+                    assert inside.any() and not inside[-1]
+                    assert any(n[0] for n in near) and any(n[-1] for n in near)
+        spans = [s.span for s in record.subtasks]
+        assert all(a < b for a, b in spans) and all(spans[i][1] <= spans[i + 1][0] for i in range(len(spans) - 1))
+        for sub in record.subtasks:
+            assert sub.landmark in record.instruction[sub.span[0]:sub.span[1]]
+    assert len(seen) >= 3
+
+
+def test_vln_build_is_deterministic_across_workers_and_verifies(dataset, tmp_path):
+    assert run_command("verify", [str(dataset)]) == 0
+    manifest = tmp_path / "val.txt"
+    manifest.write_text(SCENE + "\n")
+    out = tmp_path / "ds2"
+    assert run_command("build", ["--action", "vln", "--scenes", str(manifest), "--out", str(out), "--episodes-per-scene",
+                                 str(EPISODES), "--shard-size", "3", "--workers", "2", "--no-progress"]) == 0
+    digests = lambda root: {r["path"]: r["sha256"] for r in read_shards_table(DatasetLayout(root))}  # noqa: E731
+    assert digests(out) == digests(dataset)
+    # the episode reader reads VLN shards as plain episodes too
+    episode = open_dataset(dataset).episode("procedural-3", "vln", 0)
+    assert episode.goal_radius == VLNConfig().success_distance and episode.expert_actions[-1] == 0
+
+
+def test_templates_have_five_phrasings_per_action_and_rules_parser_recovers_them(records):
+    from a2train.vln.rules import parse_rules
+    from a2train.vln.scoring import score
+
+    assert all(len(p) >= 5 for p in PHRASES.values()) and FINAL_PHRASES["goTo"]
+    rng = np.random.default_rng(7)
+    objects = sorted(CATEGORY_COLOURS)
+    rooms = sorted(ROOM_TYPES) + ["hallway"]
+    attributes = ["{}", "large {}", "small {}", "{} in the kitchen", "{} in the living room"]
+
+    class Sub:
+        def __init__(self, action, landmark):
+            self.action, self.landmark = action, landmark
+
+    generated = []
+    for _ in range(400):
+        subs = []
+        for _ in range(int(rng.integers(2, 6))):
+            action = ["goTo", "goPast", "goInto", "goThrough", "exit"][int(rng.integers(5))]
+            if action in ("goTo", "goPast"):
+                landmark = attributes[int(rng.integers(len(attributes)))].format(objects[int(rng.integers(len(objects)))])
+            else:
+                landmark = rooms[int(rng.integers(len(rooms)))]
+            if subs and subs[-1].landmark == landmark:
+                continue  # chains never name one landmark twice in a row
+            subs.append(Sub(action, landmark))
+        text, _ = write_instruction(subs, rng)
+        generated.append((text, [(s.action, s.landmark) for s in subs]))
+    generated += [(r.instruction, [s.as_pair() for s in r.subtasks]) for r in records]
+    predicted = [[(s.action, s.landmark) for s in parse_rules(text)] for text, _ in generated]
+    # "chair in the kitchen" names a chair: the scores match head nouns, and the locative is no part of it
+    labelled = [[(a, l.split(" in the ")[0]) for a, l in gold] for _, gold in generated]
+    scores = score(predicted, labelled)
+    assert scores.f1 >= 0.95, (scores.precision, scores.recall)
+
+
+def test_vlnce_export_reads_back(dataset, records, tmp_path):
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(tmp_path / "r2r")]) == 0
+    with gzip.open(tmp_path / "r2r" / "val" / "val.json.gz", "rt") as f:
+        document = json.load(f)
+    with gzip.open(tmp_path / "r2r" / "val" / "val_gt.json.gz", "rt") as f:
+        gt = json.load(f)
+    vocab = document["instruction_vocab"]
+    assert set(vocab) == {"word_list", "word2idx_dict", "itos", "stoi", "num_vocab", "UNK_INDEX", "PAD_INDEX"}
+    assert vocab["itos"][vocab["PAD_INDEX"]] == "<pad>" and vocab["num_vocab"] == len(vocab["word_list"])
+    episodes = document["episodes"]
+    assert len(episodes) == len(records) and set(gt) == {str(e["episode_id"]) for e in episodes}
+    by_key = {(r.episode.scene_id, r.episode.episode_id): r for r in records}
+    for episode in episodes:
+        assert set(episode) == set(EPISODE_KEYS)
+        record = by_key[episode["info"]["scene"], episode["info"]["episode_index"]]
+        text = episode["instruction"]["instruction_text"]
+        assert text == record.instruction
+        tokens = [t for t in episode["instruction"]["instruction_tokens"] if t != vocab["PAD_INDEX"]]
+        assert [vocab["itos"][t] for t in tokens] == tokenize(text)
+        assert len(episode["instruction"]["instruction_tokens"]) == 200
+        assert np.allclose(episode["reference_path"], record.episode.path)
+        assert episode["goals"] == [{"position": record.episode.goal_position.tolist(), "radius": 3.0}]
+        assert [s["action"] for s in episode["info"]["subtasks"]] == [s.action for s in record.subtasks]
+        truth = gt[str(episode["episode_id"])]
+        assert len(truth["locations"]) == len(truth["actions"]) + 1 and truth["actions"][-1] == 0
+        end = np.array(truth["locations"][-1])
+        assert np.linalg.norm(end[[0, 2]] - record.episode.goal_position[[0, 2]]) <= 1.0
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(tmp_path / "r2r")]) == 2  # exists

@@ -1,0 +1,103 @@
+"""The action-aware executor (STOP, m_s, m_e with scripted navigators), the VLN metrics
+against hand computations, and ``a2train vln-eval`` end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from navgrids import empty_room, navmap_from_grid
+
+from a2data.agent import MOVE_FORWARD, STOP, TURN_LEFT
+from a2data.sim import Simulator
+from a2train.vln.executor import END_MAX_STEPS, END_STOP, END_SUBTASK_STEPS, ActionAwareAgent, ScriptedNavigator
+from a2train.vln.metrics import csr, densify, dtw, episode_metrics, ndtw
+
+
+@pytest.fixture()
+def sim():
+    return Simulator(navmap_from_grid(empty_room(200, 200)))
+
+
+def test_executor_moves_on_at_stop_and_at_m_s_and_stops_at_m_e(sim):
+    goto = ScriptedNavigator([[MOVE_FORWARD] * 3, [MOVE_FORWARD] * 50])
+    exit_ = ScriptedNavigator([[TURN_LEFT, MOVE_FORWARD]])
+    agent = ActionAwareAgent({"goTo": goto, "exit": exit_}, max_subtask_steps=10, max_steps=500)
+    start = np.array([5.0, 0.0, 5.0])
+    goal = np.zeros(4)
+    traj = agent.run(sim, start, 0.0, ["goTo", "exit", "goPast"], [goal] * 3)
+    # goTo: 3 moves + STOP; exit: turn, move, STOP; goPast falls back to goTo's second script, cut at m_s = 10
+    assert traj.subtask_of_step == [0] * 4 + [1] * 3 + [2] * 10
+    assert [why for _, why in traj.ends] == [END_STOP, END_STOP, END_SUBTASK_STEPS]
+    assert traj.stopped and len(traj.actions) == 17
+    segments = traj.segments()
+    assert len(segments) == 3 and all(np.array_equal(a[-1], b[0]) for a, b in zip(segments, segments[1:]))
+    assert math.isclose(np.linalg.norm(segments[0][-1] - segments[0][0]), 0.75)
+    # m_e ends the episode mid-sub-task; the instruction is not finished
+    agent = ActionAwareAgent({"goTo": ScriptedNavigator([[MOVE_FORWARD] * 100] * 3)}, max_subtask_steps=100, max_steps=120)
+    traj = agent.run(sim, start, 0.0, ["goTo", "goTo", "goTo"], [goal] * 3)
+    assert len(traj.actions) == 120 and not traj.stopped
+    assert [why for _, why in traj.ends] == [END_SUBTASK_STEPS, END_MAX_STEPS]
+
+
+def test_executor_needs_its_fallback():
+    with pytest.raises(ValueError, match="fallback"):
+        ActionAwareAgent({"exit": ScriptedNavigator([])})
+
+
+def test_metrics_equal_hand_computations():
+    ref = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    assert ndtw(ref, ref) == 1.0 and dtw(ref, ref) == 0.0
+    # a trajectory 1 m to the side of every point: DTW = 3 · 1, nDTW = exp(−3 / (3 · 3))
+    side = ref + [0.0, 1.0]
+    assert math.isclose(dtw(side, ref), 3.0) and math.isclose(ndtw(side, ref), math.exp(-1 / 3))
+    assert np.allclose(densify(ref, 0.5)[:, 0], [0, 0.5, 1, 1.5, 2])
+    # straight walk 0 → 4 m along x, goal at 4 m, shortest 4 m, reference the same line
+    positions = np.column_stack([np.arange(0, 4.25, 0.25), np.zeros(17)])
+    distances = 4.0 - positions[:, 0]
+    m = episode_metrics(positions, distances, True, 4.0, positions[[0, -1]], [0.2, 2.0], 2, reference_step=0.25)
+    assert (m.success, m.spl, m.navigation_error, m.oracle_success, m.ndtw, m.sdtw) == (1.0, 1.0, 0.0, 1.0, 1.0, 1.0)
+    assert m.subtask_success == (1.0, 0.0) and m.steps == 16
+    # stopping 3.5 m short: no success, but passing within 3 m earlier is an oracle success
+    back = np.vstack([positions, positions[::-1][1:15]])
+    m = episode_metrics(back, 4.0 - back[:, 0], True, 4.0, positions[[0, -1]], [], 3)
+    assert m.success == 0.0 and m.spl == 0.0 and m.oracle_success == 1.0 and math.isclose(m.navigation_error, 3.5)
+    assert m.subtask_success == (0.0, 0.0, 0.0)
+    # the step limit: within 3 m but not stopped is no success (VLN-CE needs STOP)
+    assert episode_metrics(positions, distances, False, 4.0, positions[[0, -1]], [], 1).success == 0.0
+    # longer path than the shortest: SPL = 4 / 8
+    detour = np.vstack([positions, positions[::-1][1:], positions[1:]])
+    m = episode_metrics(detour, 4.0 - detour[:, 0], True, 4.0, positions[[0, -1]], [], 1)
+    assert math.isclose(m.spl, 4.0 / 12.0)
+    assert csr(0.4, 0.2) == 0.5 and csr(0.3, 0.3) == 1.0 and math.isnan(csr(0.0, 0.0))
+
+
+def test_vln_eval_cli_rows(tmp_path, capsys):
+    import torch
+
+    from dataset_fixtures import build_dataset
+
+    from a2train.checkpoint import save_checkpoint
+    from a2train.cli import main
+    from a2train.policy import PolicyConfig, ZSONPolicy
+
+    data = build_dataset(tmp_path, ["procedural:3"], ["vln"], 2, shard_size=2)
+    torch.manual_seed(0)
+    policy = ZSONPolicy(PolicyConfig.small(goal_dim=16, image_size=32))
+    ckpt = save_checkpoint(tmp_path / "goto.pt", policy, config={"goal": {"source": "pixels", "pixel_dim": 16}})
+    capsys.readouterr()
+    argv = ["vln-eval", "--episodes", str(data), "--navigator", f"goTo={ckpt}", "--navigator", f"exit={ckpt}",
+            "--m-s", "5", "--m-e", "12", "--no-progress", "--json"]
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert list(report["rows"]) == ["random", "goto", "a2nav", "expert"]
+    assert all(r["episodes"] == 2 for r in report["rows"].values())
+    assert report["rows"]["expert"]["success"] == 1.0 and report["rows"]["expert"]["ndtw"] > 0.5
+    assert all(r["steps"] <= 12 for name, r in report["rows"].items() if name != "expert")
+    assert main(argv[:-1] + ["--subtasks", "rules", "--rows", "goto"]) == 0
+    assert "goto" in capsys.readouterr().out
+    assert main(["vln-eval", "--episodes", str(data), "--rows", "a2nav"]) == 2  # needs a goTo navigator
+    assert main(["vln-eval", "--episodes", str(data), "--navigator", "fly=x.pt"]) == 2
