@@ -22,7 +22,8 @@ import cv2
 import numpy as np
 
 from .agent import AgentConfig
-from .errors import SceneError
+from .errors import InputError, SceneError
+from .raycast import RayCaster
 from .scenes.meshio import face_normals
 from .scenes.model import Level, Scene
 
@@ -58,7 +59,7 @@ class NavMapConfig:
 
     def __post_init__(self) -> None:
         if self.resolution <= 0:
-            raise ValueError(f"NavMapConfig.resolution must be > 0, got {self.resolution}")
+            raise InputError(f"NavMapConfig.resolution must be > 0, got {self.resolution}")
 
 
 @dataclass(frozen=True)
@@ -267,17 +268,15 @@ class MeshQueries:
     """What every level's map of one scene queries: its Embree scene, the trimesh for
     cross-sections, and per-face unit normals and closedness. Built once per scene."""
 
-    caster: object
+    caster: RayCaster
     mesh: object
     normals: np.ndarray
     closed: np.ndarray
 
     @classmethod
     def of(cls, scene: Scene, raycaster=None) -> MeshQueries:
-        """``raycaster``: an existing :class:`~a2data.render.RayCaster` of the same mesh
+        """``raycaster``: an existing :class:`~a2data.raycast.RayCaster` of the same mesh
         (e.g. a renderer's) to share instead of building a second Embree scene."""
-        from .render import RayCaster
-
         caster = raycaster if raycaster is not None else RayCaster(scene.vertices, scene.faces)
         normals, _ = face_normals(scene.vertices, scene.faces)
         return cls(caster, scene.to_trimesh(), normals, closed_faces(scene.vertices, scene.faces))

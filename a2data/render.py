@@ -6,14 +6,12 @@ its left. The per-pixel ray directions are built once per camera and have a
 camera-frame z component of exactly −1, so Embree's hit parameter ``tfar`` *is* the
 z-depth along the optical axis, with no per-ray normalisation.
 
-:class:`RayCaster` is the thin cache over one Embree scene that everything else
-queries (the renderer, the navigable-map builder's clearance rays);
-:class:`Renderer` adds the camera rays and the colour lookup; a batch of poses goes
-to Embree a few poses per call (:attr:`RenderConfig.max_rays_per_call`). embreex
-traces rays one at a time on the calling thread (``rtcIntersect1`` in a loop), so
-rendering uses exactly one core; Embree's own (TBB) worker threads only build the
-BVH, on the first query. A renderer built and used before a ``fork`` keeps working
-in the children (checked with a ``multiprocessing`` fork pool: identical images).
+:class:`Renderer` adds the camera rays and the colour lookup to a
+:class:`~a2data.raycast.RayCaster` (the Embree scene, shared with the
+navigable-map builder's clearance rays); a batch of poses goes to Embree a few
+poses per call (:attr:`RenderConfig.max_rays_per_call`). A renderer built and used
+before a ``fork`` keeps working in the children (checked with a ``multiprocessing``
+fork pool: identical images).
 
 Colour of a hit, following the precedence in :class:`~a2data.scenes.Scene`:
 texture (nearest texel, wrap-around, glTF ``v`` up) times the interpolated vertex
@@ -30,12 +28,10 @@ import numpy as np
 
 from .agent import AgentConfig
 from .agent import world_from_camera as agent_world_from_camera
-from .errors import InputError
+from .errors import DatasetError, InputError
+from .raycast import MISS, RayCaster
 from .scenes.meshio import face_normals
 from .scenes.model import Scene
-
-#: Embree's primID for a ray that hit nothing.
-MISS = -1
 
 SHADING_MODES = ("none", "lambert")
 
@@ -107,98 +103,6 @@ class RenderOutput:
 
     def __len__(self) -> int:
         return len(self.rgb)
-
-
-@dataclass(frozen=True)
-class Hits:
-    """Raw Embree hits of ``k`` rays.
-
-    distance : (k,) float32 — ray parameter of the hit in units of the direction's
-    length (undefined on a miss: test ``prim_ids``).
-    prim_ids : (k,) int32 — hit face index, −1 on a miss.
-    u, v : (k,) float32 — barycentric coordinates of the hit:
-    ``p = (1 − u − v)·p0 + u·p1 + v·p2``.
-    """
-
-    distance: np.ndarray
-    prim_ids: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-
-
-class RayCaster:
-    """First-hit ray queries against one triangle mesh, over a cached Embree scene.
-
-    vertices : (n, 3) float, faces : (m, 3) int. A mesh without faces is allowed:
-    every ray misses.
-    """
-
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, robust: bool = False) -> None:
-        vertices = np.asarray(vertices, dtype=np.float32)
-        faces = np.asarray(faces, dtype=np.int32)
-        if vertices.ndim != 2 or vertices.shape[1] != 3:
-            raise InputError(f"RayCaster vertices: expected shape (n, 3), got {vertices.shape}")
-        if faces.ndim != 2 or faces.shape[1] != 3:
-            raise InputError(f"RayCaster faces: expected shape (m, 3), got {faces.shape}")
-        self.face_count = len(faces)
-        self._scene = None
-        if self.face_count:
-            from embreex import rtcore_scene as rtcs
-            from embreex.mesh_construction import TriangleMesh
-
-            self._scene = rtcs.EmbreeScene(robust=robust)
-            # A triangle soup (m, 3, 3): primID is then the row of ``faces``.
-            TriangleMesh(self._scene, np.ascontiguousarray(vertices[faces]))
-
-    def intersect(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
-        """First hits of rays ``origins + t·directions``, t > 0.
-
-        origins : (k, 3) float; directions : (k, 3) or (1, 3) float (one direction for
-        every ray), any non-zero length.
-        """
-        origins = _rays(origins, "origins")
-        directions = _rays(directions, "directions")
-        if len(directions) not in (1, len(origins)):
-            raise InputError(f"directions: expected 1 or {len(origins)} rows, got {len(directions)}")
-        k = len(origins)
-        if self._scene is None or k == 0:
-            return Hits(
-                np.full(k, np.inf, np.float32), np.full(k, MISS, np.int32), np.zeros(k, np.float32), np.zeros(k, np.float32)
-            )
-        result = self._scene.run(origins, directions, output=1)
-        prim_ids = result["primID"]
-        return Hits(result["tfar"], prim_ids, result["u"], result["v"])
-
-    def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Metric distance to the first hit and the hit face of each ray.
-
-        origins : (k, 3) float; directions : (k, 3) or (1, 3) float, any non-zero length.
-        Returns ``distance`` (k,) float32 in metres (inf on a miss) and ``prim_ids``
-        (k,) int32 (−1 on a miss).
-
-        >>> import trimesh
-        >>> box = trimesh.creation.box((2.0, 2.0, 2.0))
-        >>> d, f = RayCaster(box.vertices, box.faces).cast([[0, 0, 0], [0, 5, 0]], [[0, -2, 0], [0, 2, 0]])
-        >>> d.tolist(), bool(f[0] >= 0), int(f[1])
-        ([1.0, inf], True, -1)
-        >>> RayCaster(box.vertices, box.faces).cast(np.zeros((0, 3)), np.zeros((0, 3)))[0].shape
-        (0,)
-        """
-        directions = _rays(directions, "directions")
-        if len(directions) and not np.all(np.any(directions != 0, axis=1)):
-            raise InputError("directions: every ray needs a non-zero direction")
-        hits = self.intersect(origins, directions)
-        length = np.linalg.norm(directions, axis=1).astype(np.float32)
-        distance = np.where(hits.prim_ids == MISS, np.float32(np.inf), hits.distance * length)
-        return distance, hits.prim_ids
-
-
-def _rays(array: np.ndarray, name: str) -> np.ndarray:
-    """(k, 3) float32 C-contiguous copy-if-needed of a ray array (what embreex takes)."""
-    rays = np.ascontiguousarray(np.asarray(array, dtype=np.float32))
-    if rays.ndim != 2 or rays.shape[1] != 3:
-        raise InputError(f"{name}: expected shape (k, 3), got {rays.shape}")
-    return rays
 
 
 def camera_ray_directions(agent: AgentConfig) -> np.ndarray:
@@ -381,18 +285,13 @@ class Renderer:
         """(H, W) of the rendered images."""
         return self.agent.image_height, self.agent.image_width
 
-    def cast_rays(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`RayCaster.cast`: metric distance (k,) float32, inf on a miss, and
-        hit face (k,) int32, −1 on a miss."""
-        return self.caster.cast(origins, directions)
-
     def render_agent(self, positions: np.ndarray, yaws: np.ndarray) -> RenderOutput:
         """Images of an agent with feet at ``positions`` (n, 3) and headings ``yaws`` (n,)
         rad (yaw 0 looks along −Z); the camera sits ``agent.camera_height`` above the feet."""
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
         if len(yaws) != len(positions):
-            raise InputError(f"render_agent: {len(positions)} positions but {len(yaws)} yaws")
+            raise ValueError(f"render_agent: {len(positions)} positions but {len(yaws)} yaws")
         poses = np.empty((len(positions), 4, 4))
         for i, (position, yaw) in enumerate(zip(positions, yaws)):
             poses[i] = agent_world_from_camera(position, float(yaw), self.agent.camera_height)
@@ -405,11 +304,11 @@ class Renderer:
         if poses.shape == (4, 4):
             poses = poses[None]
         if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-            raise InputError(f"world_from_camera: expected shape (n, 4, 4) or (4, 4), got {poses.shape}")
+            raise ValueError(f"world_from_camera: expected shape (n, 4, 4) or (4, 4), got {poses.shape}")
         rotations = poses[:, :3, :3]
         gram = np.einsum("nji,njk->nik", rotations, rotations)
         if not np.allclose(gram, np.eye(3), atol=ROTATION_TOLERANCE):
-            raise InputError("world_from_camera: the 3×3 block of every pose must be a rotation (no scale or shear)")
+            raise ValueError("world_from_camera: the 3×3 block of every pose must be a rotation (no scale or shear)")
         h, w = self.image_shape
         n, pixels = len(poses), h * w
         rgb = np.empty((n, pixels, 3), np.uint8)
@@ -451,20 +350,24 @@ def encode_png(rgb: np.ndarray, compression: int = PNG_COMPRESSION) -> bytes:
     """
     rgb = np.asarray(rgb)
     if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise InputError(f"encode_png: expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
+        raise ValueError(f"encode_png: expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
     if not 0 <= compression <= 9:
-        raise InputError(f"encode_png: compression must be a zlib level 0..9, got {compression}")
+        raise ValueError(f"encode_png: compression must be a zlib level 0..9, got {compression}")
     params = [cv2.IMWRITE_PNG_COMPRESSION, int(compression)]
     ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), params)
     if not ok:
-        raise InputError(f"encode_png: OpenCV could not encode an image of shape {rgb.shape}")
+        raise ValueError(f"encode_png: OpenCV could not encode an image of shape {rgb.shape}")
     return data.tobytes()
 
 
 def decode_png(data: bytes) -> np.ndarray:
-    """(H, W, 3) uint8 RGB image of PNG bytes (grey or alpha PNGs become RGB)."""
+    """(H, W, 3) uint8 RGB image of PNG bytes (grey or alpha PNGs become RGB).
+
+    The bytes come from a file (a shard's goal image), so unreadable bytes raise
+    :class:`~a2data.errors.DatasetError`; callers add the file and row.
+    """
     buffer = np.frombuffer(data, dtype=np.uint8)
     bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR) if len(buffer) else None
     if bgr is None:
-        raise InputError(f"decode_png: {len(data)} bytes are not a readable PNG image")
+        raise DatasetError(f"decode_png: {len(data)} bytes are not a readable PNG image")
     return np.ascontiguousarray(bgr[..., ::-1])

@@ -14,8 +14,8 @@ from PIL import Image
 
 import a2data.render as render_module
 from a2data.agent import AgentConfig, world_from_camera
-from a2data.errors import InputError
-from a2data.render import RayCaster, RenderConfig, Renderer, camera_ray_directions, decode_png, encode_png
+from a2data.errors import DatasetError, InputError
+from a2data.render import RenderConfig, Renderer, camera_ray_directions, decode_png, encode_png
 from a2data.scenes.model import Scene
 
 AGENT = AgentConfig(image_width=64, image_height=48, hfov_deg=90.0)
@@ -329,34 +329,16 @@ def test_lambert_on_textures_keeps_head_on_texels_and_background():
     assert np.all(ratio <= 1.0 + 1e-6) and ratio.min() > 0.8  # the quad is near head-on
 
 
-def test_cast_rays_metric_distance_and_misses():
-    room = box_room()
-    caster = RayCaster(room.vertices, room.faces)
-    origins = np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.5, 0.5, 0.5], [0.0, 10.0, 0.0]])
-    directions = np.array([[0.0, 5.0, 0.0], [0.0, -0.1, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    distance, faces = caster.cast(origins, directions)
-    np.testing.assert_allclose(distance[:3], [2.0, 1.0, 1.5], rtol=1e-6)
-    assert distance.dtype == np.float32 and faces.dtype == np.int32
-    assert room.face_object_ids[faces[0]] == WALLS["ceiling"][3]
-    assert room.face_object_ids[faces[1]] == WALLS["floor"][3]
-    assert np.isinf(distance[3]) and faces[3] == -1
-    # One shared direction for every ray.
-    down, _ = caster.cast(origins[:3], np.array([[0.0, -1.0, 0.0]]))
-    np.testing.assert_allclose(down, [1.0, 1.0, 0.5], rtol=1e-6)
-    # The renderer offers the same query.
-    np.testing.assert_array_equal(Renderer(room, AGENT).cast_rays(origins, directions)[0], distance)
-
-
-def test_bad_inputs_are_reported():
+def test_bad_arrays_raise_value_error_and_bad_config_input_error():
+    # Poses come from the toolkit's own code: a wrong one is a bug (ValueError, with
+    # its traceback); a config value comes from a user (InputError, a clean message).
     renderer = Renderer(box_room(), AGENT)
-    with pytest.raises(InputError, match="world_from_camera"):
+    with pytest.raises(ValueError, match="world_from_camera"):
         renderer.render(np.eye(3))
-    with pytest.raises(InputError, match="rotation"):
+    with pytest.raises(ValueError, match="rotation"):
         renderer.render(np.diag([2.0, 2.0, 2.0, 1.0]))
-    with pytest.raises(InputError, match="yaws"):
+    with pytest.raises(ValueError, match="yaws"):
         renderer.render_agent(np.zeros((2, 3)), np.zeros(3))
-    with pytest.raises(InputError, match="non-zero"):
-        renderer.cast_rays(np.zeros((1, 3)), np.zeros((1, 3)))
     with pytest.raises(InputError, match="shading"):
         RenderConfig(shading="phong")
     with pytest.raises(InputError, match="background"):
@@ -377,13 +359,13 @@ def test_png_round_trip_exact_deterministic_rgb_order():
     # A rendered image survives the round trip too.
     out = Renderer(box_room(), AGENT).render_agent(np.zeros((1, 3)), np.zeros(1))
     np.testing.assert_array_equal(decode_png(encode_png(out.rgb[0])), out.rgb[0])
-    with pytest.raises(InputError):
+    with pytest.raises(DatasetError):  # bytes read from a file
         decode_png(b"not a png")
-    with pytest.raises(InputError):
+    with pytest.raises(ValueError):  # an array of the toolkit's own
         encode_png(image.astype(np.float32))
 
 
-def test_generated_house_is_closed_and_consistent_with_cast_rays():
+def test_generated_house_is_closed_and_depth_matches_the_metric_ray_casts():
     from a2data.scenes import load_scene
 
     scene = load_scene("procedural:0")
@@ -400,5 +382,5 @@ def test_generated_house_is_closed_and_consistent_with_cast_rays():
     # Depth is the metric hit distance of the same rays scaled to the optical axis.
     pose = world_from_camera(positions[0], float(yaws[0]), AGENT.camera_height)
     directions = camera_ray_directions(AGENT) @ pose[:3, :3].T
-    distance, _ = renderer.cast_rays(np.tile(pose[:3, 3], (len(directions), 1)), directions)
+    distance, _ = renderer.caster.cast(np.tile(pose[:3, 3], (len(directions), 1)), directions)
     np.testing.assert_allclose(out.depth[0].reshape(-1) * np.linalg.norm(directions, axis=1), distance, rtol=1e-5)
