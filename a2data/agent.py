@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .errors import InputError
+
 #: Discrete actions, habitat ids.
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
 ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
@@ -50,11 +52,11 @@ class AgentConfig:
     def __post_init__(self) -> None:
         for name in ("radius", "height", "forward_step", "turn_deg", "collision_substep", "success_distance"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"AgentConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise InputError(f"AgentConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.image_width <= 0 or self.image_height <= 0:
-            raise ValueError("AgentConfig image size must be positive")
+            raise InputError("AgentConfig image size must be positive")
         if not 0 < self.hfov_deg < 180:
-            raise ValueError(f"AgentConfig.hfov_deg must be in (0, 180), got {self.hfov_deg}")
+            raise InputError(f"AgentConfig.hfov_deg must be in (0, 180), got {self.hfov_deg}")
 
     @property
     def focal_length_px(self) -> float:

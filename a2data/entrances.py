@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .errors import InputError
 from .navmap import NavMap
 from .scenes.model import Region, Scene
 
@@ -33,7 +34,7 @@ class EntranceConfig:
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
-            raise ValueError(f"EntranceConfig.mode must be one of {MODES}, got {self.mode!r}")
+            raise InputError(f"EntranceConfig.mode must be one of {MODES}, got {self.mode!r}")
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle, yaw_from_direction
+from .errors import InputError
 from .navmap import NavMap
 from .paths import Path, PathFinder
 from .sim import LEFT, RIGHT, apply_action, forward_step, turn
@@ -64,12 +65,12 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         for name in ("goal_tolerance", "heading_tolerance_deg", "lookahead", "projection_window", "min_progress"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"ExpertConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise InputError(f"ExpertConfig.{name} must be > 0, got {getattr(self, name)}")
         for name in ("lookahead_samples", "stall_steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"ExpertConfig.{name} must be >= 1, got {getattr(self, name)}")
+                raise InputError(f"ExpertConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.detour_turns < 0 or self.max_replans < 0:
-            raise ValueError("ExpertConfig.detour_turns and max_replans must be >= 0")
+            raise InputError("ExpertConfig.detour_turns and max_replans must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from .errors import InputError
 from .navmap import NavMap
 
 
@@ -80,15 +81,15 @@ class PathConfig:
     def __post_init__(self) -> None:
         for name in ("simplify_tolerance_cells", "corner_probe_cells", "prefilter_step_cells"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"PathConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise InputError(f"PathConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.wall_margin < 0:
-            raise ValueError(f"PathConfig.wall_margin must be >= 0, got {self.wall_margin}")
+            raise InputError(f"PathConfig.wall_margin must be >= 0, got {self.wall_margin}")
         if self.kernel_shape not in _KERNELS:
-            raise ValueError(f"PathConfig.kernel_shape must be one of {sorted(_KERNELS)}, got {self.kernel_shape!r}")
+            raise InputError(f"PathConfig.kernel_shape must be one of {sorted(_KERNELS)}, got {self.kernel_shape!r}")
         if self.edge_slack_cells < 0:
-            raise ValueError(f"PathConfig.edge_slack_cells must be >= 0, got {self.edge_slack_cells}")
+            raise InputError(f"PathConfig.edge_slack_cells must be >= 0, got {self.edge_slack_cells}")
         if self.max_points_per_batch < 1 or self.candidates_per_round < 1 or self.max_lazy_rounds < 0:
-            raise ValueError("PathConfig batch sizes must be positive")
+            raise InputError("PathConfig batch sizes must be positive")
 
 
 @dataclass(frozen=True)

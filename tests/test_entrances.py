@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from a2data.entrances import EntranceConfig, find_entrances, match_doors, region_mask
+from a2data.errors import InputError
 from a2data.navmap import build_navmaps
 from a2data.scenes.model import Region
 from scenes import two_rooms
@@ -48,7 +49,7 @@ def test_region_mask_polygon_and_box_agree_for_rectangles():
 
 
 def test_bad_mode():
-    with pytest.raises(ValueError, match="mode"):
+    with pytest.raises(InputError, match="mode"):
         EntranceConfig(mode="circle")
 
 

@@ -16,7 +16,7 @@ from collections import Counter
 
 import numpy as np
 
-from ..errors import SamplingError
+from ..errors import InputError, SamplingError
 from ..expert import ExpertConfig
 from .core import (
     ACTIONS,
@@ -147,8 +147,6 @@ assert tuple(PROPOSERS) == ACTIONS
 def check_action(action: str) -> str:
     """The action name, or an error listing the valid ones."""
     if action not in PROPOSERS:
-        from ..errors import InputError
-
         raise InputError(f"unknown action {action!r}; expected one of {', '.join(ACTIONS)}")
     return action
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..agent import AgentConfig, yaw_from_direction, yaw_to_quaternion
 from ..entrances import Entrance, EntranceConfig, find_entrances, region_mask
+from ..errors import InputError
 from ..expert import ExpertConfig, follow_path
 from ..navmap import NavMap, NavMapConfig, build_navmaps
 from ..paths import Path, PathConfig, PathFinder
@@ -74,9 +75,9 @@ class SamplingConfig:
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_geodesic < self.max_geodesic:
-            raise ValueError("SamplingConfig: need 0 <= min_geodesic < max_geodesic")
+            raise InputError("SamplingConfig: need 0 <= min_geodesic < max_geodesic")
         if self.view_attempts < 1 or self.max_proposals_per_episode < 1:
-            raise ValueError("SamplingConfig: view_attempts and max_proposals_per_episode must be >= 1")
+            raise InputError("SamplingConfig: view_attempts and max_proposals_per_episode must be >= 1")
 
 
 _JITTER = 0.45
