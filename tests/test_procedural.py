@@ -14,7 +14,8 @@ import pytest
 
 from a2data.errors import SceneError
 from a2data.scenes import load_scene, parse_uri, scenes_equal
-from a2data.scenes.furniture import CATEGORY_COLOURS, polygon_area
+from a2data.polygons import signed_area
+from a2data.scenes.furniture import CATEGORY_COLOURS
 from a2data.scenes.materials import triangle_normals
 from a2data.scenes.procedural import ProceduralConfig, generate_house, load
 
@@ -68,7 +69,7 @@ def test_polygons_on_centrelines_ccw_and_tiling_the_footprint(houses):
             assert len(poly) in (4, 6)
             step = np.roll(poly, -1, axis=0) - poly
             assert np.all(np.min(np.abs(step), axis=1) < 1e-9), "edges are axis-aligned"
-            area = polygon_area(poly)
+            area = signed_area(poly)
             assert area > 0, "counter-clockwise in x-z"
             np.testing.assert_allclose(region.aabb_min[[0, 2]], poly.min(axis=0))
             np.testing.assert_allclose(region.aabb_max[[0, 2]], poly.max(axis=0))
@@ -84,7 +85,7 @@ def test_polygons_on_centrelines_ccw_and_tiling_the_footprint(houses):
 
 def test_some_rooms_are_l_shaped(houses):
     ratios = [
-        polygon_area(r.floor_polygon) / np.prod(r.floor_polygon.max(axis=0) - r.floor_polygon.min(axis=0))
+        signed_area(r.floor_polygon) / np.prod(r.floor_polygon.max(axis=0) - r.floor_polygon.min(axis=0))
         for s in houses.values()
         for r in s.regions
     ]
@@ -217,7 +218,7 @@ def test_furniture_stays_in_its_room_and_apart(houses):
         for region in scene.regions:
             mine = [o for o in pieces if o.region_id == region.id]
             footprint = sum(np.prod((o.aabb_max - o.aabb_min)[[0, 2]]) for o in mine)
-            assert footprint <= CONFIG.furnishing.max_footprint_fraction * polygon_area(region.floor_polygon) + TOL
+            assert footprint <= CONFIG.furnishing.max_footprint_fraction * signed_area(region.floor_polygon) + TOL
     assert len(categories) >= 12
     assert categories <= set(CATEGORY_COLOURS)
 

@@ -26,12 +26,13 @@ from functools import lru_cache
 import numpy as np
 import trimesh
 
+from ..errors import InputError
+from ..polygons import OVERLAP_TOLERANCE, rect_inside_cells, rects_distance, rects_overlap, signed_area
+
 CYLINDER_SECTIONS = 16
 """Facets around primitive cylinders."""
 SPHERE_SUBDIVISIONS = 1
 """Icosphere subdivision level of primitive spheres."""
-OVERLAP_TOLERANCE = 1e-9
-"""Rectangles overlapping by less than this (m) only touch."""
 
 CATEGORY_COLOURS = {
     "bed": (200, 190, 220),
@@ -92,11 +93,11 @@ class FurnitureConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.max_footprint_fraction <= 1:
-            raise ValueError(f"FurnitureConfig.max_footprint_fraction must be in (0, 1], got {self.max_footprint_fraction}")
+            raise InputError(f"FurnitureConfig.max_footprint_fraction must be in (0, 1], got {self.max_footprint_fraction}")
         if self.front_clearance < 0 or self.wall_gap < 0 or self.min_gap < 0 or self.attempts < 1:
-            raise ValueError("FurnitureConfig: front_clearance, wall_gap and min_gap must be >= 0, attempts >= 1")
+            raise InputError("FurnitureConfig: front_clearance, wall_gap and min_gap must be >= 0, attempts >= 1")
         if not 0 <= self.corner_probability <= 1:
-            raise ValueError(f"FurnitureConfig.corner_probability must be in [0, 1], got {self.corner_probability}")
+            raise InputError(f"FurnitureConfig.corner_probability must be in [0, 1], got {self.corner_probability}")
 
 
 @dataclass(frozen=True)
@@ -389,35 +390,11 @@ GROUP_BUILDERS = {
 }
 
 
-# -- rectangles -------------------------------------------------------------------------
-def rects_overlap(rect: np.ndarray, rects: np.ndarray) -> np.ndarray:
-    """Whether ``rect`` (4,) x0, z0, x1, z1 overlaps each of ``rects`` (k, 4) by more than a touch; (k,) bool."""
-    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
-    dx = np.minimum(rect[2], rects[:, 2]) - np.maximum(rect[0], rects[:, 0])
-    dz = np.minimum(rect[3], rects[:, 3]) - np.maximum(rect[1], rects[:, 1])
-    return (dx > OVERLAP_TOLERANCE) & (dz > OVERLAP_TOLERANCE)
-
-
-def rects_distance(rect: np.ndarray, rects: np.ndarray) -> np.ndarray:
-    """Euclidean gap (k,) between ``rect`` (4,) and each of ``rects`` (k, 4); 0 where they touch or overlap."""
-    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
-    dx = np.maximum(0.0, np.maximum(rects[:, 0] - rect[2], rect[0] - rects[:, 2]))
-    dz = np.maximum(0.0, np.maximum(rects[:, 1] - rect[3], rect[1] - rects[:, 3]))
-    return np.hypot(dx, dz)
-
-
+# -- walls and gaps -------------------------------------------------------------------
 def _narrow_gap(rect: np.ndarray, rects: np.ndarray, min_gap: float) -> bool:
     """Whether ``rect`` leaves a gap to any of ``rects`` that is open but narrower than ``min_gap``."""
     gap = rects_distance(rect, rects)
     return bool(np.any((gap > OVERLAP_TOLERANCE) & (gap < min_gap)))
-
-
-def rect_inside_cells(rect: np.ndarray, cells: np.ndarray) -> bool:
-    """Whether ``rect`` (4,) lies inside the union of non-overlapping ``cells`` (c, 4)."""
-    dx = np.clip(np.minimum(rect[2], cells[:, 2]) - np.maximum(rect[0], cells[:, 0]), 0, None)
-    dz = np.clip(np.minimum(rect[3], cells[:, 3]) - np.maximum(rect[1], cells[:, 1]), 0, None)
-    area = (rect[2] - rect[0]) * (rect[3] - rect[1])
-    return bool(np.sum(dx * dz) >= area - OVERLAP_TOLERANCE)
 
 
 def wall_rects(polygon: np.ndarray, half: float) -> np.ndarray:
@@ -425,12 +402,6 @@ def wall_rects(polygon: np.ndarray, half: float) -> np.ndarray:
     p, q = polygon, np.roll(polygon, -1, axis=0)
     lo, hi = np.minimum(p, q) - half, np.maximum(p, q) + half
     return np.concatenate([lo, hi], axis=1)
-
-
-def polygon_area(polygon: np.ndarray) -> float:
-    """Signed shoelace area of (k, 2) x-z points (positive: counter-clockwise in x-z)."""
-    x, z = polygon[:, 0], polygon[:, 1]
-    return float(0.5 * np.sum(x * np.roll(z, -1) - np.roll(x, -1) * z))
 
 
 # -- placement ---------------------------------------------------------------------------
@@ -474,7 +445,7 @@ def _pose(rng: np.random.Generator, group: Group, space: RoomSpace, config: Furn
 
 def furnish_room(rng: np.random.Generator, space: RoomSpace, config: FurnitureConfig) -> list[PlacedPiece]:
     """Place the room type's groups (see module docstring) and return their pieces in the world."""
-    area = polygon_area(space.polygon)
+    area = signed_area(space.polygon)
     budget = config.max_footprint_fraction * area
     walls = wall_rects(space.polygon, space.wall_half + config.wall_gap)
     footprints: list[np.ndarray] = []

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
+from ..polygons import signed_area
 from .meshio import (
     MeshArrays,
     check_not_basis,
@@ -234,11 +235,6 @@ def house_regions(house: House) -> tuple[Region, ...]:
     return tuple(regions)
 
 
-def _polygon_area(xz: np.ndarray) -> float:
-    x, z = xz[:, 0], xz[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(z, -1)) - np.dot(z, np.roll(x, -1))))
-
-
 def _floor_polygons(house: House) -> dict[int, np.ndarray]:
     """region index → (k, 2) x-z polygon (largest floor surface of the region)."""
     corners: dict[int, list[tuple[int, np.ndarray]]] = {}
@@ -254,7 +250,7 @@ def _floor_polygons(house: House) -> dict[int, np.ndarray]:
             continue
         xz = np.array(points)
         floor = house.field(record, "label", str) == FLOOR_SURFACE_LABEL
-        candidates.setdefault(house.field(record, "region_index", int), []).append((floor, _polygon_area(xz), xz))
+        candidates.setdefault(house.field(record, "region_index", int), []).append((floor, abs(signed_area(xz)), xz))
     # Prefer floor-labelled surfaces, then the largest.
     return {r: max(c, key=lambda item: (item[0], item[1]))[2] for r, c in candidates.items()}
 

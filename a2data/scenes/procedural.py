@@ -31,8 +31,9 @@ from dataclasses import asdict, dataclass, field, replace
 import manifold3d
 import numpy as np
 
-from ..errors import SceneError
-from .furniture import FurnitureConfig, RoomSpace, furnish_room, polygon_area
+from ..errors import InputError, SceneError
+from ..polygons import signed_area
+from .furniture import FurnitureConfig, RoomSpace, furnish_room
 from .materials import EXTERIOR_COLOUR, box_uv, room_textures, shade_factor, shade_image, triangle_normals
 from .model import Door, Level, Region, Scene, SceneObject
 from .uri import SceneURI
@@ -178,7 +179,7 @@ class ProceduralConfig:
         if self.door_height[1] >= self.wall_height[0] or self.opening_header >= self.wall_height[0]:
             errors.append(f"door_height {self.door_height} must stay below wall_height {self.wall_height}")
         if errors:
-            raise ValueError("ProceduralConfig: " + "; ".join(errors))
+            raise InputError("ProceduralConfig: " + "; ".join(errors))
 
 
 # -- URI entry point -------------------------------------------------------------------
@@ -219,7 +220,7 @@ def config_from_options(uri: SceneURI) -> ProceduralConfig:
         try:
             values[name] = parse(text)
             replace(ProceduralConfig(), **{name: values[name]})
-        except (ValueError, KeyError):
+        except (ValueError, KeyError, InputError):
             raise SceneError(f"scene {uri.text!r}: option {key}={text!r} is invalid; expected {expected}") from None
     return replace(ProceduralConfig(), **values)
 
@@ -382,7 +383,7 @@ def _room_polygon(cells: np.ndarray) -> np.ndarray:
 
 def _assign_labels(polygons: list[np.ndarray], hallway: list[bool], level: int, config: ProceduralConfig) -> list[str]:
     """Room types by size and shape: hallways first, then ``GROUND_ORDER`` / ``UPPER_ORDER``."""
-    areas = np.array([polygon_area(p) for p in polygons])
+    areas = np.array([signed_area(p) for p in polygons])
     labels: list[str | None] = [None] * len(polygons)
     for index, polygon in enumerate(polygons):
         sides = np.sort(polygon.max(axis=0) - polygon.min(axis=0))

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
+from ..polygons import points_in_polygon
 from .model import Door, Level, Region, Scene, SceneObject
 from .uri import SceneURI
 
@@ -355,22 +356,6 @@ def build_structure(
 
 
 # -- semantics -----------------------------------------------------------------------------
-
-
-def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """(k,) bool: which x-z ``points`` (k, 2) lie inside ``polygon`` (p, 2) (even-odd rule).
-
-    >>> points_in_polygon(np.array([[0.5, 0.5], [2.0, 0.5]]), np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])).tolist()
-    [True, False]
-    """
-    points = np.asarray(points, np.float64).reshape(-1, 2)
-    a = np.asarray(polygon, np.float64)
-    b = np.roll(a, -1, axis=0)
-    px, pz = points[:, None, 0], points[:, None, 1]
-    crosses = (a[None, :, 1] > pz) != (b[None, :, 1] > pz)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_at = a[None, :, 0] + (pz - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (b[None, :, 1] - a[None, :, 1])
-    return (crosses & (px < x_at)).sum(axis=1) % 2 == 1
 
 
 def _object_box(item: dict) -> tuple[np.ndarray, np.ndarray] | None:
