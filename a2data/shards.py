@@ -23,7 +23,6 @@ PIL image and the list columns with their lengths.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import itertools
 import json
 import os
@@ -273,15 +272,6 @@ class DatasetLayout:
     def resolve(self, relative: str) -> Path:
         """Inverse of :meth:`relative`."""
         return self.root / Path(relative)
-
-    def parse_shard_path(self, path: Path | str) -> tuple[str, str, int]:
-        """``(action, scene_id, shard_index)`` of a shard path (absolute or relative to the root)."""
-        rel = Path(self.relative(path)) if Path(path).is_absolute() else Path(path)
-        parts = rel.parts
-        match = SHARD_NAME_PATTERN.fullmatch(parts[-1]) if parts else None
-        if len(parts) != 4 or parts[0] != DATA_DIR or match is None:
-            raise DatasetError(f"{path}: not a shard path ({DATA_DIR}/<action>/<scene>/{SHARD_NAME})")
-        return parts[1], parts[2], int(match.group(1))
 
     def shard_files(self) -> list[Path]:
         """Every final shard file under ``data/``, sorted (temporary files are hidden, so left out)."""
@@ -713,16 +703,10 @@ def verify_shard_against(shard_row: Mapping[str, Any], layout: DatasetLayout | P
 
 
 def code_version() -> str:
-    """``a2data.__version__``, else the installed ``a2nav-toolkit`` version, else ``0+unknown``."""
+    """The toolkit version stamped into ``info.json`` (``a2data.__version__``)."""
     import a2data
 
-    version = getattr(a2data, "__version__", None)
-    if version:
-        return str(version)
-    try:
-        return importlib.metadata.version("a2nav-toolkit")
-    except importlib.metadata.PackageNotFoundError:
-        return "0+unknown"
+    return a2data.__version__
 
 
 def _json_default(value: Any) -> Any:
@@ -765,13 +749,6 @@ def read_info(layout: DatasetLayout) -> dict:
             f"dataset at {layout.root} has schema version {info['schema_version']}, this a2data writes {SCHEMA_VERSION}"
         )
     return info
-
-
-def merge_rows(old: Iterable[Mapping], new: Iterable[Mapping], key: Sequence[str]) -> list[dict]:
-    """Rows of ``old`` and ``new`` with one row per ``key``; ``new`` wins; sorted by ``key``."""
-    merged = {tuple(r[k] for k in key): dict(r) for r in old}
-    merged.update((tuple(r[k] for k in key), dict(r)) for r in new)
-    return [merged[k] for k in sorted(merged)]
 
 
 def _rows_table(rows: Iterable[Mapping], schema: pa.Schema, key: Sequence[str], optional: Sequence[str] = ()) -> pa.Table:

@@ -22,7 +22,6 @@ from a2data.shards import (
     EpisodeRecord,
     ParquetFormat,
     iter_records,
-    merge_rows,
     read_info,
     read_scenes_table,
     read_shard,
@@ -274,15 +273,11 @@ def test_layout_paths(layout, records):
     assert path == layout.root / "data" / ACTION / SCENE / "shard-00012.parquet"
     assert layout.relative(path) == f"data/{ACTION}/{SCENE}/shard-00012.parquet"
     assert layout.resolve(layout.relative(path)) == path
-    assert layout.parse_shard_path(path) == (ACTION, SCENE, 12)
-    assert layout.parse_shard_path(layout.relative(path)) == (ACTION, SCENE, 12)
     assert (layout.info_path, layout.scenes_path, layout.shards_path) == (
         layout.root / "meta" / "info.json", layout.root / "meta" / "scenes.parquet", layout.root / "meta" / "shards.parquet"
     )
     with pytest.raises(ValueError, match="folder name"):
         layout.shard_path("go/To", SCENE, 0)
-    with pytest.raises(DatasetError):
-        layout.parse_shard_path("meta/info.json")
     write_shard(path, records[:2])
     (path.parent / ".shard-00013.parquet.tmp-1-0").write_bytes(b"half")
     assert layout.shard_files() == [path]
@@ -304,7 +299,7 @@ def test_info_round_trip(layout):
         read_info(layout)
 
 
-def test_scenes_table_round_trip_and_merge(layout):
+def test_scenes_table_round_trip_and_rewrite(layout):
     rows = [
         {"scene_id": "b", "uri": "procedural:2", "source": "procedural", "action": "goTo", "status": "ok",
          "navigable_area_m2": 41.5, "num_regions": 5, "num_entrances": 7, "episodes": 20},
@@ -318,14 +313,13 @@ def test_scenes_table_round_trip_and_merge(layout):
     assert back[1]["error"] == "" and back[1]["num_entrances"] == 7
     assert read_scenes_table(DatasetLayout(layout.root / "none"), missing_ok=True) == []
 
+    # The table is rewritten whole: a resumed scene's row replaces the old one, rows stay sorted by key.
     resumed = {**back[0], "status": "ok", "error": "", "episodes": 4}
     added = {**back[1], "action": "exit", "episodes": 9}
-    merged = merge_rows(back, [resumed, added], key=shards.SCENES_KEY)
-    assert [(r["scene_id"], r["action"], r["status"]) for r in merged] == [
+    write_scenes_table(layout, [added, back[1], resumed])
+    assert [(r["scene_id"], r["action"], r["status"]) for r in read_scenes_table(layout)] == [
         ("a", "goTo", "ok"), ("b", "exit", "ok"), ("b", "goTo", "ok")
     ]
-    write_scenes_table(layout, merged)
-    assert read_scenes_table(layout) == merged
 
     with pytest.raises(ValueError, match="status"):
         write_scenes_table(layout, [{**rows[0], "status": "done"}])
