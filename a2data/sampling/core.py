@@ -24,7 +24,7 @@ from ..navmap import NavMap, NavMapConfig, build_navmaps
 from ..paths import Path, PathConfig, PathFinder
 from ..render import RenderConfig, Renderer, encode_png
 from ..scenes.model import Region, Scene
-from ..shards import EpisodeRecord
+from ..records import EpisodeRecord
 
 ACTIONS = ("goTo", "goPast", "goInto", "goThrough", "exit")
 """The A²Nav actions, in the paper's order."""
