@@ -43,7 +43,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import DatasetError, InputError
-from .shards import DatasetLayout, _atomic_write, read_shard, read_shards_table, sha256_file
+from .atomic import atomic_write, sha256_file
+from .shards import DatasetLayout, read_shard, read_shards_table
 
 EMBEDDINGS_DIR = "embeddings"
 """Folder under the dataset root holding one sub-folder per CLIP model."""
@@ -239,12 +240,12 @@ def _write_npy(path: Path, array: np.ndarray) -> str:
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
             np.save(f, array, allow_pickle=False)
-    return _atomic_write(path, write)
+    return atomic_write(path, write)
 
 
 def _write_json(path: Path, value: dict) -> str:
     text = json.dumps(value, indent=1, sort_keys=True) + "\n"
-    return _atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def _read_json(path: Path) -> dict | None:

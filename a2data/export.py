@@ -56,12 +56,12 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from .atomic import atomic_write
 from .embed import embedding_models, load_embeddings, model_dir_name
 from .errors import DatasetError, InputError
 from .scenes.uri import SceneURI, parse_uri
 from .shards import (
     DatasetLayout,
-    _atomic_write,
     EpisodeRecord,
     read_info,
     read_scenes_table,
@@ -218,7 +218,7 @@ def goal_cache(embeddings: np.ndarray) -> np.ndarray:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    _atomic_write(path, lambda tmp: tmp.write_bytes(data))
+    atomic_write(path, lambda tmp: tmp.write_bytes(data))
 
 
 def json_gz_bytes(document: dict) -> bytes:

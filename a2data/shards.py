@@ -8,9 +8,10 @@ once. The layout (schema version :data:`SCHEMA_VERSION`)::
     <out>/meta/shards.parquet   one row per shard: path, action, scene, index, rows, sha256, seed
     <out>/data/<action>/<scene>/shard-00000.parquet
 
-A shard holds one row per episode (:data:`EPISODE_SCHEMA`). Every file is written
-under a hidden temporary name in its final folder, fsynced and renamed, so a
-reader never sees a half-written file under a final name. The same records give a
+A shard holds one row per episode (:data:`EPISODE_SCHEMA`, the columns of
+:class:`~a2data.records.EpisodeRecord`). Every file is written through
+:func:`~a2data.atomic.atomic_write`, so a reader never sees a half-written file
+under a final name. The same records give a
 byte-identical shard: the Parquet options are fixed (:class:`ParquetFormat`) and
 no timestamp is stored.
 
@@ -22,19 +23,17 @@ PIL image and the list columns with their lengths.
 
 from __future__ import annotations
 
-import hashlib
-import itertools
 import json
-import os
 import re
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from a2data.atomic import atomic_write, sha256_file
 from a2data.errors import DatasetError
 # EpisodeRecord and ROTATION_NORM_TOLERANCE are re-exported: a2data.shards.EpisodeRecord is their documented home.
 from a2data.records import PATH_COMPONENT, ROTATION_NORM_TOLERANCE, EpisodeRecord  # noqa: F401
@@ -55,8 +54,6 @@ SHARDS_NAME = "shards.parquet"
 SHARD_NAME = "shard-{index:05d}.parquet"
 """File name of shard ``index`` inside ``data/<action>/<scene>/``."""
 SHARD_NAME_PATTERN = re.compile(r"shard-(\d{5,})\.parquet")
-TEMP_NAME = ".{name}.tmp-{pid}-{serial}"
-"""Temporary name beside the final file: hidden, unique per process and write."""
 
 SCENE_STATUSES = ("ok", "failed", "skipped")
 
@@ -280,48 +277,6 @@ class DatasetLayout:
         return sorted(p for p in found if p.is_file())
 
 
-# --- Atomic files ---
-
-_serial = itertools.count()
-
-
-def _fsync_path(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> str:
-    """Run ``write(tmp)`` on a hidden name beside ``path``, fsync, rename; return the sha256.
-
-    On any failure the temporary file is removed and ``path`` is left as it was.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(TEMP_NAME.format(name=path.name, pid=os.getpid(), serial=next(_serial)))
-    try:
-        write(tmp)
-        _fsync_path(tmp)
-        digest = sha256_file(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_path(path.parent)
-    return digest
-
-
-def sha256_file(path: Path | str, chunk_bytes: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(chunk_bytes), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 # --- Records <-> arrow ---
 
 
@@ -427,7 +382,7 @@ def write_shard(path: Path | str, records: Sequence[EpisodeRecord], fmt: Parquet
     if np.any(np.diff(ids) <= 0):
         raise ValueError(f"shard {path}: episode ids must be strictly increasing")
     table = records_to_table(records)
-    digest = _atomic_write(path, lambda tmp: _write_parquet(table, tmp, fmt))
+    digest = atomic_write(path, lambda tmp: _write_parquet(table, tmp, fmt))
     return ShardInfo(path=path, rows=len(records), sha256=digest)
 
 
@@ -535,7 +490,7 @@ def write_info(layout: DatasetLayout, info: Mapping[str, Any]) -> dict:
         raise ValueError(f"info schema_version {info['schema_version']} != {SCHEMA_VERSION}")
     info.setdefault("code_version", code_version())
     text = json.dumps(info, indent=2, sort_keys=True, default=_json_default) + "\n"
-    _atomic_write(layout.info_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    atomic_write(layout.info_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return info
 
 
@@ -584,13 +539,13 @@ def write_scenes_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: Parq
     if bad:
         raise ValueError(f"scene status must be one of {SCENE_STATUSES}, got {bad[0].get('status')!r} in {bad[0]}")
     table = _rows_table(rows, SCENES_SCHEMA, SCENES_KEY, SCENES_OPTIONAL)
-    _atomic_write(layout.scenes_path, lambda tmp: _write_parquet(table, tmp, fmt))
+    atomic_write(layout.scenes_path, lambda tmp: _write_parquet(table, tmp, fmt))
 
 
 def write_shards_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: ParquetFormat = PARQUET_FORMAT) -> None:
     """Write ``meta/shards.parquet`` (the full list of rows, see :meth:`ShardInfo.as_row`) atomically."""
     table = _rows_table(rows, SHARDS_SCHEMA, SHARDS_KEY)
-    _atomic_write(layout.shards_path, lambda tmp: _write_parquet(table, tmp, fmt))
+    atomic_write(layout.shards_path, lambda tmp: _write_parquet(table, tmp, fmt))
 
 
 def _read_rows(path: Path, schema: pa.Schema, table: str, missing_ok: bool) -> list[dict]:

@@ -26,7 +26,6 @@ import dataclasses
 import os
 import pickle
 import re
-import tempfile
 import types
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from typing import Any
 
 import torch
 
+from a2data.atomic import atomic_write
 from a2data.errors import InputError
 from a2train.policy import PolicyConfig, ZSONPolicy
 
@@ -88,9 +88,9 @@ def _plain(value: Any) -> Any:
 
 def save_checkpoint(path: str | os.PathLike, policy: ZSONPolicy, config: Any = None,
                     optimizer: torch.optim.Optimizer | None = None, step: int = 0, update: int = 0) -> Path:
-    """Write ``path`` atomically (temporary file in the same folder, then rename)."""
+    """Write ``path`` atomically (:func:`a2data.atomic.atomic_write`: hidden temporary file
+    in the same folder, fsync, rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format_version": FORMAT_VERSION,
         "state_dict": {POLICY_PREFIX + k: v.detach().cpu() for k, v in policy.state_dict().items()},
@@ -100,17 +100,7 @@ def save_checkpoint(path: str | os.PathLike, policy: ZSONPolicy, config: Any = N
         "step": int(step),
         "update": int(update),
     }
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda tmp: torch.save(payload, tmp))
     return path
 
 
