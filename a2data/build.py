@@ -15,18 +15,19 @@ import shutil
 import sys
 import time
 import traceback
-from collections import Counter, OrderedDict
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .agent import AgentConfig
+from .cache import LRUCache
 from .entrances import EntranceConfig
 from .errors import A2DataError, DatasetError, InputError
 from .expert import ExpertConfig
 from .navmap import NavMapConfig
 from .paths import PathConfig
 from .render import RenderConfig
-from .sampling import SamplingConfig, check_action, eligibility_problem, prepare_scene, sample_episodes
+from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
 from .scenes import SceneURI, load_scene, read_manifest
 from .seeds import derive_seed
 from .shards import (
@@ -152,8 +153,9 @@ def plan_tasks(config: BuildConfig, uris: list[SceneURI]) -> list[ShardTask]:
 # Worker side
 # --------------------------------------------------------------------------------------
 
-_CONTEXTS: OrderedDict = OrderedDict()
 _CONTEXT_CACHE_SIZE = 2
+"""Prepared scenes a worker keeps: its tasks come scene by scene, so two cover a change of scene."""
+_CONTEXTS: LRUCache[str, SceneContext] = LRUCache(_CONTEXT_CACHE_SIZE)
 _PROGRESS = None  # queue of accepted-episode counts, set in pool workers
 
 
@@ -166,18 +168,11 @@ def _init_worker(queue) -> None:
 
 
 def _context(task: ShardTask, config: BuildConfig):
-    key = task.uri.text
-    if key in _CONTEXTS:
-        _CONTEXTS.move_to_end(key)
-        return _CONTEXTS[key]
-    scene = load_scene(task.uri)
-    context = prepare_scene(
-        scene, config.agent, config.navmap, config.entrances, config.paths, config.render, config.sampling
-    )
-    _CONTEXTS[key] = context
-    while len(_CONTEXTS) > _CONTEXT_CACHE_SIZE:
-        _CONTEXTS.popitem(last=False)
-    return context
+    def prepare() -> SceneContext:
+        c = config
+        return prepare_scene(load_scene(task.uri), c.agent, c.navmap, c.entrances, c.paths, c.render, c.sampling)
+
+    return _CONTEXTS.get_or_make(task.uri.text, prepare)
 
 
 def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> ShardResult:

@@ -31,7 +31,6 @@ Example::
 from __future__ import annotations
 
 import json
-from collections import OrderedDict
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
@@ -41,6 +40,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .agent import AgentConfig, quaternion_to_yaw
+from .cache import LRUCache
 from .errors import DatasetError, InputError
 from .render import decode_png
 from .shards import (
@@ -195,23 +195,6 @@ class SceneMaps:
         raise DatasetError(f"scene {self.scene.scene_id}: no navigable map for level {level}")
 
 
-class _LRU(OrderedDict):
-    """Least-recently-used cache of at most ``size`` entries."""
-
-    def __init__(self, size: int):
-        super().__init__()
-        self.size = size
-
-    def get_or(self, key, make):
-        if key in self:
-            self.move_to_end(key)
-            return self[key]
-        value = self[key] = make()
-        while len(self) > self.size:
-            self.popitem(last=False)
-        return value
-
-
 @dataclass(frozen=True)
 class ReaderConfig:
     """Cache sizes of a :class:`Dataset`."""
@@ -242,7 +225,7 @@ class Dataset:
         self.entries = tuple(entries)
         self.config = config
         self._shared = _shared if _shared is not None else {
-            "files": _LRU(config.open_files), "groups": _LRU(config.row_groups), "scenes_table": None,
+            "files": LRUCache(config.open_files), "groups": LRUCache(config.row_groups), "scenes_table": None,
         }
         index: dict[tuple[str, str], list[ShardEntry]] = {}
         for entry in self.entries:
@@ -352,7 +335,7 @@ class Dataset:
             except (pa.ArrowException, OSError) as e:
                 raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
 
-        return self._shared["files"].get_or(path, open_file)
+        return self._shared["files"].get_or_make(path, open_file)
 
     def _row_group(self, path: Path, group: int) -> pa.Table:
         def read() -> pa.Table:
@@ -361,7 +344,7 @@ class Dataset:
             except (pa.ArrowException, OSError) as e:
                 raise DatasetError(f"{path}: row group {group} unreadable ({e})") from None
 
-        return self._shared["groups"].get_or((path, group), read)
+        return self._shared["groups"].get_or_make((path, group), read)
 
     def _group_offsets(self, path: Path) -> np.ndarray:
         """(g + 1,) int64 first row of each row group of a shard, then its row count."""

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import traceback
-from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Iterator, Sequence
@@ -40,6 +39,7 @@ from typing import Iterable, Iterator, Sequence
 import numpy as np
 
 from a2data.agent import AgentConfig, quaternion_to_yaw
+from a2data.cache import LRUCache
 from a2data.errors import InputError
 from a2data.navmap import NavMap, NavMapConfig, build_navmaps
 from a2data.paths import PathConfig, PathFinder
@@ -223,7 +223,7 @@ class NavEnv:
         self._render_config = config_from_json(RenderConfig, settings.get("render", {}))
         self._keys = iter(episodes) if episodes is not None else \
             episode_order(list(self.dataset.keys()), config.seed, env_index, num_envs)
-        self._scenes: OrderedDict[str, _SceneSim] = OrderedDict()
+        self._scenes: LRUCache[str, _SceneSim] = LRUCache(config.scene_cache)
         self.tracker = RewardTracker(1, self.reward_config)
         self.episode: EpisodeSpec | None = None
         self.exhausted = False
@@ -236,9 +236,9 @@ class NavEnv:
 
     # -- scenes and episodes ------------------------------------------------------------
     def _scene(self, scene_id: str) -> _SceneSim:
-        if scene_id in self._scenes:
-            self._scenes.move_to_end(scene_id)
-            return self._scenes[scene_id]
+        return self._scenes.get_or_make(scene_id, lambda: self._load_scene(scene_id))
+
+    def _load_scene(self, scene_id: str) -> _SceneSim:
         # loaded here, not through Dataset.load_scene, so that only ``scene_cache`` scenes stay in memory
         scene = load_scene(self.dataset.scene_uri(scene_id))
         renderer = Renderer(scene, self.render_agent, self._render_config)
@@ -250,10 +250,7 @@ class NavEnv:
             from a2data.embed import load_embeddings
 
             embeddings = load_embeddings(self.config.data, self.config.action, scene_id, self.config.clip_model)
-        sim = self._scenes[scene_id] = _SceneSim(levels, renderer, embeddings)
-        while len(self._scenes) > self.config.scene_cache:
-            self._scenes.popitem(last=False)
-        return sim
+        return _SceneSim(levels, renderer, embeddings)
 
     def _spec(self, key: EpisodeKey) -> EpisodeSpec:
         scene_id, action, episode_id = key
