@@ -138,12 +138,14 @@ class RoomSpace:
 
 @dataclass(frozen=True)
 class PlacedPiece:
-    """A piece in the world: ``triangles`` (k, 3, 3) float, ``colour`` (3,) float RGB."""
+    """One object of a generated house in the world: ``triangles`` (k, 3, 3) float in
+    metres, ``colour`` (3,) float RGB 0-255, or None for structure (walls, floors,
+    ceilings) that takes its room's textures; ``region_id`` −1 for no room (walls)."""
 
     category: str
     region_id: int
     triangles: np.ndarray
-    colour: np.ndarray
+    colour: np.ndarray | None
 
 
 # -- primitives --------------------------------------------------------------------
