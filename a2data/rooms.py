@@ -36,6 +36,7 @@ from scipy import ndimage
 from .agent import AgentConfig
 from .errors import InputError
 from .navmap import NavMap, NavMapConfig, _rasterise_sections, build_navmaps
+from .raycast import RayCaster
 from .scenes.model import Region, Scene
 from .scenes.uri import REGION_MODES
 
@@ -92,9 +93,9 @@ class RoomConfig:
         positive = ("ceiling_window", "max_door_width", "level_step", "polygon_tolerance", "default_height")
         bad = [name for name in positive if getattr(self, name) <= 0]
         if bad:
-            raise ValueError(f"RoomConfig: {', '.join(bad)} must be > 0")
+            raise InputError(f"RoomConfig: {', '.join(bad)} must be > 0")
         if not 0 < self.saddle_ratio <= 1:
-            raise ValueError(f"RoomConfig.saddle_ratio must be in (0, 1], got {self.saddle_ratio}")
+            raise InputError(f"RoomConfig.saddle_ratio must be in (0, 1], got {self.saddle_ratio}")
 
 
 # --------------------------------------------------------------------------------------
@@ -391,10 +392,8 @@ def infer_rooms(scene: Scene, navmaps: tuple[NavMap, ...] | None = None, config:
     """Rooms of every level of a scene, inferred from its navigable maps and mesh.
 
     ``navmaps`` default to :func:`~a2data.navmap.build_navmaps` of the scene;
-    ``raycaster``: a :class:`~a2data.render.RayCaster` of the scene's mesh to reuse.
+    ``raycaster``: a :class:`~a2data.raycast.RayCaster` of the scene's mesh to reuse.
     """
-    from .render import RayCaster
-
     navmaps = build_navmaps(scene) if navmaps is None else navmaps
     caster = raycaster if raycaster is not None else RayCaster(scene.vertices, scene.faces)
     mesh = scene.to_trimesh()
