@@ -8,9 +8,10 @@ once. The layout (schema version :data:`SCHEMA_VERSION`)::
     <out>/meta/shards.parquet   one row per shard: path, action, scene, index, rows, sha256, seed
     <out>/data/<action>/<scene>/shard-00000.parquet
 
-A shard holds one row per episode (:data:`EPISODE_SCHEMA`). Every file is written
-under a hidden temporary name in its final folder, fsynced and renamed, so a
-reader never sees a half-written file under a final name. The same records give a
+A shard holds one row per episode (:data:`EPISODE_SCHEMA`, the columns of
+:class:`~a2data.records.EpisodeRecord`). Every file is written through
+:func:`~a2data.atomic.atomic_write`, so a reader never sees a half-written file
+under a final name. The same records give a
 byte-identical shard: the Parquet options are fixed (:class:`ParquetFormat`) and
 no timestamp is stored.
 
@@ -22,22 +23,20 @@ PIL image and the list columns with their lengths.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
-import itertools
 import json
-import os
 import re
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from a2data.agent import ACTION_NAMES
+from a2data.atomic import atomic_write, sha256_file
 from a2data.errors import DatasetError
+# EpisodeRecord and ROTATION_NORM_TOLERANCE are re-exported: a2data.shards.EpisodeRecord is their documented home.
+from a2data.records import PATH_COMPONENT, ROTATION_NORM_TOLERANCE, EpisodeRecord  # noqa: F401
 
 SCHEMA_VERSION = 1
 """Version of this layout and of every schema below; bump on any incompatible change."""
@@ -55,19 +54,8 @@ SHARDS_NAME = "shards.parquet"
 SHARD_NAME = "shard-{index:05d}.parquet"
 """File name of shard ``index`` inside ``data/<action>/<scene>/``."""
 SHARD_NAME_PATTERN = re.compile(r"shard-(\d{5,})\.parquet")
-TEMP_NAME = ".{name}.tmp-{pid}-{serial}"
-"""Temporary name beside the final file: hidden, unique per process and write."""
-
-PATH_COMPONENT = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
-"""What an action name or scene id must look like to be a folder name."""
 
 SCENE_STATUSES = ("ok", "failed", "skipped")
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-JPEG_SIGNATURE = b"\xff\xd8\xff"
-ROTATION_NORM_TOLERANCE = 1e-5
-"""Largest accepted | |q| - 1 | of a stored quaternion."""
-INT64_MAX = np.iinfo(np.int64).max
-INT32_MAX = np.iinfo(np.int32).max
 
 # --- Schemas ---
 
@@ -167,6 +155,9 @@ SCENES_SCHEMA = _schema("scenes", _SCENE_FIELDS)
 """``meta/scenes.parquet``: one row per (scene, action)."""
 SHARDS_SCHEMA = _schema("shards", _SHARD_FIELDS)
 """``meta/shards.parquet``: one row per shard."""
+
+# A shard row is an EpisodeRecord: same names, same order (checked once, at import).
+assert tuple(f.name for f in fields(EpisodeRecord)) == tuple(EPISODE_SCHEMA.names)
 
 
 @dataclass(frozen=True)
@@ -275,15 +266,6 @@ class DatasetLayout:
         """Inverse of :meth:`relative`."""
         return self.root / Path(relative)
 
-    def parse_shard_path(self, path: Path | str) -> tuple[str, str, int]:
-        """``(action, scene_id, shard_index)`` of a shard path (absolute or relative to the root)."""
-        rel = Path(self.relative(path)) if Path(path).is_absolute() else Path(path)
-        parts = rel.parts
-        match = SHARD_NAME_PATTERN.fullmatch(parts[-1]) if parts else None
-        if len(parts) != 4 or parts[0] != DATA_DIR or match is None:
-            raise DatasetError(f"{path}: not a shard path ({DATA_DIR}/<action>/<scene>/{SHARD_NAME})")
-        return parts[1], parts[2], int(match.group(1))
-
     def shard_files(self) -> list[Path]:
         """Every final shard file under ``data/``, sorted (temporary files are hidden, so left out)."""
         if not self.data_dir.is_dir():
@@ -294,237 +276,6 @@ class DatasetLayout:
         """Temporary files left by an interrupted write (safe to delete when no build runs)."""
         found = [*self.meta_dir.glob(".*.tmp-*"), *self.data_dir.glob("*/*/.*.tmp-*")]
         return sorted(p for p in found if p.is_file())
-
-
-# --- Atomic files ---
-
-_serial = itertools.count()
-
-
-def _fsync_path(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> str:
-    """Run ``write(tmp)`` on a hidden name beside ``path``, fsync, rename; return the sha256.
-
-    On any failure the temporary file is removed and ``path`` is left as it was.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(TEMP_NAME.format(name=path.name, pid=os.getpid(), serial=next(_serial)))
-    try:
-        write(tmp)
-        _fsync_path(tmp)
-        digest = sha256_file(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_path(path.parent)
-    return digest
-
-
-def sha256_file(path: Path | str, chunk_bytes: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(chunk_bytes), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-# --- Episode records ---
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _is_real(value: Any) -> bool:
-    return (_is_int(value) or isinstance(value, (float, np.floating))) and np.isfinite(value)
-
-
-@dataclass(frozen=True, eq=False, repr=False)
-class EpisodeRecord:
-    """One episode as stored: a row of :data:`EPISODE_SCHEMA` (same names, same order).
-
-    Arrays are copied to read-only numpy arrays; scalars to Python ints/floats.
-    Every bad field is reported in one ``ValueError``.
-    """
-
-    episode_id: int
-    """Dense index of the episode within its (scene, action), from 0."""
-    scene_id: str
-    action: str
-    """Action name (``goTo``, ``goPast``, ``goInto``, ``goThrough``, ``exit``)."""
-    level: int
-    """Floor level of the episode."""
-    region_id: int
-    """Region the action refers to, -1 if none (goTo, goPast)."""
-    region_label: str
-    """Label of ``region_id``, "" if none."""
-    entrance_ids: np.ndarray
-    """(k,) int32 entrances of the region the episode uses (goInto/exit: 1, goThrough: 2)."""
-    start_position: np.ndarray
-    """(3,) float64."""
-    start_rotation: np.ndarray
-    """(4,) float64 quaternion [x, y, z, w]."""
-    goal_position: np.ndarray
-    """(3,) float64: where success distance is measured."""
-    goal_rotation: np.ndarray
-    """(4,) float64: heading for angle success."""
-    goal_radius: float
-    """Success distance (m)."""
-    goal_image_position: np.ndarray
-    """(3,) float64 agent position (floor) the goal image is taken from."""
-    goal_image_rotation: np.ndarray
-    """(4,) float64 agent rotation of the goal image."""
-    goal_image: bytes
-    """Encoded goal image (PNG)."""
-    geodesic_distance: float
-    euclidean_distance: float
-    path: np.ndarray
-    """(n, 3) float64 path points from start to end, n >= 1."""
-    expert_actions: np.ndarray
-    """(m,) int8 action ids (``a2data.agent``) that the expert follower takes."""
-    seed: int
-    """Seed of the shard the episode was sampled in."""
-
-    def __post_init__(self) -> None:
-        problems: list[str] = []
-        for name, check in _RECORD_CHECKS.items():
-            try:
-                object.__setattr__(self, name, check(getattr(self, name)))
-            except (ValueError, TypeError) as e:
-                problems.append(f"{name}: {e}")
-        if problems:
-            where = f"scene {self.scene_id!r}, action {self.action!r}, episode {self.episode_id!r}"
-            raise ValueError(f"invalid EpisodeRecord ({where}): " + "; ".join(problems))
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, EpisodeRecord):
-            return NotImplemented
-        for f in fields(self):
-            a, b = getattr(self, f.name), getattr(other, f.name)
-            if isinstance(a, np.ndarray):
-                if a.shape != b.shape or not np.array_equal(a, b):
-                    return False
-            elif a != b:
-                return False
-        return True
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def __repr__(self) -> str:
-        return (
-            f"EpisodeRecord(scene_id={self.scene_id!r}, action={self.action!r}, episode_id={self.episode_id}, "
-            f"geodesic_distance={self.geodesic_distance:.3f}, path={len(self.path)} points, "
-            f"expert_actions={len(self.expert_actions)}, goal_image={len(self.goal_image)} bytes)"
-        )
-
-
-def _int_check(lo: int, hi: int) -> Callable[[Any], int]:
-    def check(value: Any) -> int:
-        if not _is_int(value) or not lo <= value <= hi:
-            raise ValueError(f"expected an int in [{lo}, {hi}], got {value!r}")
-        return int(value)
-
-    return check
-
-
-def _real_check(lo: float, lo_inclusive: bool) -> Callable[[Any], float]:
-    def check(value: Any) -> float:
-        if not _is_real(value) or value < lo or (value == lo and not lo_inclusive):
-            raise ValueError(f"expected a finite float {'>=' if lo_inclusive else '>'} {lo}, got {value!r}")
-        return float(value)
-
-    return check
-
-
-def _name_check(value: Any) -> str:
-    if not isinstance(value, str) or not PATH_COMPONENT.fullmatch(value):
-        raise ValueError(f"expected a non-empty name of letters, digits, '-', '_', '.', got {value!r}")
-    return value
-
-
-def _str_check(value: Any) -> str:
-    if not isinstance(value, str):
-        raise ValueError(f"expected a str, got {type(value).__name__}")
-    return value
-
-
-def _frozen(array: np.ndarray) -> np.ndarray:
-    array = np.ascontiguousarray(array)
-    array.setflags(write=False)
-    return array
-
-
-def _vector_check(size: int, unit: bool = False) -> Callable[[Any], np.ndarray]:
-    def check(value: Any) -> np.ndarray:
-        v = np.array(value, dtype=np.float64)
-        if v.shape != (size,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"expected ({size},) finite floats, got shape {v.shape}")
-        if unit and abs(np.linalg.norm(v) - 1.0) > ROTATION_NORM_TOLERANCE:
-            raise ValueError(f"expected a unit quaternion [x, y, z, w], got norm {np.linalg.norm(v):.6f}")
-        return _frozen(v)
-
-    return check
-
-
-def _int_vector_check(lo: int, hi: int, dtype: type, what: str) -> Callable[[Any], np.ndarray]:
-    def check(value: Any) -> np.ndarray:
-        v = np.array(value).reshape(-1) if np.size(value) == 0 else np.array(value)
-        if v.ndim != 1 or (v.size and (v.dtype.kind not in "iu" or v.min() < lo or v.max() > hi)):
-            raise ValueError(f"expected (k,) {what} in [{lo}, {hi}], got {v.dtype} shape {v.shape}")
-        return _frozen(v.astype(dtype))
-
-    return check
-
-
-def _path_check(value: Any) -> np.ndarray:
-    v = np.array(value, dtype=np.float64)
-    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 1 or not np.all(np.isfinite(v)):
-        raise ValueError(f"expected (n>=1, 3) finite floats, got shape {v.shape}")
-    return _frozen(v)
-
-
-def _image_check(value: Any) -> bytes:
-    if not isinstance(value, (bytes, bytearray, memoryview)):
-        raise ValueError(f"expected encoded image bytes, got {type(value).__name__}")
-    value = bytes(value)
-    if not (value.startswith(PNG_SIGNATURE) or value.startswith(JPEG_SIGNATURE)):
-        raise ValueError(f"expected PNG (or JPEG) bytes, got {len(value)} bytes starting {value[:8]!r}")
-    return value
-
-
-_RECORD_CHECKS: dict[str, Callable[[Any], Any]] = {
-    "episode_id": _int_check(0, INT64_MAX),
-    "scene_id": _name_check,
-    "action": _name_check,
-    "level": _int_check(-INT32_MAX, INT32_MAX),
-    "region_id": _int_check(-1, INT32_MAX),
-    "region_label": _str_check,
-    "entrance_ids": _int_vector_check(0, INT32_MAX, np.int32, "entrance ids"),
-    "start_position": _vector_check(3),
-    "start_rotation": _vector_check(4, unit=True),
-    "goal_position": _vector_check(3),
-    "goal_rotation": _vector_check(4, unit=True),
-    "goal_radius": _real_check(0.0, lo_inclusive=False),
-    "goal_image_position": _vector_check(3),
-    "goal_image_rotation": _vector_check(4, unit=True),
-    "goal_image": _image_check,
-    "geodesic_distance": _real_check(0.0, lo_inclusive=True),
-    "euclidean_distance": _real_check(0.0, lo_inclusive=True),
-    "path": _path_check,
-    "expert_actions": _int_vector_check(0, len(ACTION_NAMES) - 1, np.int8, "action ids"),
-    "seed": _int_check(0, INT64_MAX),
-}
-assert tuple(_RECORD_CHECKS) == tuple(f.name for f in fields(EpisodeRecord)) == tuple(EPISODE_SCHEMA.names)
 
 
 # --- Records <-> arrow ---
@@ -632,7 +383,7 @@ def write_shard(path: Path | str, records: Sequence[EpisodeRecord], fmt: Parquet
     if np.any(np.diff(ids) <= 0):
         raise ValueError(f"shard {path}: episode ids must be strictly increasing")
     table = records_to_table(records)
-    digest = _atomic_write(path, lambda tmp: _write_parquet(table, tmp, fmt))
+    digest = atomic_write(path, lambda tmp: _write_parquet(table, tmp, fmt))
     return ShardInfo(path=path, rows=len(records), sha256=digest)
 
 
@@ -720,16 +471,10 @@ def verify_shard_against(shard_row: Mapping[str, Any], layout: DatasetLayout | P
 
 
 def code_version() -> str:
-    """``a2data.__version__``, else the installed ``a2nav-toolkit`` version, else ``0+unknown``."""
+    """The toolkit version stamped into ``info.json`` (``a2data.__version__``)."""
     import a2data
 
-    version = getattr(a2data, "__version__", None)
-    if version:
-        return str(version)
-    try:
-        return importlib.metadata.version("a2nav-toolkit")
-    except importlib.metadata.PackageNotFoundError:
-        return "0+unknown"
+    return a2data.__version__
 
 
 def _json_default(value: Any) -> Any:
@@ -752,7 +497,7 @@ def write_info(layout: DatasetLayout, info: Mapping[str, Any]) -> dict:
         raise ValueError(f"info schema_version {info['schema_version']} != {SCHEMA_VERSION}")
     info.setdefault("code_version", code_version())
     text = json.dumps(info, indent=2, sort_keys=True, default=_json_default) + "\n"
-    _atomic_write(layout.info_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    atomic_write(layout.info_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return info
 
 
@@ -772,13 +517,6 @@ def read_info(layout: DatasetLayout) -> dict:
             f"dataset at {layout.root} has schema version {info['schema_version']}, this a2data writes {SCHEMA_VERSION}"
         )
     return info
-
-
-def merge_rows(old: Iterable[Mapping], new: Iterable[Mapping], key: Sequence[str]) -> list[dict]:
-    """Rows of ``old`` and ``new`` with one row per ``key``; ``new`` wins; sorted by ``key``."""
-    merged = {tuple(r[k] for k in key): dict(r) for r in old}
-    merged.update((tuple(r[k] for k in key), dict(r)) for r in new)
-    return [merged[k] for k in sorted(merged)]
 
 
 def _rows_table(rows: Iterable[Mapping], schema: pa.Schema, key: Sequence[str], optional: Sequence[str] = ()) -> pa.Table:
@@ -808,13 +546,13 @@ def write_scenes_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: Parq
     if bad:
         raise ValueError(f"scene status must be one of {SCENE_STATUSES}, got {bad[0].get('status')!r} in {bad[0]}")
     table = _rows_table(rows, SCENES_SCHEMA, SCENES_KEY, SCENES_OPTIONAL)
-    _atomic_write(layout.scenes_path, lambda tmp: _write_parquet(table, tmp, fmt))
+    atomic_write(layout.scenes_path, lambda tmp: _write_parquet(table, tmp, fmt))
 
 
 def write_shards_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: ParquetFormat = PARQUET_FORMAT) -> None:
     """Write ``meta/shards.parquet`` (the full list of rows, see :meth:`ShardInfo.as_row`) atomically."""
     table = _rows_table(rows, SHARDS_SCHEMA, SHARDS_KEY)
-    _atomic_write(layout.shards_path, lambda tmp: _write_parquet(table, tmp, fmt))
+    atomic_write(layout.shards_path, lambda tmp: _write_parquet(table, tmp, fmt))
 
 
 def _read_rows(path: Path, schema: pa.Schema, table: str, missing_ok: bool) -> list[dict]:
