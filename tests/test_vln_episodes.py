@@ -17,7 +17,7 @@ from a2data.reader import open_dataset
 from a2data.sampling import SamplingConfig, prepare_scene
 from a2data.scenes import load_scene
 from a2data.scenes.furniture import CATEGORY_COLOURS
-from a2data.scenes.procedural import ROOM_TYPES
+from a2data.scenes.floorplan import ROOM_TYPES
 from a2data.shards import read_shards_table, DatasetLayout
 from a2data.vln.chain import VLNConfig, footprint_distance
 from a2data.vln.instructions import FINAL_PHRASES, PHRASES, write_instruction

@@ -20,6 +20,7 @@ from typing import Sequence
 import numpy as np
 import pyarrow as pa
 
+from ..atomic import atomic_write
 from ..errors import DatasetError
 from ..shards import (
     EPISODE_SCHEMA,
@@ -29,7 +30,6 @@ from ..shards import (
     ROTATION,
     EpisodeRecord,
     ShardInfo,
-    _atomic_write,
     _read_table,
     _write_parquet,
     iter_records,
@@ -200,7 +200,7 @@ def write_vln_shard(path: Path | str, records: Sequence[VLNRecord]) -> ShardInfo
     if np.any(np.diff(ids) <= 0):
         raise ValueError(f"shard {path}: episode ids must be strictly increasing")
     table = vln_table(records)
-    digest = _atomic_write(path, lambda tmp: _write_parquet(table, tmp, PARQUET_FORMAT))
+    digest = atomic_write(path, lambda tmp: _write_parquet(table, tmp, PARQUET_FORMAT))
     return ShardInfo(path=path, rows=len(records), sha256=digest)
 
 
