@@ -128,10 +128,15 @@ class HabitatExportConfig:
     """Replace ``<out>/<split>`` if it exists (otherwise an existing, non-empty split is an error)."""
 
     def __post_init__(self) -> None:
-        if self.scene_files not in SCENE_FILE_MODES:
-            raise InputError(f"--scene-files must be one of {', '.join(SCENE_FILE_MODES)}, got {self.scene_files!r}")
-        if self.split is not None and (not self.split or "/" in self.split or self.split.startswith(".")):
-            raise InputError(f"--split must be a folder name, got {self.split!r}")
+        check_output_options(self.scene_files, self.split)
+
+
+def check_output_options(scene_files: str, split: str | None) -> None:
+    """The ``--scene-files`` and ``--split`` of an export, or an :class:`InputError`."""
+    if scene_files not in SCENE_FILE_MODES:
+        raise InputError(f"--scene-files must be one of {', '.join(SCENE_FILE_MODES)}, got {scene_files!r}")
+    if split is not None and (not split or "/" in split or split.startswith(".")):
+        raise InputError(f"--split must be a folder name, got {split!r}")
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..agent import MOVE_FORWARD, quaternion_to_yaw
 from ..errors import DatasetError, InputError
-from ..export import JSON_GZ, SCENE_FILE_MODES, _manifest_folder, _scene_path_text, _split_name, _write_atomic, \
+from ..export import JSON_GZ, _manifest_folder, check_output_options, _scene_path_text, _split_name, _write_atomic, \
     json_gz_bytes, scene_file
 from ..scenes.uri import parse_uri
 from ..shards import DatasetLayout, read_info, read_scenes_table, read_shards_table, verify_shard_against
@@ -72,10 +72,7 @@ class VLNCEExportConfig:
     """Replace ``<out>/<split>`` if it exists."""
 
     def __post_init__(self) -> None:
-        if self.scene_files not in SCENE_FILE_MODES:
-            raise InputError(f"--scene-files must be one of {', '.join(SCENE_FILE_MODES)}, got {self.scene_files!r}")
-        if self.split is not None and (not self.split or "/" in self.split or self.split.startswith(".")):
-            raise InputError(f"--split must be a folder name, got {self.split!r}")
+        check_output_options(self.scene_files, self.split)
         if self.max_tokens < 1:
             raise InputError(f"--max-tokens must be >= 1, got {self.max_tokens}")
 
