@@ -38,9 +38,10 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
     parser.add_argument("--action", required=True, metavar="A", help="action whose episodes to train on")
     parser.add_argument("--init", default=d.init, metavar="FILE|scratch", help="checkpoint to start from (default %(default)s)")
-    parser.add_argument("--algo", choices=ALGOS, default=d.algo, help="ppo (DD-PPO) or bc (default %(default)s)")
+    parser.add_argument("--algo", choices=ALGOS, default=d.algo,
+                        help="ppo (DD-PPO), bc (behaviour cloning) or dagger (default %(default)s)")
     parser.add_argument("--total-steps", type=int, default=d.total_steps, metavar="N",
-                        help="env steps (ppo) / expert frames (bc) over all ranks (default %(default)s, as A²Nav)")
+                        help="env steps (ppo, dagger) / expert frames (bc) over all ranks (default %(default)s, as A²Nav)")
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="environments per process (default %(default)s)")
     parser.add_argument("--in-process-envs", action="store_true", help="step the environments in this process (no workers)")
     parser.add_argument("--out", type=Path, default=d.out, metavar="runs/NAME", help="run directory (default %(default)s)")
@@ -49,13 +50,28 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default=d.split, help="dataset split to train on (default: all episodes)")
     parser.add_argument("--num-steps", type=int, default=d.ppo.num_steps, metavar="T",
                         help="PPO rollout length (default %(default)s)")
+    parser.add_argument("--critic-warmup", type=int, default=d.critic_warmup, metavar="N",
+                        help="ppo: first N updates train only the critic (after --init from bc/dagger) (default %(default)s)")
     parser.add_argument("--lr", type=float, default=None,
-                        help=f"learning rate (default: ppo {d.ppo.lr:g}, bc {d.bc.lr:g})")
-    parser.add_argument("--bc-batch-episodes", type=int, default=d.bc.batch_episodes, metavar="B",
-                        help="episodes per BC batch per rank (default %(default)s)")
+                        help=f"learning rate (default: ppo {d.ppo.lr:g}, bc {d.bc.lr:g}, dagger {d.dagger.lr:g})")
+    parser.add_argument("--bc-batch-episodes", type=int, default=None, metavar="B",
+                        help=f"episodes per gradient step per rank (default: bc {d.bc.batch_episodes}, "
+                             f"dagger {d.dagger.batch_episodes})")
     parser.add_argument("--bc-cache-frames", type=int, default=d.bc.cache_frames, metavar="N",
-                        help="rendered expert frames kept in memory between epochs (default %(default)s)")
-    parser.add_argument("--no-inflection-weighting", action="store_true", help="plain cross-entropy in BC")
+                        help="bc: rendered expert frames kept in memory between epochs (default %(default)s)")
+    parser.add_argument("--no-inflection-weighting", action="store_true", help="plain cross-entropy in bc / dagger")
+    parser.add_argument("--beta-start", type=float, default=d.dagger.beta_start, metavar="B",
+                        help="dagger: probability of executing the expert's action at first (default %(default)s)")
+    parser.add_argument("--beta-decay", type=float, default=d.dagger.beta_decay, metavar="F",
+                        help="dagger: β is multiplied by this every iteration (default %(default)s)")
+    parser.add_argument("--beta-min", type=float, default=d.dagger.beta_min, metavar="B",
+                        help="dagger: lowest β (default %(default)s)")
+    parser.add_argument("--dagger-episodes", type=int, default=d.dagger.episodes, metavar="N",
+                        help="dagger: episodes played per iteration and rank (default %(default)s)")
+    parser.add_argument("--dagger-updates", type=int, default=d.dagger.updates_per_iteration, metavar="K",
+                        help="dagger: gradient steps per iteration (default %(default)s)")
+    parser.add_argument("--dagger-buffer-frames", type=int, default=d.dagger.buffer_frames, metavar="N",
+                        help="dagger: frames the replay buffer keeps per rank (default %(default)s)")
     parser.add_argument("--no-augment", action="store_true", help="no colour jitter / random shift")
     parser.add_argument("--checkpoint-interval", type=int, default=d.checkpoint_interval, metavar="K",
                         help="updates between checkpoints (default %(default)s; one is always written at the end)")
@@ -70,17 +86,24 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
 
 def _run_finetune(args: argparse.Namespace) -> int:
     from a2train.bc import BCConfig
+    from a2train.dagger import DAggerConfig
     from a2train.finetune import FinetuneConfig, finetune
     from a2train.ppo import PPOConfig
 
     lr = {"lr": args.lr} if args.lr is not None else {}
+    batch = {"batch_episodes": args.bc_batch_episodes} if args.bc_batch_episodes is not None else {}
     config = FinetuneConfig(
         data=args.data, action=args.action, out=args.out, algo=args.algo, init=args.init, preset=args.preset,
         total_steps=args.total_steps, num_envs=args.num_envs, env_processes=not args.in_process_envs,
         split=args.split, goal=_goal_config(args), seed=args.seed, device=args.device,
         ppo=PPOConfig(num_steps=args.num_steps, **(lr if args.algo == "ppo" else {})),
-        bc=BCConfig(batch_episodes=args.bc_batch_episodes, cache_frames=args.bc_cache_frames,
-                    inflection_weighting=not args.no_inflection_weighting, **(lr if args.algo == "bc" else {})),
+        critic_warmup=args.critic_warmup,
+        bc=BCConfig(cache_frames=args.bc_cache_frames, inflection_weighting=not args.no_inflection_weighting,
+                    **(lr if args.algo == "bc" else {}), **(batch if args.algo == "bc" else {})),
+        dagger=DAggerConfig(beta_start=args.beta_start, beta_decay=args.beta_decay, beta_min=args.beta_min,
+                            episodes=args.dagger_episodes, updates_per_iteration=args.dagger_updates,
+                            buffer_frames=args.dagger_buffer_frames, inflection_weighting=not args.no_inflection_weighting,
+                            **(lr if args.algo == "dagger" else {}), **(batch if args.algo == "dagger" else {})),
         checkpoint_interval=args.checkpoint_interval, log_interval=args.log_interval,
         resume=args.resume, progress=not args.no_progress, debug_rank_hashes=args.debug_rank_hashes,
     )
@@ -133,7 +156,7 @@ def _run_eval(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {
-    "finetune": ("Fine-tune a ZSON navigator on one action's episodes (DD-PPO or behaviour cloning).", _finetune_parser, _run_finetune),
+    "finetune": ("Fine-tune a ZSON navigator on one action's episodes (DD-PPO, behaviour cloning or DAgger).", _finetune_parser, _run_finetune),
     "eval": ("Evaluate a navigator (or the random / expert reference) on a dataset's episodes.", _eval_parser, _run_eval),
 }
 

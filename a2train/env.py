@@ -41,6 +41,8 @@ import numpy as np
 
 from a2data.agent import AgentConfig, quaternion_to_yaw
 from a2data.errors import InputError
+from a2data.expert import ExpertConfig
+from a2data.expert_query import CellGraph, ExpertQuery
 from a2data.navmap import NavMap, NavMapConfig, build_navmaps
 from a2data.paths import PathConfig, PathFinder
 from a2data.reader import Dataset, config_from_json, open_dataset
@@ -186,6 +188,8 @@ class _SceneSim:
     levels: dict[int, tuple[NavMap, PathFinder]]
     renderer: Renderer
     embeddings: np.ndarray | None
+    cell_graphs: dict[int, CellGraph] = field(default_factory=dict)
+    """Per level, built on the first expert query (DAgger)."""
 
 
 def dataset_selection(config: EnvConfig) -> Dataset:
@@ -234,6 +238,8 @@ class NavEnv:
         self._navmap_config = config_from_json(NavMapConfig, settings.get("navmap", {}))
         self._path_config = config_from_json(PathConfig, settings.get("paths", {}))
         self._render_config = config_from_json(RenderConfig, settings.get("render", {}))
+        self._expert_config = config_from_json(ExpertConfig, settings.get("expert", {}))
+        self._expert: ExpertQuery | None = None  # the current episode's, built on the first query
         self._keys = iter(episodes) if episodes is not None else \
             episode_order(list(self.dataset.keys()), config.seed, env_index, num_envs)
         self._scenes: OrderedDict[str, _SceneSim] = OrderedDict()
@@ -301,6 +307,7 @@ class NavEnv:
             self.exhausted, self.episode = True, None
             return dict(self._blank)
         self.episode = self._spec(key)
+        self._expert = None
         scene = self._scenes[key[0]]
         navmap, pathfinder = scene.levels[self.episode.level]
         self.sim = Simulator(navmap, self.agent, scene.renderer, pathfinder)
@@ -309,6 +316,22 @@ class NavEnv:
         self.tracker.reset(np.array([True]), np.array([self.dtg]), np.array([self.atg]), self.position[None],
                            shortest_path=np.array([self.episode.geodesic_distance]))
         return {"rgb": rgb, "goal": self.episode.goal}
+
+    def expert_action(self) -> int:
+        """The expert's action from the agent's current pose (:mod:`a2data.expert_query`):
+        the recorded action on the episode's expert trajectory, else a re-plan on the
+        episode's distance field to the goal (built on the first query). STOP once exhausted."""
+        if self.episode is None:
+            return 0
+        if self._expert is None:
+            spec, scene = self.episode, self._scenes[self.episode.key[0]]
+            navmap, _ = scene.levels[spec.level]
+            if spec.level not in scene.cell_graphs:
+                scene.cell_graphs[spec.level] = CellGraph(navmap)
+            self._expert = ExpertQuery.build(scene.cell_graphs[spec.level], spec.goal_xz, spec.goal_yaw, self.agent,
+                                             self._expert_config).with_trajectory(
+                spec.start_position[[0, 2]], spec.start_yaw, spec.expert_actions)
+        return self._expert.action(self.sim.state.position_xz, self.sim.state.yaw)
 
     def expert_frames(self, key: EpisodeKey) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Teacher-forcing data of one episode: the views before each expert action.
@@ -383,6 +406,10 @@ class InProcessVecEnv:
     def current_episodes(self) -> list[EpisodeSpec | None]:
         return [env.episode for env in self.envs]
 
+    def expert_actions(self) -> np.ndarray:
+        """(n,) the expert's action from each environment's current pose."""
+        return np.array([env.expert_action() for env in self.envs], np.int64)
+
     def close(self) -> None:
         pass
 
@@ -407,6 +434,8 @@ def _worker(conn, config: EnvConfig, env_index: int, num_envs: int, episodes) ->
                 conn.send(("ok", env.step(arg)))
             elif command == "episode":
                 conn.send(("ok", env.episode))
+            elif command == "expert":
+                conn.send(("ok", env.expert_action()))
             elif command == "close":
                 conn.send(("ok", None))
                 return
@@ -479,6 +508,10 @@ class VecEnv:
 
     def current_episodes(self) -> list[EpisodeSpec | None]:
         return self._call("episode")
+
+    def expert_actions(self) -> np.ndarray:
+        """(n,) the expert's action from each environment's current pose."""
+        return np.array(self._call("expert"), np.int64)
 
     def close(self) -> None:
         for remote in self._remotes:

@@ -13,6 +13,13 @@ acting and in the update, as ZSON does.
 ``bc`` — :func:`a2train.bc.train_bc`: behaviour cloning with teacher forcing on the
 episodes' ``expert_actions``.
 
+``dagger`` — :func:`a2train.dagger.train_dagger`: the learner drives, the expert labels
+every state it visits (β-mixture roll-outs, a replay buffer, BC's loss).
+
+PPO after imitation (the paper's recipe): ``--init`` a BC or DAgger checkpoint and
+``critic_warmup`` value-only updates first, so that the untrained critic's advantages do
+not wreck the imitated policy.
+
 ``resume`` continues from the newest checkpoint of ``<out>`` (weights, optimiser,
 step and update count); environments start fresh episodes and the episode stream
 is re-seeded from the update count, so a resumed run is reproducible but not
@@ -31,15 +38,16 @@ from torch import distributed as distrib
 from a2data.errors import InputError
 from a2train.augment import AugmentConfig
 from a2train.bc import BC_STATS, BCConfig, train_bc
+from a2train.dagger import DAGGER_STATS, DAggerConfig, train_dagger
 from a2train.env import EnvConfig, GoalConfig, make_vec_env
 from a2train.policy import PRESETS, to_torch
 from a2train.ppo import PPO, PPOConfig, RolloutStorage, bootstrap_value, is_distributed
 from a2train.run import SCRATCH, EpisodeStats, Run, init_distributed, latest_checkpoint
 
-ALGOS = ("ppo", "bc")
+ALGOS = ("ppo", "bc", "dagger")
 PPO_STATS = ("value_loss", "action_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
 
-__all__ = ["ALGOS", "FinetuneConfig", "finetune", "latest_checkpoint", "train_bc", "train_ppo"]
+__all__ = ["ALGOS", "FinetuneConfig", "finetune", "latest_checkpoint", "train_bc", "train_dagger", "train_ppo"]
 
 
 @dataclass(frozen=True)
@@ -53,13 +61,13 @@ class FinetuneConfig:
     out: Path = Path("runs/finetune")
     """Run directory (config, checkpoints, metrics.csv, tb/)."""
     algo: str = "ppo"
-    """``ppo`` (DD-PPO) or ``bc`` (behaviour cloning on expert actions)."""
+    """``ppo`` (DD-PPO), ``bc`` (behaviour cloning on expert actions) or ``dagger``."""
     init: str = SCRATCH
     """``scratch`` or a checkpoint (ours, habitat's or ZSON's) to start from; its critic is kept."""
     preset: str = "small"
     """Architecture for ``scratch`` or a file without model args: ``small`` or ``zson``."""
     total_steps: int = 100_000_000
-    """Environment steps (PPO) or expert frames (BC) to train, over all ranks (A²Nav: 100M)."""
+    """Environment steps (PPO, DAgger) or expert frames (BC) to train, over all ranks (A²Nav: 100M)."""
     num_envs: int = 4
     """Environments per process (ZSON: 32 per GPU)."""
     env_processes: bool = True
@@ -74,8 +82,12 @@ class FinetuneConfig:
     """``auto`` (cuda:LOCAL_RANK when available, else cpu), ``cpu`` or ``cuda``."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO / DD-PPO hyper-parameters (ZSON's by default)."""
+    critic_warmup: int = 0
+    """PPO: the first this many updates train the critic head only (after ``init`` from BC/DAgger)."""
     bc: BCConfig = field(default_factory=BCConfig)
     """Behaviour-cloning hyper-parameters."""
+    dagger: DAggerConfig = field(default_factory=DAggerConfig)
+    """DAgger hyper-parameters."""
     augment: AugmentConfig | None = field(default_factory=AugmentConfig)
     """Observation augmentation; None: off."""
     checkpoint_interval: int = 50
@@ -100,6 +112,10 @@ class FinetuneConfig:
         for name in ("total_steps", "num_envs", "checkpoint_interval", "log_interval"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.critic_warmup < 0:
+            problems.append(f"--critic-warmup must be >= 0, got {self.critic_warmup}")
+        if self.critic_warmup and self.algo != "ppo":
+            problems.append("--critic-warmup is for --algo ppo")
         if self.init != SCRATCH and not Path(self.init).is_file():
             problems.append(f"--init {self.init}: no such checkpoint file (or 'scratch')")
         if self.algo == "ppo" and self.num_envs < self.ppo.num_minibatches:
@@ -158,7 +174,8 @@ def train_ppo(run: Run) -> torch.optim.Optimizer:
                 storage.insert(to_torch(observations, device), act, torch.from_numpy(rewards).to(device),
                                torch.from_numpy(dones).to(device))
             storage.compute_returns(bootstrap_value(policy, storage, run.augment), config.ppo.gamma, config.ppo.tau)
-            stats = ppo.update(storage, run.shuffle)
+            # the update count restarts with a fresh --init, so a resumed warm-up goes on where it stopped
+            stats = ppo.update(storage, run.shuffle, value_only=run.update < config.critic_warmup)
             storage.after_update()
             run.advance(steps_per_update)
             if run.log_due():
@@ -171,4 +188,4 @@ def train_ppo(run: Run) -> torch.optim.Optimizer:
 
 
 #: ``algo`` → (loop, the statistics it logs).
-TRAINERS = {"ppo": (train_ppo, PPO_STATS), "bc": (train_bc, BC_STATS)}
+TRAINERS = {"ppo": (train_ppo, PPO_STATS), "bc": (train_bc, BC_STATS), "dagger": (train_dagger, DAGGER_STATS)}

@@ -277,12 +277,17 @@ class PPO:
     def __init__(self, policy: ZSONPolicy, cfg: PPOConfig, augment=None):
         self.policy, self.cfg, self.augment = policy, cfg, augment
         self.params = [p for p in policy.parameters() if p.requires_grad]
+        self.critic_params = [p for p in policy.critic.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(self.params, lr=cfg.lr, eps=cfg.eps, weight_decay=cfg.weight_decay)
         if is_distributed():
             broadcast_module(policy)
 
-    def update(self, storage: RolloutStorage, generator: torch.Generator | None = None) -> dict[str, float]:
-        """Run ``ppo_epochs × num_minibatches`` gradient steps; return mean losses and diagnostics."""
+    def update(self, storage: RolloutStorage, generator: torch.Generator | None = None,
+               value_only: bool = False) -> dict[str, float]:
+        """Run ``ppo_epochs × num_minibatches`` gradient steps; return mean losses and diagnostics.
+
+        ``value_only``: the critic warm-up after imitation — only the critic head learns,
+        from the value loss alone, so actor and shared trunk stay as they are."""
         cfg = self.cfg
         advantages = storage.advantages
         if cfg.normalize_advantage:
@@ -305,13 +310,21 @@ class PPO:
                 else:
                     value_loss = 0.5 * ((ev.values - mb.returns) ** 2).mean()
                 entropy = ev.entropy.mean()
-                loss = cfg.value_loss_coef * value_loss + action_loss - cfg.entropy_coef * entropy
+                loss = cfg.value_loss_coef * value_loss
+                if not value_only:
+                    loss = loss + action_loss - cfg.entropy_coef * entropy
+                params = self.critic_params if value_only else self.params
 
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                if value_only:  # Adam skips parameters without a gradient
+                    critic = {id(p) for p in params}
+                    for p in self.params:
+                        if id(p) not in critic:
+                            p.grad = None
                 if is_distributed():
-                    all_reduce_gradients(self.params)
-                grad_norm = nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+                    all_reduce_gradients(params)
+                grad_norm = nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 self.optimizer.step()
 
                 with torch.no_grad():

@@ -189,6 +189,7 @@ def test_worker_processes_match_the_in_process_variant(config):
             episodes += int(da.sum())
         assert episodes > 0  # random actions STOP now and then: auto-reset was exercised
         assert [s.key for s in local.current_episodes()] == [s.key for s in remote.current_episodes()]
+        np.testing.assert_array_equal(local.expert_actions(), remote.expert_actions())  # DAgger's labels
     finally:
         remote.close()
 
