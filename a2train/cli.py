@@ -122,7 +122,9 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="a2train", description="Fine-tune and evaluate A²Nav action navigators.")
+    from a2data.cli.parser import CommandParser
+
+    parser = CommandParser(prog="a2train", description="Fine-tune and evaluate A²Nav action navigators.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (help_text, add, _) in COMMANDS.items():
         add(sub.add_parser(name, help=help_text, description=help_text))

@@ -23,8 +23,9 @@ COMMANDS = {
 
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
+    from .parser import CommandParser
 
-    parser = argparse.ArgumentParser(prog="a2data", description="A²Nav action-aware navigation data toolkit.")
+    parser = CommandParser(prog="a2data", description="A²Nav action-aware navigation data toolkit.")
     parser.add_argument("--version", action="version", version=f"a2data {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, help_text in COMMANDS.items():
