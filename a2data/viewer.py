@@ -56,6 +56,8 @@ from .sim import replay_actions
 
 APPLICATION_ID = "a2data_view"
 """Rerun application id of every recording (no '/')."""
+VIEWER_PORT = 9876
+"""Port a spawned Rerun viewer listens on (the SDK's default)."""
 WORLD = "world"
 TOPDOWN = "topdown"
 STEP_TIMELINE = "step"
@@ -412,6 +414,29 @@ def log_dataset(rec, dataset: Dataset, episodes: Sequence[Episode], config: View
     return {"scenes": len(maps), "episodes": len(episodes), "steps": steps}
 
 
+def display_problem(port: int | None = None) -> str | None:
+    """Why a spawned Rerun viewer could not show anything here, or None.
+
+    On Linux the viewer needs an X11 or Wayland display (``DISPLAY`` /
+    ``WAYLAND_DISPLAY``) unless a viewer already listens on ``port`` (default
+    :data:`VIEWER_PORT`; then ``rr.spawn`` only connects to it). Checked before
+    spawning, since a viewer that cannot open a window prints seconds of errors
+    before the SDK gives up.
+    """
+    import os
+    import socket
+
+    port = VIEWER_PORT if port is None else port
+    if not sys.platform.startswith("linux") or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return None
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return None
+    except OSError:
+        return (f"no display to open a Rerun viewer in (DISPLAY and WAYLAND_DISPLAY are unset and no viewer listens "
+                f"on port {port}); use --save OUT.rrd (then `rerun OUT.rrd` where there is a display) or --serve")
+
+
 def recording(save: Path | None = None, serve: bool = False, spawn: bool = False, blueprint=None,
               recording_id: str | None = None):
     """A Rerun recording stream writing to ``save`` (.rrd), serving a web viewer, or spawning a viewer."""
@@ -424,6 +449,9 @@ def recording(save: Path | None = None, serve: bool = False, spawn: bool = False
         uri = rec.serve_grpc(default_blueprint=blueprint)
         rr.serve_web_viewer(connect_to=uri, open_browser=False)
     elif spawn:
+        problem = display_problem()
+        if problem is not None:
+            raise InputError(problem)
         # The viewer binary ships with rerun-sdk beside the interpreter; a venv's bin/ need not be on PATH.
         beside = Path(sys.executable).with_name("rerun")
         try:

@@ -183,3 +183,26 @@ def test_bad_selection_is_a_user_error(root, tmp_path):
     assert len(select_episodes(ds, [], limit=3)) == 3
     assert run_command("view", [str(root), "--save", str(tmp_path / "x.txt")]) == 2
     assert run_command("view", [str(root), "--action", "goPast", "--save", str(tmp_path / "x.rrd")]) == 2
+
+
+def test_no_display_is_said_once_before_any_work(root, monkeypatch, capsys):
+    import socket
+
+    from a2data import viewer
+
+    with socket.socket() as free:  # a port no viewer listens on
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    monkeypatch.setattr(viewer, "VIEWER_PORT", port)
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert run_command("view", [str(root), "--limit", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no display" in err and "--save OUT.rrd" in err
+    with socket.socket() as listening:  # a viewer already listens: spawning only connects to it
+        listening.bind(("127.0.0.1", port))
+        listening.listen()
+        assert viewer.display_problem() is None
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert viewer.display_problem() is None

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..reader import open_dataset
-from ..viewer import ViewConfig, default_blueprint, log_dataset, recording, select_episodes
+from ..viewer import ViewConfig, default_blueprint, display_problem, log_dataset, recording, select_episodes
 
 DEFAULT_LIMIT = 8
 """Episodes shown when --limit is not given (each is rendered at every step)."""
@@ -42,6 +42,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--max-faces must be >= 1, got {args.max_faces}")
     if args.save is not None and args.save.suffix != ".rrd":
         raise InputError(f"--save {args.save}: expected a .rrd file name")
+    spawn = args.save is None and not args.serve
+    if spawn and (problem := display_problem()) is not None:  # before loading anything
+        raise InputError(problem)
     dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
     if len(dataset) == 0:
         raise InputError(f"{args.path}: no episodes match the selection")
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     first_scene = episodes[0].scene_id if episodes else (dataset.scene_ids[0] if dataset.scene_ids else None)
     focus = dataset.scene_maps(first_scene).scene.bounds if first_scene is not None else None
     blueprint = default_blueprint(episodes[0] if episodes else None, dataset.scene_ids, focus)
-    rec = recording(save=args.save, serve=args.serve, spawn=args.save is None and not args.serve, blueprint=blueprint)
+    rec = recording(save=args.save, serve=args.serve, spawn=spawn, blueprint=blueprint)
     started = time.perf_counter()
     counts = log_dataset(rec, dataset, episodes, config)
     try:
