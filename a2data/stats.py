@@ -7,10 +7,12 @@ writes ``README.md`` linking them. Files written into the output folder:
 =============================  =====================================================
 ``geodesic_distance.png``      histogram of geodesic distance (m), one panel per action
 ``geodesic_ratio.png``         histogram of geodesic / euclidean distance per action
-``episodes_per_scene.png``     bars: episodes per scene, one colour per action
+``episodes_per_scene.png``     bars: episodes per scene, one colour per action (not drawn
+                               when every scene has the same count: README.md says so)
 ``rejections.png``             bars: rejected samples per reason, per action
 ``goal_images.png``            grid of goal images, one row per action
-``topdown_<scene>.png``        top-down map (a2data.topdown) with a sample of paths
+``topdown_<scene>.png``        top-down map (a2data.topdown) with a sample of paths, for
+                               every scene up to ``max_topdown_scenes`` (natural order)
 ``README.md``                  summary table and links to the above
 =============================  =====================================================
 """
@@ -21,6 +23,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
+
+import re
 
 import numpy as np
 
@@ -37,12 +41,15 @@ class StatsConfig:
     """Goal images per row of the grid."""
     paths_per_scene: int = 20
     """Paths drawn on each scene's top-down map (spread over the actions)."""
-    max_topdown_scenes: int = 8
-    """Top-down maps drawn at most (the first scenes in id order)."""
+    max_topdown_scenes: int = 50
+    """Top-down maps drawn at most: every scene up to this many, else the first ones in
+    natural order (``procedural-3`` before ``procedural-10``); ``--scene`` picks others."""
     seed: int = 0
     """Seed of the samples of goal images and paths."""
     dpi: int = 110
     """Resolution of the PNGs."""
+    progress: bool = True
+    """Show a progress bar over the top-down maps (each loads its scene)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +70,37 @@ class DatasetFigures:
     rejections: Mapping[str, Mapping[str, int]]
     expert_steps: Mapping[str, np.ndarray] = field(default_factory=dict)
     """action → (n,) number of expert actions per episode."""
+
+
+def plural(count: int, noun: str) -> str:
+    """``1 action``, ``2 actions``.
+
+    >>> plural(1, "action"), plural(0, "scene")
+    ('1 action', '0 scenes')
+    """
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
+
+def natural_key(scene_id: str) -> tuple:
+    """Sort key that orders the numbers inside ids by value: ``procedural-3`` < ``procedural-10``."""
+    return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", scene_id))
+
+
+def topdown_scenes(scene_ids, limit: int) -> list[str]:
+    """The scenes ``a2data stats`` draws maps of: the first ``limit`` in natural order."""
+    return sorted(scene_ids, key=natural_key)[:limit]
+
+
+def uniform_counts(figures: "DatasetFigures") -> dict[str, int] | None:
+    """action → the episode count every scene has, when each action's count is the same
+    in every scene of the selection; None when some differ (then bars say more)."""
+    counts = {}
+    for action in figures.actions:
+        values = {figures.episodes.get((scene, action), 0) for scene in figures.scene_ids}
+        if len(values) != 1:
+            return None
+        counts[action] = values.pop()
+    return counts
 
 
 def dataset_figures(dataset: Dataset) -> DatasetFigures:
@@ -198,19 +236,28 @@ def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsC
                                          out / "geodesic_distance.png", config),
         "geodesic_ratio": _histograms(figures.ratio, "geodesic / euclidean", "path tortuosity per action",
                                       out / "geodesic_ratio.png", config),
-        "episodes_per_scene": _grouped_bars(
+    }
+    stale = out / "episodes_per_scene.png"
+    if uniform_counts(figures) is None:
+        written["episodes_per_scene"] = _grouped_bars(
             list(figures.scene_ids),
             {a: [figures.episodes.get((s, a), 0) for s in figures.scene_ids] for a in figures.actions},
-            "episodes", "episodes per scene", out / "episodes_per_scene.png", config,
-        ),
-    }
+            "episodes", "episodes per scene", stale, config,
+        )
+    elif stale.exists():  # from an earlier report of this folder: it would contradict README.md
+        stale.unlink()
     reasons = sorted({r for counts in figures.rejections.values() for r in counts})
     written["rejections"] = _grouped_bars(
         reasons, {a: [figures.rejections[a].get(r, 0) for r in reasons] for a in figures.actions},
         "rejected samples", "rejection reasons (from meta/shards.parquet)", out / "rejections.png", config,
     )
     written["goal_images"] = _goal_image_grid(dataset, out / "goal_images.png", config)
-    for scene_id in figures.scene_ids[: config.max_topdown_scenes]:
+    scenes = topdown_scenes(figures.scene_ids, config.max_topdown_scenes)
+    if config.progress:
+        from tqdm import tqdm
+
+        scenes = tqdm(scenes, unit="map", desc="top-down maps", leave=False)
+    for scene_id in scenes:
         written[f"topdown_{scene_id}"] = _topdown(dataset, scene_id, out / f"topdown_{scene_id}.png", config)
     readme = out / "README.md"
     readme.write_text(_markdown(dataset, figures, written), encoding="utf-8")
@@ -222,9 +269,19 @@ def _markdown(dataset: Dataset, figures: DatasetFigures, written: Mapping[str, P
     lines = [
         f"# Dataset statistics: `{dataset.root}`",
         "",
-        f"{figures.total} episodes, {len(figures.actions)} actions, {len(figures.scene_ids)} scenes "
-        f"(splits: {', '.join(dataset.splits) or 'none recorded'}).",
+        f"{plural(figures.total, 'episode')}, {plural(len(figures.actions), 'action')}, "
+        f"{plural(len(figures.scene_ids), 'scene')} (splits: {', '.join(dataset.splits) or 'none recorded'}).",
         "",
+    ]
+    uniform = uniform_counts(figures)
+    if uniform is not None:
+        each = ", ".join(f"{plural(n, 'episode')} of {a}" for a, n in uniform.items())
+        lines += [f"Every scene has {each} (so no episodes-per-scene figure).", ""]
+    drawn = sum(name.startswith("topdown_") for name in written)
+    if drawn < len(figures.scene_ids):
+        lines += [f"Top-down maps of the first {drawn} of {len(figures.scene_ids)} scenes in natural order "
+                  f"(`a2data stats --scene S ...` draws others).", ""]
+    lines += [
         "| action | episodes | scenes | geodesic median (m) | geodesic range (m) | ratio median | expert steps median | rejected |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]

@@ -36,6 +36,13 @@ def test_scene_json_and_png(tmp_path, capsys):
     assert data["level0_navigable"].dtype == bool and data["level0_resolution"] == 0.05
 
 
+def test_png_is_announced(tmp_path, capsys):
+    png = tmp_path / "maps" / "map.png"
+    assert main(["scene", "procedural:3", "--png", str(png)]) == 0
+    assert f"top-down map → {png}" in capsys.readouterr().out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_resolution_override(capsys):
     assert main(["scene", "procedural:3", "--json", "--resolution", "0.1"]) == 0
     coarse = json.loads(capsys.readouterr().out)["levels"][0]["navigable_area_m2"]

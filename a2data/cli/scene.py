@@ -82,9 +82,13 @@ def run(args: argparse.Namespace) -> int:
             count = sum(e.region_id == region.id for e in entrances)
             print(f"  region {region.id:>3} {region.label:<14} level {region.level}  entrances {count}")
     if args.png:
-        save_topdown(args.png, navmaps, scene.regions, entrances, scene.doors, title=scene.scene_id)
+        written = save_topdown(args.png, navmaps, scene.regions, entrances, scene.doors, title=scene.scene_id)
+        if not args.json:
+            print(f"  top-down map → {written}")
     if args.save_navmap:
         save_navmaps(args.save_navmap, navmaps)
+        if not args.json:
+            print(f"  navigable grids → {args.save_navmap}")
     if args.export:
         glb, sidecar = export_scene(scene, args.export)
         if not args.json:

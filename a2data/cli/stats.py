@@ -20,7 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bins", type=int, default=d.bins, help="histogram bins (default %(default)s)")
     parser.add_argument("--paths-per-scene", type=int, default=d.paths_per_scene, metavar="N",
                         help="paths drawn on each top-down map (default %(default)s)")
+    parser.add_argument("--max-topdown", type=int, default=d.max_topdown_scenes, metavar="N",
+                        help="top-down maps of at most N scenes, the first in natural order (default %(default)s)")
     parser.add_argument("--seed", type=int, default=d.seed, help="seed of the image and path samples (default %(default)s)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,9 +31,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--bins must be >= 1, got {args.bins}")
     if args.paths_per_scene < 0:
         raise InputError(f"--paths-per-scene must be >= 0, got {args.paths_per_scene}")
+    if args.max_topdown < 0:
+        raise InputError(f"--max-topdown must be >= 0, got {args.max_topdown}")
     dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
     if len(dataset) == 0:
         raise InputError(f"{args.path}: no episodes match the selection")
-    written = write_report(dataset, args.out, StatsConfig(bins=args.bins, paths_per_scene=args.paths_per_scene, seed=args.seed))
+    written = write_report(dataset, args.out, StatsConfig(
+        bins=args.bins, paths_per_scene=args.paths_per_scene, max_topdown_scenes=args.max_topdown, seed=args.seed,
+        progress=not args.no_progress))
     print(f"a2data stats: {len(dataset)} episodes → {len(written) - 1} figures and {written['README']}")
     return 0
