@@ -36,6 +36,7 @@ import json
 import os
 import pickle
 import re
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -43,6 +44,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import DatasetError, InputError
+from .humanize import rate_estimate
 from .shards import DatasetLayout, _atomic_write, read_shard, read_shards_table, sha256_file
 
 EMBEDDINGS_DIR = "embeddings"
@@ -90,6 +92,8 @@ class EmbedConfig:
     """Goal images per forward pass."""
     actions: tuple[str, ...] = ()
     """Only shards of these actions (empty: all)."""
+    scenes: tuple[str, ...] = ()
+    """Only shards of these scene ids, e.g. ``procedural-3`` (empty: all)."""
     overwrite: bool = False
     """Recompute every shard even if its embeddings look complete, and allow replacing
     embeddings made with other weights."""
@@ -274,8 +278,12 @@ def weights_id(meta: dict) -> str:
 # --------------------------------------------------------------------------- embed
 
 
-def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = None) -> EmbedResult:
-    """Embed every goal image of the dataset (see the module docstring); resumable."""
+def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = None,
+                  log: Callable[[str], None] | None = None) -> EmbedResult:
+    """Embed every goal image of the dataset (see the module docstring); resumable.
+
+    ``log`` (e.g. ``print``) gets what is to do before the model loads and, after the
+    first batch, the time the rest will take at that speed."""
     layout = DatasetLayout(config.root)
     if not layout.info_path.is_file():
         raise DatasetError(f"no dataset at {config.root} ({layout.info_path} missing)")
@@ -285,7 +293,18 @@ def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = 
         if unknown:
             raise InputError(f"dataset at {config.root} has no {', '.join(unknown)} shards")
         rows = [r for r in rows if r["action"] in config.actions]
+    if config.scenes:
+        unknown = sorted(set(config.scenes) - {r["scene_id"] for r in rows})
+        if unknown:
+            have = sorted({r["scene_id"] for r in rows})
+            kind = f"{'/'.join(config.actions)} " if config.actions else ""
+            raise InputError(f"dataset at {config.root} has no {kind}shards of scene(s) "
+                             f"{', '.join(unknown)} (it has {len(have)}: {', '.join(have[:5])}{' ...' if len(have) > 5 else ''})")
+        rows = [r for r in rows if r["scene_id"] in config.scenes]
     model_dir = embeddings_root(config.root) / model_dir_name(config.clip_model)
+    if log is not None:
+        log(f"a2data embed: {sum(r['rows'] for r in rows)} goal images in {len(rows)} shard(s) of "
+            f"{len({r['scene_id'] for r in rows})} scene(s); loading CLIP {config.clip_model} on {config.device}")
     model, preprocess, meta = load_clip(config.clip_model, config.weights, config.pretrained, config.device, config.cache_dir)
     wid = weights_id(meta)
     info_path = model_dir / EMBED_INFO_NAME
@@ -296,13 +315,18 @@ def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = 
     dim = old.get("dim") if old is not None and old.get("weights") == wid else None
     todo = [r for r in rows if config.overwrite or not _is_complete(
         embedding_path(config.root, config.clip_model, r["action"], r["scene_id"], r["shard_index"]), r, wid, dim)]
+    total = sum(r["rows"] for r in todo)
     bar = None
     if config.progress and progress is None:
         from tqdm import tqdm
 
-        bar = tqdm(total=sum(r["rows"] for r in todo), unit="img", desc=f"embed {config.clip_model}")
+        bar = tqdm(total=total, unit="img", desc=f"embed {config.clip_model}")
         progress = bar.update
+    say = (bar.write if bar is not None else log) if log is not None else None
+    if say is not None and len(todo) < len(rows):
+        say(f"  {len(rows) - len(todo)} shard(s) already embedded with these weights; {total} images to go")
     images = 0
+    started = None
     try:
         for row in todo:
             table = read_shard(layout.resolve(row["path"])).select(["episode_id", "goal_image"])
@@ -311,9 +335,15 @@ def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = 
             parts = []
             for start in range(0, len(goal_bytes), config.batch_size):
                 chunk = goal_bytes[start : start + config.batch_size]
+                if started is None:
+                    started = time.perf_counter()
                 parts.append(encode_images(model, preprocess, chunk, config.device))
                 if progress is not None:
                     progress(len(chunk))
+                if say is not None and images == 0 and start == 0 and total > len(chunk):
+                    hint = " (--device cuda on a GPU)" if config.device == "cpu" else ""
+                    say(f"  {rate_estimate(len(chunk), time.perf_counter() - started, total, 'images')} "
+                        f"on {config.device}{hint}")
             array = np.concatenate(parts) if parts else np.zeros((0, dim or 0), np.float32)
             dim = int(array.shape[1])
             if not (old is not None and old.get("weights") == wid and old.get("dim") == dim):

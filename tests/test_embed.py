@@ -123,6 +123,23 @@ def test_weights_file_replaces_random_embeddings_only_with_overwrite(dataset, tm
     assert load_embeddings(dataset, "goTo", "procedural-3").shape == (5, 384)
 
 
+def test_scene_limits_the_shards_and_the_start_prints_an_estimate(tmp_path, capsys):
+    import re
+
+    two = build_dataset(tmp_path, ("procedural:3", "procedural:7"), ("goTo",), episodes=2, shard_size=2)
+    capsys.readouterr()
+    assert embed(str(two), "--clip-model", MODEL, "--clip-pretrained", "none", "--scene", "procedural-7",
+                 "--batch-size", "1") == 0
+    out = capsys.readouterr().out
+    assert "a2data embed: 2 goal images in 1 shard(s) of 1 scene(s); loading CLIP ViT-S-32 on cpu" in out
+    assert re.search(r"≈ \d+ s for 2 images at [\d.]+ images/s on cpu \(--device cuda on a GPU\)", out)
+    assert load_embeddings(two, "goTo", "procedural-7").shape == (2, 384)
+    with pytest.raises(DatasetError):
+        load_embeddings(two, "goTo", "procedural-3")
+    with pytest.raises(InputError, match=r"no shards of scene\(s\) procedural-9 \(it has 2: procedural-3, procedural-7\)"):
+        embed(str(two), "--clip-model", MODEL, "--clip-pretrained", "none", "--scene", "procedural-9")
+
+
 def test_importing_a2data_embed_does_not_import_torch():
     code = "import sys, a2data, a2data.embed, a2data.cli.embed; assert 'torch' not in sys.modules, 'torch imported'"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
