@@ -474,9 +474,33 @@ def _summarise(config, scene_rows, results, seconds, log) -> int:
         log(f"  episodes per scene: min {min(per_scene)}, max {max(per_scene)}")
     if rejections:
         tried = made + sum(rejections.values())
-        log("  rejections: " + ", ".join(f"{k} {v} ({100 * v / tried:.0f}%)" for k, v in rejections.most_common()))
+        log("  rejections (`a2data build --help` explains each): "
+            + ", ".join(f"{k} {v} ({100 * v / tried:.0f}%)" for k, v in rejections.most_common()))
     for row in skipped:
         log(f"  skipped {row['scene_id']}: {row['error']}")
     for row in failed:
         log(f"  FAILED {row['scene_id']}: {row['error']}")
+    if ok:
+        _next_steps(config, ok[0]["scene_id"], episodes, log)
     return 1 if failed else 0
+
+
+def _next_steps(config: BuildConfig, scene_id: str, episodes: int, log) -> None:
+    """The dataset's size on disk and the commands that look at it and prepare training."""
+    import shlex
+
+    from .humanize import format_bytes
+
+    root = Path(config.out)
+    size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+    out = shlex.quote(str(config.out))
+    log(f"  {out}: {format_bytes(size)} on disk")
+    steps = [
+        (f"a2data view {out} --scene {scene_id} --action {config.action} --limit 5",
+         "look at episodes in Rerun (no display: --save ep.rrd)"),
+        (f"a2data stats {out} --out stats/", "figures and a summary"),
+        (f"a2data embed {out}", f"CLIP goal embeddings for a2train ({episodes} images; prints its estimate)"),
+    ]
+    width = max(len(command) for command, _ in steps)
+    for i, (command, what) in enumerate(steps):
+        log(f"  {'next:' if i == 0 else '     '} {command:<{width}}  # {what}")

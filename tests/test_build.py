@@ -305,3 +305,33 @@ def test_readme_main_command_builds_a_valid_dataset(tmp_path):
     for rec in records(out, "goInto"):
         image = cv2.imdecode(np.frombuffer(rec.goal_image, np.uint8), cv2.IMREAD_COLOR)
         assert image.shape == (128, 128, 3) and image.std() > 5.0
+
+
+def test_summary_gives_the_size_on_disk_and_what_to_do_next(tmp_path, capsys):
+    from a2data.humanize import format_bytes
+
+    out = tmp_path / "ds"
+    assert build(tmp_path, out, "goInto", uris=SCENES[:1], episodes=2, shard=2) == 0
+    printed = capsys.readouterr().out
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    assert f"  {out}: {format_bytes(size)} on disk" in printed
+    for command in (f"next: a2data view {out} --scene procedural-11 --action goInto --limit 5",
+                    f"a2data stats {out} --out stats/", f"a2data embed {out} "):
+        assert command in printed
+
+
+def test_every_rejection_reason_is_explained_in_help_and_readme(capsys):
+    import re
+
+    from a2data.sampling import REJECTION_REASONS
+
+    source = "".join(p.read_text() for p in (ROOT / "a2data" / "sampling").glob("*.py"))
+    raised = set(re.findall(r'Rejected\("(\w+)"\)', source)) | set(re.findall(r'"(view_[a-z_]+)"', source))
+    assert raised == set(REJECTION_REASONS)
+    with pytest.raises(SystemExit):
+        main(["build", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())  # --help wraps the lines
+    readme = (ROOT / "README.md").read_text()
+    for reason, text in REJECTION_REASONS.items():
+        assert f"{reason} {text}" in help_text
+        assert f"| `{reason}` | {text} |" in readme

@@ -6,13 +6,27 @@ import argparse
 from pathlib import Path
 
 from ..build import EXECUTORS, BuildConfig, build
-from ..sampling import ACTIONS
+from ..sampling import ACTIONS, REJECTION_REASONS
 
 _DEFAULTS = BuildConfig(action="goTo", scenes=Path("."))
+EPILOG_COLUMNS = 100
+"""Width the rejection reasons of ``--help`` are wrapped to."""
+
+
+def rejections_epilog() -> str:
+    """``--help``'s explanation of the rejection reasons the summary counts."""
+    import textwrap
+
+    width = max(map(len, REJECTION_REASONS))
+    lines = [textwrap.fill(text, EPILOG_COLUMNS, initial_indent=f"  {reason:<{width}}  ", subsequent_indent=" " * (width + 4))
+             for reason, text in REJECTION_REASONS.items()]
+    return "rejection reasons (proposals dropped, counted in the summary and meta/shards.parquet):\n" + "\n".join(lines)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = _DEFAULTS
+    parser.epilog = rejections_epilog()
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("--action", required=True, metavar="ACTION", help=f"one of {', '.join(ACTIONS)}")
     parser.add_argument("--scenes", required=True, type=Path, metavar="MANIFEST", help="text file of scene URIs")
     parser.add_argument("--out", type=Path, default=d.out, help="dataset directory (default %(default)s)")

@@ -79,12 +79,40 @@ class SamplingConfig:
             raise ValueError("SamplingConfig: view_attempts and max_proposals_per_episode must be >= 1")
 
 
+_DEFAULTS = SamplingConfig()
+
+REJECTION_REASONS = {
+    "no_candidate_cells": "the sampler had no navigable cell to draw a point from (e.g. none within "
+                          f"entrance_radius = {_DEFAULTS.entrance_radius} m of the entrance, on its island)",
+    "floor_change": f"start and goal heights differ by more than max_floor_delta = {_DEFAULTS.max_floor_delta} m "
+                    "(another floor)",
+    "different_island": "start and goal lie on different islands (no navigable connection)",
+    "unreachable": "the path graph found no path from start to goal",
+    "too_short": f"geodesic distance below min_geodesic = {_DEFAULTS.min_geodesic} m "
+                 f"(goPast: gopast_min_geodesic = {_DEFAULTS.gopast_min_geodesic} m)",
+    "too_long": f"geodesic distance above max_geodesic = {_DEFAULTS.max_geodesic} m",
+    "near_straight": f"habitat's rule: geodesic / euclidean below {_DEFAULTS.near_straight_ratio} "
+                     "(only with reject_near_straight, off by default)",
+    "view_empty": f"over {_DEFAULTS.view_max_empty_fraction:.0%} of the goal image's rays hit nothing "
+                  "(it looks out of the mesh); counted per heading tried, up to view_attempts = "
+                  f"{_DEFAULTS.view_attempts} per proposal",
+    "view_near_wall": f"over {_DEFAULTS.view_max_near_fraction:.0%} of the goal image is nearer than "
+                      f"view_near_depth = {_DEFAULTS.view_near_depth} m (it shows a wall); counted per heading tried",
+    "expert_failed": "the expert's STOP / MOVE_FORWARD / TURN actions could not follow the path to the goal",
+    "no_eligible_region": "no region with the entrances the action needs (goThrough: two)",
+    "path_misses_region": "goThrough: the shortest path does not enter the region near entrance A and leave it "
+                          f"near entrance B (through_entrance_tolerance = {_DEFAULTS.through_entrance_tolerance} m)",
+}
+"""Every reason a proposal is rejected for (:class:`Rejected`), explained: the one place
+the build summary, ``a2data build --help`` and the README take their words from."""
+
+
 _JITTER = 0.45
 """Sampled points lie within ±0.45 cell of a cell centre: inside the cell, off the grid lattice."""
 
 
 class Rejected(Exception):
-    """A proposal failed a check; ``reason`` names which."""
+    """A proposal failed a check; ``reason`` (a key of :data:`REJECTION_REASONS`) names which."""
 
     def __init__(self, reason: str):
         super().__init__(reason)
