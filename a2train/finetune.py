@@ -313,6 +313,7 @@ def _finetune(config: FinetuneConfig, ranks: Ranks, device: torch.device) -> Pat
     # -- policy, environments, run directory ------------------------------------------------
     env_probe = EnvConfig(config.data, config.action, config.split, config.goal_source, config.clip_model,
                           config.pixel_goal_dim)
+    dataset_selection(env_probe)  # an action or split the dataset lacks fails here: no run folder, no progress bar
     policy, resumed, step, update = build_policy(config, goal_dim(env_probe), device)
     # a resumed run draws new episode streams and samples: seeds derive from (seed, rank, update)
     seeds = np.random.SeedSequence([config.seed, ranks.rank, update]).generate_state(3)

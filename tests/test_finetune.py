@@ -99,6 +99,14 @@ def test_bad_inputs_exit_2(dataset, tmp_path, capsys):
     assert "a2data embed" in capsys.readouterr().err
 
 
+def test_an_action_the_dataset_lacks_fails_before_the_run_starts(dataset, tmp_path, capsys):
+    run = tmp_path / "runs" / "goInto-bc"
+    assert main(["finetune", "--data", str(dataset), "--action", "goInto", "--algo", "bc", "--out", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "no action 'goInto' (it has 'goTo')" in err and "%|" not in err  # no progress bar was shown
+    assert not (tmp_path / "runs").exists()
+
+
 def test_inflection_weights():
     assert inflection_weights(np.array([1, 1, 1, 2, 0]), 2.5).tolist() == [2.5, 1.0, 1.0, 2.5, 2.5]
     assert inflection_coefficient([np.array([1, 1, 1, 0])]) == 2.0  # 4 steps, 2 inflections
