@@ -233,8 +233,9 @@ COMMANDS = {
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The argument parser; with ``only``, just that command gets its options (``parse`` then needs no torch)."""
     from a2data import __version__
+    from a2data.cli.parser import CommandParser
 
-    parser = argparse.ArgumentParser(prog="a2train", description="Fine-tune and evaluate A²Nav action navigators.")
+    parser = CommandParser(prog="a2train", description="Fine-tune and evaluate A²Nav action navigators.")
     parser.add_argument("--version", action="version", version=f"a2train {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (help_text, add, _) in COMMANDS.items():

@@ -32,7 +32,7 @@ from torch import distributed as distrib
 
 from a2train.augment import ImageAugment
 from a2train.checkpoint import Checkpoint, load_policy, save_checkpoint
-from a2train.env import EnvConfig, goal_dim
+from a2train.env import EnvConfig, dataset_selection, goal_dim
 from a2train.policy import PRESETS, ZSONPolicy
 from a2train.ppo import is_distributed
 
@@ -183,6 +183,7 @@ class Run:
     def __init__(self, config: "FinetuneConfig", ranks: Ranks, device: torch.device, stats: tuple[str, ...]):
         self.config, self.ranks, self.device = config, ranks, device
         probe = config.env_config()
+        dataset_selection(probe)  # an action or split the dataset lacks fails here: no run folder, no progress bar
         self.policy, self.resumed, self.step, self.update = build_policy(config, goal_dim(probe), device)
         # a resumed run draws new episode streams and samples: seeds derive from (seed, rank, update)
         seeds = np.random.SeedSequence([config.seed, ranks.rank, self.update]).generate_state(3)
