@@ -172,3 +172,21 @@ def test_vlnce_export_reads_back(dataset, records, tmp_path):
         end = np.array(truth["locations"][-1])
         assert np.linalg.norm(end[[0, 2]] - record.episode.goal_position[[0, 2]]) <= 1.0
     assert run_command("export", ["vlnce", str(dataset), "--out", str(tmp_path / "r2r")]) == 2  # exists
+
+
+def test_every_vln_rejection_reason_is_explained_in_help_and_readme(capsys):
+    import re
+
+    from a2data.cli import main
+    from a2data.vln.chain import VLN_REJECTION_REASONS
+
+    root = Path(__file__).resolve().parents[1]
+    source = (root / "a2data" / "vln" / "chain.py").read_text()
+    counted = set(re.findall(r'Rejected\("(vln_\w+)"\)', source)) | set(re.findall(r'stats\["(vln_\w+)"\]', source))
+    assert counted == set(VLN_REJECTION_REASONS)
+    with pytest.raises(SystemExit):
+        main(["build", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    readme = (root / "README.md").read_text()
+    for reason, text in VLN_REJECTION_REASONS.items():
+        assert f"{reason} {text}" in help_text and f"| `{reason}` | {text} |" in readme

@@ -94,6 +94,26 @@ class VLNConfig:
             raise ValueError("VLNConfig: attempts_per_subtask >= 1 and success_distance > 0")
 
 
+_DEFAULTS = VLNConfig()
+
+VLN_REJECTION_REASONS = {
+    "vln_no_object": "vln: no piece of furniture on the floor to go to",
+    "vln_passes_no_object": f"vln goPast: the sub-path passes no furniture within pass_distance = "
+                            f"{_DEFAULTS.pass_distance} m of its middle part",
+    "vln_no_entrance_near": "vln goInto / goThrough: no entrance of a usable room within entrance_radius of where "
+                            "the chain stands",
+    "vln_start_in_no_room": "vln exit: the chain stands in no usable room",
+    "vln_repeated_landmark": "vln: a sub-task would name the landmark of the one before",
+    "vln_chain_stuck": f"vln: no sub-task could follow after attempts_per_subtask = {_DEFAULTS.attempts_per_subtask} "
+                       "proposals",
+    "vln_too_long": f"vln: the reference path is longer than max_path_length = {_DEFAULTS.max_path_length} m",
+    "vln_goal_too_close": f"vln: the final goal is nearer than min_goal_distance = {_DEFAULTS.min_goal_distance} m "
+                          "(geodesic) to the start",
+}
+"""Rejections of VLN chains beside :data:`a2data.sampling.REJECTION_REASONS` (same words in
+``--help`` and the README)."""
+
+
 NEXT_ACTIONS = {
     None: ("exit", "goPast", "goTo", "goThrough", "goInto"),
     "exit": ("goThrough", "goInto", "goPast", "goTo"),
