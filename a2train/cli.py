@@ -272,12 +272,48 @@ def _run_vln_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _vln_view_parser(parser: argparse.ArgumentParser) -> None:
+    from a2train.vln.evaluation import GOALS, ROWS, SUBTASK_SOURCES, VLNEvalConfig
+
+    d = VLNEvalConfig(episodes=Path("."), rows=("expert",))
+    parser.add_argument("--episodes", required=True, type=Path, metavar="DATA", help="dataset with vln episodes")
+    parser.add_argument("--episode", required=True, metavar="SCENE/ID", help="the episode, e.g. procedural-3/0")
+    parser.add_argument("--row", choices=ROWS, default="expert", help="who walks it (default %(default)s)")
+    parser.add_argument("--navigator", action="append", default=[], metavar="ACTION=CKPT", help="as for vln-eval")
+    parser.add_argument("--goal", choices=GOALS, default=d.goal, help="as for vln-eval (default %(default)s)")
+    parser.add_argument("--subtasks", choices=SUBTASK_SOURCES, default=d.subtasks, help="as for vln-eval")
+    parser.add_argument("--m-s", type=int, default=d.m_s, help="steps per sub-task (default %(default)s)")
+    parser.add_argument("--m-e", type=int, default=d.m_e, help="steps per episode (default %(default)s)")
+    parser.add_argument("--clip-weights", type=Path, default=None, metavar="FILE", help="local CLIP weights")
+    parser.add_argument("--save", type=Path, default=None, metavar="OUT.rrd", help="write the recording to a file")
+    parser.add_argument("--no-observations", action="store_true", help="do not render the agent's view")
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed (default %(default)s)")
+
+
+def _run_vln_view(args: argparse.Namespace) -> int:
+    from a2train.vln.evaluation import VLNEvalConfig, VLNEvaluator, parse_navigator
+    from a2train.vln.view import VLNViewConfig, vln_view
+
+    if args.save is not None and args.save.suffix != ".rrd":
+        raise InputError(f"--save {args.save}: expected a .rrd file name")
+    config = VLNEvalConfig(
+        episodes=args.episodes, navigators=tuple(parse_navigator(n) for n in args.navigator), goal=args.goal,
+        subtasks=args.subtasks, m_s=args.m_s, m_e=args.m_e, rows=(args.row,), clip_weights=args.clip_weights,
+        seed=args.seed, progress=False)
+    view = VLNViewConfig(args.episodes, args.episode, args.row, args.save, not args.no_observations)
+    steps = vln_view(view, VLNEvaluator(config))
+    print(f"a2train vln-view: {args.episode} walked by {args.row}, {steps} steps" + (f" → {args.save}" if args.save else ""))
+    return 0
+
+
 COMMANDS = {
     "finetune": ("Fine-tune a ZSON navigator on one action's episodes (DD-PPO, behaviour cloning or DAgger).", _finetune_parser, _run_finetune),
     "eval": ("Evaluate a navigator (or the random / expert reference) on a dataset's episodes.", _eval_parser, _run_eval),
     "parse": ("Parse navigation instructions into (action, landmark) sub-tasks.", _parse_parser, _run_parse),
     "vln-eval": ("Play VLN episodes: random, goTo-only (ZSON), action-aware (A²Nav) and expert rows.",
                  _vln_eval_parser, _run_vln_eval),
+    "vln-view": ("Show a VLN episode in Rerun: instruction, reference path, trajectory per sub-task, goal images.",
+                 _vln_view_parser, _run_vln_view),
 }
 
 

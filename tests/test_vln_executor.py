@@ -101,3 +101,33 @@ def test_vln_eval_cli_rows(tmp_path, capsys):
     assert "goto" in capsys.readouterr().out
     assert main(["vln-eval", "--episodes", str(data), "--rows", "a2nav"]) == 2  # needs a goTo navigator
     assert main(["vln-eval", "--episodes", str(data), "--navigator", "fly=x.pt"]) == 2
+
+
+def test_vln_view_recording_holds_instruction_and_one_segment_per_subtask(tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    from dataset_fixtures import build_dataset
+
+    from a2data.reader import open_dataset
+    from a2data.vln.record import vln_records
+    from a2train.cli import main
+    from a2train.vln.view import instruction_markdown
+
+    data = build_dataset(tmp_path, ["procedural:3"], ["vln"], 1, shard_size=1)
+    record = vln_records(open_dataset(data))[0]
+    out = tmp_path / "ep.rrd"
+    assert main(["vln-view", "--episodes", str(data), "--episode", "procedural-3/0", "--save", str(out)]) == 0
+    root = "/world/procedural-3/vln/0"
+    entities: dict[str, list] = {}
+    for chunk in RrdReader(str(out)).store().stream():
+        batch = chunk.to_record_batch()
+        entities.setdefault(str(chunk.entity_path), []).append((chunk.is_static, batch))
+    n = len(record.subtasks)
+    assert {f"{root}/trajectory/{k}" for k in range(n)} <= set(entities)
+    assert f"{root}/trajectory/{n}" not in entities
+    assert all(f"{root}/subtasks/{k}/goal_image" in entities for k in range(n))
+    texts = [t for _, b in entities[f"{root}/instruction"] for t in b.column("TextDocument:text").to_pylist()]
+    flat = [t if isinstance(t, str) else t[0] for t in texts]
+    # one instruction document per sub-task, each with that sub-task in bold
+    assert flat == [instruction_markdown(record.instruction, [s.span for s in record.subtasks], k) for k in range(n)]
+    assert main(["vln-view", "--episodes", str(data), "--episode", "procedural-3/9", "--save", str(out)]) == 2

@@ -272,50 +272,59 @@ class VLNEvaluator:
         return self._scenes[scene_id]
 
     # -- one episode --------------------------------------------------------------------
-    def run_episode(self, record, row: str, seed: int) -> dict:
+    def play(self, record, row: str, seed: int):
+        """One episode played by ``row`` → (:class:`~a2train.vln.executor.Trajectory`, sub-tasks run,
+        index of the gold sub-task of each)."""
         from a2data.agent import quaternion_to_yaw
         from a2data.sim import Simulator, replay_actions
 
-        from .executor import ActionAwareAgent, PolicyNavigator, RandomNavigator
+        from .executor import END_STOP, ActionAwareAgent, PolicyNavigator, RandomNavigator, Trajectory
 
         episode = record.episode
         scene = self.scene(episode.scene_id)
         navmap, pathfinder = scene.navmaps[episode.level], scene.pathfinders[episode.level]
         start_yaw = float(quaternion_to_yaw(episode.start_rotation))
-        goal_xz = episode.goal_position[[0, 2]]
-        subtasks, gold_index = self.subtasks_of(record)
-        goal_points = [record.subtasks[g].goal_position[[0, 2]] for g in gold_index]
-        if row == "expert":
-            positions, _, _ = replay_actions(navmap, episode.start_position[[0, 2]], start_yaw,
-                                             episode.expert_actions, self.dataset.agent)
+        if row == "expert":  # the reference path's expert; a sub-task ends at the closest approach to its end
+            positions, yaws, _ = replay_actions(navmap, episode.start_position[[0, 2]], start_yaw,
+                                                episode.expert_actions, self.dataset.agent)
             xz = positions[:, [0, 2]]
-            ends = [int(np.argmin(np.linalg.norm(xz - record.subtasks[k].goal_position[[0, 2]], axis=1)))
-                    for k in range(len(record.subtasks))]
-            end_distances = [float(np.linalg.norm(xz[e] - record.subtasks[k].goal_position[[0, 2]]))
-                             for k, e in enumerate(ends)]
-            stopped, n_sub = True, len(record.subtasks)
+            ends = np.maximum.accumulate([int(np.argmin(np.linalg.norm(xz - s.goal_position[[0, 2]], axis=1)))
+                                          for s in record.subtasks])
+            ends[-1] = len(positions) - 1
+            steps = np.searchsorted(ends, np.arange(1, len(positions)), side="left")
+            trajectory = Trajectory(list(positions), list(yaws), [int(a) for a in episode.expert_actions],
+                                    [int(k) for k in steps], [(int(e), END_STOP) for e in ends], True)
+            return trajectory, list(record.subtasks), list(range(len(record.subtasks)))
+        subtasks, gold_index = self.subtasks_of(record)
+        if row == "random":
+            navigators = {"goTo": RandomNavigator(seed)}
         else:
-            if row == "random":
-                navigators = {"goTo": RandomNavigator(seed)}
-            else:
-                chosen = self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
-                navigators = {a: PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
-                              for a, (p, _) in chosen.items()}
-            agent = ActionAwareAgent(navigators, "goTo", self.config.m_s, self.config.m_e)
-            sources = {a: s for a, (_, s) in self.policies.items()}
-            goals = []
-            for subtask, g in zip(subtasks, gold_index):
-                source = sources.get(subtask.action if row == "a2nav" else "goTo", sources.get("goTo"))
-                goals.append(self.goal_vector(source, subtask, record.subtasks[g]) if source else np.zeros(1, np.float32))
-            sim = Simulator(navmap, self.dataset.agent, scene.renderer if row != "random" else None, pathfinder)
-            trajectory = agent.run(sim, episode.start_position, start_yaw, [s.action for s in subtasks], goals)
-            xz = np.asarray(trajectory.positions)[:, [0, 2]]
-            end_distances = [float(np.linalg.norm(xz[e] - goal_points[k])) for k, (e, _) in enumerate(trajectory.ends)]
-            stopped, n_sub = trajectory.stopped, len(subtasks)
+            chosen = self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
+            navigators = {a: PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
+                          for a, (p, _) in chosen.items()}
+        agent = ActionAwareAgent(navigators, "goTo", self.config.m_s, self.config.m_e)
+        sources = {a: s for a, (_, s) in self.policies.items()}
+        goals = []
+        for subtask, g in zip(subtasks, gold_index):
+            source = sources.get(subtask.action if row == "a2nav" else "goTo", sources.get("goTo"))
+            goals.append(self.goal_vector(source, subtask, record.subtasks[g]) if source else np.zeros(1, np.float32))
+        sim = Simulator(navmap, self.dataset.agent, scene.renderer if row != "random" else None, pathfinder)
+        trajectory = agent.run(sim, episode.start_position, start_yaw, [s.action for s in subtasks], goals)
+        return trajectory, subtasks, gold_index
+
+    def run_episode(self, record, row: str, seed: int) -> dict:
+        """The metrics of one episode played by ``row``."""
+        episode = record.episode
+        pathfinder = self.scene(episode.scene_id).pathfinders[episode.level]
+        trajectory, subtasks, gold_index = self.play(record, row, seed)
+        goal_xz = episode.goal_position[[0, 2]]
+        xz = np.asarray(trajectory.positions)[:, [0, 2]]
+        end_distances = [float(np.linalg.norm(xz[e] - record.subtasks[gold_index[k]].goal_position[[0, 2]]))
+                         for k, (e, _) in enumerate(trajectory.ends)]
         along = pathfinder.geodesic_distance(goal_xz, xz)  # geodesic distance is symmetric: one query
         shortest = float(pathfinder.geodesic_distance(episode.start_position[[0, 2]], goal_xz[None])[0])
-        metrics = episode_metrics(xz, along, stopped, shortest, episode.path[:, [0, 2]], end_distances, n_sub,
-                                  self.config.success_distance, self.config.subtask_success_distance,
+        metrics = episode_metrics(xz, along, trajectory.stopped, shortest, episode.path[:, [0, 2]], end_distances,
+                                  len(subtasks), self.config.success_distance, self.config.subtask_success_distance,
                                   self.dataset.agent.forward_step)
         return {"key": [episode.scene_id, int(episode.episode_id)], **metrics.as_dict()}
 

@@ -38,6 +38,7 @@ class Trajectory:
     """What one episode did.
 
     positions : (T + 1, 3) poses' positions, start first.
+    yaws : (T + 1,) their headings.
     actions : (T,) action ids.
     subtask_of_step : (T,) index of the sub-task each step belonged to.
     ends : per started sub-task, (last pose index, why it ended).
@@ -45,6 +46,7 @@ class Trajectory:
     """
 
     positions: list = field(default_factory=list)
+    yaws: list = field(default_factory=list)
     actions: list = field(default_factory=list)
     subtask_of_step: list = field(default_factory=list)
     ends: list = field(default_factory=list)
@@ -81,7 +83,7 @@ class ActionAwareAgent:
         pose: sub-task ``k`` has action ``actions[k]`` and goal vector ``goals[k]``.
         ``on_step(step, subtask, state)`` is called after every step."""
         observation = sim.reset(start_position, start_yaw)
-        trajectory = Trajectory(positions=[sim.state.position.copy()])
+        trajectory = Trajectory(positions=[sim.state.position.copy()], yaws=[sim.state.yaw])
         if not actions:
             trajectory.stopped = True
             return trajectory
@@ -95,6 +97,7 @@ class ActionAwareAgent:
             trajectory.actions.append(action)
             trajectory.subtask_of_step.append(k)
             trajectory.positions.append(sim.state.position.copy())
+            trajectory.yaws.append(sim.state.yaw)
             sub_steps += 1
             if on_step is not None:
                 on_step(len(trajectory.actions), k, sim.state)
