@@ -65,7 +65,7 @@ def test_chains_join_end_to_end_and_obey_each_rule(records, context):
             assert np.allclose(sub.goal_position, record.subpath(k)[-1])
             if sub.kind == "object":
                 obj = objects[sub.object_id]
-                assert sub.category == obj.category and sub.landmark.endswith(obj.category) or obj.category in sub.landmark
+                assert sub.category == obj.category and config.landmark_word(obj.category) in sub.landmark
             if sub.action == "goTo":
                 assert footprint_distance(xz[-1:], objects[sub.object_id])[0] <= config.object_reach + tol
             elif sub.action == "goPast":
@@ -109,12 +109,13 @@ def test_vln_build_is_deterministic_across_workers_and_verifies(dataset, tmp_pat
 
 
 def test_templates_have_five_phrasings_per_action_and_rules_parser_recovers_them(records):
+    from a2train.vln.evaluation import gold_pairs, parser_scores
     from a2train.vln.rules import parse_rules
     from a2train.vln.scoring import score
 
     assert all(len(p) >= 5 for p in PHRASES.values()) and FINAL_PHRASES["goTo"]
     rng = np.random.default_rng(7)
-    objects = sorted(CATEGORY_COLOURS)
+    objects = sorted(VLNConfig().landmark_word(c) for c in CATEGORY_COLOURS)
     rooms = sorted(ROOM_TYPES) + ["hallway"]
     attributes = ["{}", "large {}", "small {}", "{} in the kitchen", "{} in the living room"]
 
@@ -135,13 +136,11 @@ def test_templates_have_five_phrasings_per_action_and_rules_parser_recovers_them
                 continue  # chains never name one landmark twice in a row
             subs.append(Sub(action, landmark))
         text, _ = write_instruction(subs, rng)
-        generated.append((text, [(s.action, s.landmark) for s in subs]))
-    generated += [(r.instruction, [s.as_pair() for s in r.subtasks]) for r in records]
+        generated.append((text, subs))
     predicted = [[(s.action, s.landmark) for s in parse_rules(text)] for text, _ in generated]
-    # "chair in the kitchen" names a chair: the scores match head nouns, and the locative is no part of it
-    labelled = [[(a, l.split(" in the ")[0]) for a, l in gold] for _, gold in generated]
-    scores = score(predicted, labelled)
+    scores = score(predicted, [gold_pairs(gold) for _, gold in generated])
     assert scores.f1 >= 0.95, (scores.precision, scores.recall)
+    assert parser_scores(records).f1 >= 0.95  # the built episodes' own instructions
 
 
 def test_vlnce_export_reads_back(dataset, records, tmp_path):

@@ -84,6 +84,13 @@ class VLNConfig:
     structure_categories: tuple[str, ...] = ("floor", "ceiling", "wall", "door", "window", "stairs", "misc",
                                              "void", "unlabeled", "objects")
     """Object categories that are structure, not landmarks (scans label floors and walls too)."""
+    landmark_names: tuple[tuple[str, str], ...] = (("tv stand", "tv cabinet"), ("toilet", "toilet bowl"))
+    """(category, what the instruction calls it) where the category's own words read as
+    something else in an instruction: a verb ("stand") or a room ("go to the toilet")."""
+
+    def landmark_word(self, category: str) -> str:
+        """The instruction's name of a furniture category."""
+        return dict(self.landmark_names).get(category, category)
 
     def __post_init__(self) -> None:
         if not 1 <= self.min_subtasks <= self.max_subtasks:
@@ -304,11 +311,12 @@ class ChainSampler:
 
 
 def _repeats(previous: Step, step: Step) -> bool:
-    """The same landmark twice in a row ("exit the kitchen, go into the kitchen")."""
+    """The same kind of landmark twice in a row ("exit the kitchen, go into the kitchen",
+    "go to the plant, then go to the plant"): the instruction would read as one step."""
     if previous.region is not None and step.region is not None:
-        return previous.region.region.id == step.region.region.id
+        return previous.region.region.label == step.region.region.label
     if previous.obj is not None and step.obj is not None:
-        return previous.obj.id == step.obj.id
+        return previous.obj.category == step.obj.category
     return False
 
 
@@ -343,7 +351,7 @@ def record_chain(context: SceneContext, level: LevelContext, steps: list[Step], 
         region = step.region.region if step.region is not None else None
         subtasks.append(VLNSubTask(
             action=step.action,
-            landmark=landmark_name(context, step, level),
+            landmark=landmark_name(context, step, level, config),
             kind=step.landmark_kind,
             category=step.obj.category if step.obj is not None else region.label,
             region_id=region.id if region is not None else -1,
@@ -384,7 +392,7 @@ def record_chain(context: SceneContext, level: LevelContext, steps: list[Step], 
     return VLNRecord(episode, instruction, tuple(subtasks))
 
 
-def landmark_name(context: SceneContext, step: Step, level: LevelContext) -> str:
+def landmark_name(context: SceneContext, step: Step, level: LevelContext, config: VLNConfig = VLNConfig()) -> str:
     """The landmark as the instruction names it, with an attribute where the scene
     tells similar ones apart: a room for furniture that is alone of its kind in its
     room (``chair in the kitchen``), else ``large`` / ``small`` for the biggest /
@@ -392,20 +400,21 @@ def landmark_name(context: SceneContext, step: Step, level: LevelContext) -> str
     if step.obj is None:
         return step.region.region.label
     obj = step.obj
+    word = config.landmark_word(obj.category)
     same = [o for o in context.scene.objects if o.category == obj.category]  # one category: never structure
     if len(same) == 1:
-        return obj.category
+        return word
     regions = {r.id: r for r in context.scene.regions}
     room = regions.get(obj.region_id)
     if room is not None and sum(o.region_id == obj.region_id for o in same) == 1 \
             and sum(r.label == room.label for r in regions.values()) == 1:
-        return f"{obj.category} in the {room.label}"
+        return f"{word} in the {room.label}"
     areas = {o.id: float(np.prod((o.aabb_max - o.aabb_min)[[0, 2]])) for o in same}
     if areas[obj.id] == max(areas.values()) and list(areas.values()).count(areas[obj.id]) == 1:
-        return f"large {obj.category}"
+        return f"large {word}"
     if areas[obj.id] == min(areas.values()) and list(areas.values()).count(areas[obj.id]) == 1:
-        return f"small {obj.category}"
-    return obj.category
+        return f"small {word}"
+    return word
 
 
 def eligibility_problem(context: SceneContext, config: VLNConfig = VLNConfig()) -> str | None:

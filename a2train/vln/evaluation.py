@@ -123,6 +123,26 @@ def align_to_gold(parsed: list, gold: list) -> list[int]:
     return [pairs.get(i, min(len(gold) - 1, round(i * len(gold) / n))) for i in range(len(parsed))]
 
 
+LOCATIVE = " in the "
+"""Generated landmarks locate furniture by room (``chair in the kitchen``); the object is the landmark."""
+
+
+def gold_pairs(subtasks) -> list[tuple[str, str]]:
+    """(action, landmark) of stored sub-tasks as the parser scores compare them: a room
+    locative is dropped (``chair in the kitchen`` names a chair; head nouns match on it)."""
+    return [(s.action, s.landmark.split(LOCATIVE)[0]) for s in subtasks]
+
+
+def parser_scores(records: list, parser: str = "rules"):
+    """:func:`a2train.vln.scoring.score` of a parser on the instructions of VLN records."""
+    from .parsing import ParseConfig, make_parser
+    from .scoring import score
+
+    parse = make_parser(ParseConfig(parser=parser)).parse
+    predicted = [[(s.action, s.landmark) for s in parse(r.instruction)] for r in records]
+    return score(predicted, [gold_pairs(r.subtasks) for r in records])
+
+
 def select(records: list, limit: int | None) -> list:
     """The first ``limit`` records in (episode id, scene) order: round-robin over scenes."""
     ordered = sorted(records, key=lambda r: (r.episode.episode_id, r.episode.scene_id))
