@@ -131,3 +131,26 @@ def test_vln_view_recording_holds_instruction_and_one_segment_per_subtask(tmp_pa
     # one instruction document per sub-task, each with that sub-task in bold
     assert flat == [instruction_markdown(record.instruction, [s.span for s in record.subtasks], k) for k in range(n)]
     assert main(["vln-view", "--episodes", str(data), "--episode", "procedural-3/9", "--save", str(out)]) == 2
+
+
+def test_vln_eval_text_and_clip_image_goals_with_random_clip_weights(tmp_path, capsys):
+    """Plumbing only: random CLIP weights give meaningless goals, but the right shapes."""
+    import torch
+
+    from dataset_fixtures import build_dataset
+
+    from a2train.checkpoint import save_checkpoint
+    from a2train.cli import main
+    from a2train.policy import PolicyConfig, ZSONPolicy
+
+    data = build_dataset(tmp_path, ["procedural:3"], ["vln"], 1, shard_size=1)
+    torch.manual_seed(0)
+    policy = ZSONPolicy(PolicyConfig.small(goal_dim=384, image_size=32))
+    ckpt = save_checkpoint(tmp_path / "goto.pt", policy, config={"goal": {"source": "clip"}})
+    capsys.readouterr()
+    for goal in ("text", "image"):
+        assert main(["vln-eval", "--episodes", str(data), "--navigator", f"goTo={ckpt}", "--goal", goal,
+                     "--clip-model", "ViT-S-32", "--clip-pretrained", "none", "--rows", "a2nav", "--m-s", "3",
+                     "--m-e", "8", "--no-progress", "--json"]) == 0
+        report = json.loads(capsys.readouterr().out)
+        assert report["config"]["goal"] == goal and report["rows"]["a2nav"]["steps"] <= 8
