@@ -90,6 +90,12 @@ goal {args.goal}, m_s {args.m_s}, m_e {args.m_e}. Success: the agent finished th
 defines them; sub-task SR: within 1 m of each sub-task's end when it ends. ± is the half-width of the
 normal 95 % interval over episodes (over sub-tasks for sub-task SR).
 {missing}
+How to read the rows: random takes uniform actions, so its STOP (one action in four) ends each
+sub-task after about four steps; expert replays the expert along the reference path, which passes
+through every sub-task's end, so its SPL is bounded by the shortest start–goal distance over the
+reference path's length, and its rows are the same with gold and parsed sub-tasks (it ignores them;
+only its sub-task SR is measured on the gold sub-tasks).
+
 Rule parser on these instructions (sub-task P / R / F1, `a2train.vln.scoring`):
 {scores.precision:.3f} / {scores.recall:.3f} / {scores.f1:.3f}, exact sequence {scores.exact_rate:.3f}.
 
