@@ -14,18 +14,25 @@ DDP ``module.`` prefix; map habitat-baselines' own ResNet layout
 onto ZSON's ``resnet_gn`` layout used by :mod:`a2train.policy`; drop frozen CLIP
 towers (``net.clip.*``) that ZSON's eval-time policy carries.
 
-Our files load with torch's safe ``weights_only`` unpickler; a habitat file
-pickles its yacs/OmegaConf config object and is read with a full unpickle in
-which classes missing here become :class:`ForeignObject` (so no habitat install
-is needed). Load checkpoints only from sources you trust.
+Loading never runs code from the file. Our files load with torch's ``weights_only``
+unpickler; a habitat file pickles its yacs/OmegaConf config object, which that refuses,
+and is read by a restricted unpickler with the same allow-list in which every other
+class becomes an inert :class:`ForeignObject`, never imported (so no habitat install is
+needed either). A file that needs more (weights that are not tensors, references to the
+standard library's callables) is refused with a :class:`CheckpointError`.
+
+Run folders (``a2train finetune --out``) keep ``checkpoints/ckpt-NNNNNN.pt``;
+:func:`latest_checkpoint` finds the newest, and every reader takes a folder for it.
 """
 
 from __future__ import annotations
 
+import _compat_pickle
 import dataclasses
 import os
 import pickle
 import re
+import sys
 import types
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,12 +52,23 @@ DDP_PREFIX = "module."
 IGNORED_PREFIXES = ("net.clip.",)
 #: Version of our file layout, written as ``format_version``.
 FORMAT_VERSION = 1
+#: Where a run folder keeps its checkpoints, and their names.
+CHECKPOINT_DIR = "checkpoints"
+CHECKPOINT_NAME = "ckpt-{update:06d}.pt"
+CHECKPOINT_PATTERN = re.compile(r"ckpt-(\d+)\.pt")
 
 # habitat-baselines resnet.py Sequential indices → ZSON resnet_gn names.
 _HABITAT_STEM = {"conv1.0.": "conv1.", "conv1.1.": "bn1."}
 # Bottleneck and BasicBlock branches share indices (ReLUs at 2 and 5 hold no weights).
 _HABITAT_BRANCH = {"0": "conv1", "1": "bn1", "3": "conv2", "4": "bn2", "6": "conv3", "7": "bn3"}
 _BRANCH_RE = re.compile(r"^(net\.visual_encoder\.backbone\.layer\d+\.\d+\.)convs\.(\d+)\.(.*)$")
+
+
+def latest_checkpoint(out: str | os.PathLike) -> Path | None:
+    """Newest ``ckpt-N.pt`` of a run directory (highest N), None if there is none."""
+    found = [(int(m.group(1)), p) for p in (Path(out) / CHECKPOINT_DIR).glob("ckpt-*.pt")
+             if (m := CHECKPOINT_PATTERN.fullmatch(p.name))]
+    return max(found)[1] if found else None
 
 
 class CheckpointError(InputError):
@@ -138,9 +156,9 @@ def policy_state_dict(raw: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 
 class ForeignObject(dict):
-    """Stand-in for a pickled object whose class is not importable here (habitat's
+    """Inert stand-in for a pickled object of any class outside the allow-list (habitat's
     yacs ``Config``, OmegaConf ``DictConfig``...): keeps its items, attributes and
-    constructor arguments so the rest of the file loads."""
+    constructor arguments; its class is never imported and none of its code runs."""
 
     foreign_name = ""
 
@@ -161,41 +179,90 @@ class ForeignObject(dict):
         return f"<foreign {self.foreign_name} {dict.__repr__(self)}>"
 
 
-class _ForeignUnpickler(pickle.Unpickler):
-    def find_class(self, module: str, name: str):
-        try:
-            return super().find_class(module, name)
-        except (ImportError, AttributeError):
-            return type(name, (ForeignObject,), {"foreign_name": f"{module}.{name}"})
+def _allowed_globals() -> dict[str, Any]:
+    """``module.name`` → object: what torch's ``weights_only`` loader may rebuild (tensors,
+    storages, dtypes, ``OrderedDict``...), the only globals a checkpoint gets."""
+    from torch._weights_only_unpickler import _get_allowed_globals
+
+    allowed = dict(_get_allowed_globals())
+    for item in torch.serialization.get_safe_globals():
+        obj = item[0] if isinstance(item, tuple) else item
+        allowed[f"{obj.__module__}.{obj.__qualname__}"] = obj
+    return allowed
 
 
-#: ``pickle_module`` for ``torch.load`` that tolerates missing classes.
-_FOREIGN_PICKLE = types.SimpleNamespace(Unpickler=_ForeignUnpickler, load=lambda f, **kw: _ForeignUnpickler(f, **kw).load(),
-                                        __name__="a2train_foreign_pickle")
+def _restricted_pickle(stand_ins: list[str]) -> types.SimpleNamespace:
+    """A ``pickle_module`` for ``torch.load`` whose unpickler resolves allow-listed globals
+    and turns every other ``module.name`` into a :class:`ForeignObject` subclass, without
+    importing it; each such name is appended to ``stand_ins``."""
+    allowed = _allowed_globals()
+
+    class RestrictedUnpickler(pickle.Unpickler):
+        def find_class(self, module: str, name: str):
+            # protocol 0-2 pickles name Python 2 modules (``__builtin__.exec``): read them as Python 3's
+            module, name = _compat_pickle.NAME_MAPPING.get((module, name), (module, name))
+            module = _compat_pickle.IMPORT_MAPPING.get(module, module)
+            qualified = f"{module}.{name}"
+            if qualified in allowed:
+                return allowed[qualified]
+            stand_ins.append(qualified)
+            return type(name, (ForeignObject,), {"foreign_name": qualified})
+
+    return types.SimpleNamespace(Unpickler=RestrictedUnpickler, __name__="a2train_restricted_pickle",
+                                 load=lambda f, **kw: RestrictedUnpickler(f, **kw).load())
+
+
+def _refuse_code(path: Path, stand_ins: list[str]) -> None:
+    """A reference to the standard library (``os.system``, ``builtins.exec``...) is never a
+    config class: a file holding one is refused, though its stand-in could not run."""
+    code = sorted({n for n in stand_ins if n.split(".")[0] in sys.stdlib_module_names})
+    if code:
+        raise CheckpointError(f"{path}: refers to {', '.join(code)}, which no checkpoint needs (a file crafted to run "
+                              f"code?); refused, nothing of it was run")
+
+
+def checkpoint_file(path: str | os.PathLike) -> Path:
+    """``path`` itself, or for a run folder its newest ``checkpoints/ckpt-N.pt``."""
+    path = Path(path)
+    if path.is_dir():
+        newest = latest_checkpoint(path)
+        if newest is None:
+            raise CheckpointError(f"{path}: a folder without {CHECKPOINT_DIR}/ckpt-*.pt (not a finetune run folder)")
+        return newest
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file or run folder")
+    return path
 
 
 def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
-    """Read ours or a habitat/ZSON checkpoint.
+    """Read ours or a habitat/ZSON checkpoint (a file, or a run folder's newest); no code in it runs.
 
-    Tries torch's safe ``weights_only`` loader first; a habitat file pickles its
-    config object, so it falls back to a full unpickle in which classes that are
-    not importable here (habitat, yacs, omegaconf) become :class:`ForeignObject`.
-    Only load checkpoints from sources you trust.
+    torch's ``weights_only`` loader reads ours. A habitat file pickles its config object,
+    which that loader refuses: it is read again by a restricted unpickler that resolves only
+    the same allow-list and turns every other class into an inert :class:`ForeignObject`,
+    never importing it. A file whose weights are not all tensors, or that refers to the
+    standard library's callables, is refused.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
+    path = checkpoint_file(path)
+    stand_ins: list[str] = []
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError:
         try:
-            payload = torch.load(path, map_location=map_location, weights_only=False, pickle_module=_FOREIGN_PICKLE)
+            payload = torch.load(path, map_location=map_location, weights_only=False,
+                                 pickle_module=_restricted_pickle(stand_ins))
         except Exception as exc:  # torch raises many types for a corrupt file
+            _refuse_code(path, stand_ins)
             raise CheckpointError(f"{path}: not a readable torch checkpoint ({exc})") from exc
     except Exception as exc:
         raise CheckpointError(f"{path}: not a readable torch checkpoint ({exc})") from exc
+    _refuse_code(path, stand_ins)
     if not isinstance(payload, dict) or not isinstance(payload.get("state_dict"), dict):
         raise CheckpointError(f"{path}: expected a dict with a 'state_dict' entry (habitat layout)")
+    odd = sorted({type(v).__name__ if not isinstance(v, ForeignObject) else v.foreign_name
+                  for v in payload["state_dict"].values() if not isinstance(v, torch.Tensor)})
+    if odd:
+        raise CheckpointError(f"{path}: 'state_dict' holds {', '.join(odd)} besides tensors; refused")
     model_args = payload.get("model_args")
     cfg = PolicyConfig.from_dict(model_args) if isinstance(model_args, dict) else None
     return Checkpoint(

@@ -37,16 +37,20 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     d = FinetuneConfig(data=Path("."), action="goTo")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
     parser.add_argument("--action", required=True, metavar="A", help="action whose episodes to train on")
-    parser.add_argument("--init", default=d.init, metavar="FILE|scratch", help="checkpoint to start from (default %(default)s)")
+    parser.add_argument("--init", default=d.init, metavar="FILE|RUN|scratch",
+                        help="checkpoint, or run folder (its newest checkpoint), to start from (default %(default)s)")
     parser.add_argument("--algo", choices=ALGOS, default=d.algo,
                         help="ppo (DD-PPO), bc (behaviour cloning) or dagger (default %(default)s)")
     parser.add_argument("--total-steps", type=int, default=d.total_steps, metavar="N",
-                        help="env steps (ppo, dagger) / expert frames (bc) over all ranks (default %(default)s, as A²Nav)")
+                        help="env steps (ppo, dagger) / expert frames (bc) over all ranks (default %(default)s, as "
+                             "A²Nav: days on a CPU; the time it needs at the measured speed is printed after 10 s)")
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="environments per process (default %(default)s)")
     parser.add_argument("--in-process-envs", action="store_true", help="step the environments in this process (no workers)")
     parser.add_argument("--out", type=Path, default=d.out, metavar="runs/NAME", help="run directory (default %(default)s)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default=d.preset, help="architecture (default %(default)s)")
-    parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its newest checkpoint (same settings; without it a "
+                             "folder holding a run is refused)")
     parser.add_argument("--split", default=d.split, help="dataset split to train on (default: all episodes)")
     parser.add_argument("--num-steps", type=int, default=d.ppo.num_steps, metavar="T",
                         help="PPO rollout length (default %(default)s)")
@@ -119,7 +123,8 @@ def _eval_parser(parser: argparse.ArgumentParser) -> None:
     from a2train.evaluate import POLICIES, EvalConfig
 
     d = EvalConfig(data=Path("."), policy="random")
-    parser.add_argument("--checkpoint", type=Path, default=d.checkpoint, metavar="FILE", help="navigator checkpoint")
+    parser.add_argument("--checkpoint", type=Path, default=d.checkpoint, metavar="FILE|RUN",
+                        help="navigator checkpoint, or a finetune run folder (its newest checkpoint)")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
     parser.add_argument("--split", default=d.split, help="only this split, e.g. val (default: all)")
     parser.add_argument("--action", action="append", default=list(d.actions), metavar="A",

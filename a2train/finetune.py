@@ -63,7 +63,8 @@ class FinetuneConfig:
     algo: str = "ppo"
     """``ppo`` (DD-PPO), ``bc`` (behaviour cloning on expert actions) or ``dagger``."""
     init: str = SCRATCH
-    """``scratch`` or a checkpoint (ours, habitat's or ZSON's) to start from; its critic is kept."""
+    """``scratch``, a checkpoint (ours, habitat's or ZSON's) or a run folder (its newest
+    checkpoint) to start from; its critic is kept."""
     preset: str = "small"
     """Architecture for ``scratch`` or a file without model args: ``small`` or ``zson``."""
     total_steps: int = 100_000_000
@@ -116,8 +117,8 @@ class FinetuneConfig:
             problems.append(f"--critic-warmup must be >= 0, got {self.critic_warmup}")
         if self.critic_warmup and self.algo != "ppo":
             problems.append("--critic-warmup is for --algo ppo")
-        if self.init != SCRATCH and not Path(self.init).is_file():
-            problems.append(f"--init {self.init}: no such checkpoint file (or 'scratch')")
+        if self.init != SCRATCH and not Path(self.init).exists():
+            problems.append(f"--init {self.init}: no such checkpoint file or run folder (or 'scratch')")
         if self.algo == "ppo" and self.num_envs < self.ppo.num_minibatches:
             problems.append(f"--num-envs {self.num_envs} < {self.ppo.num_minibatches} PPO minibatches")
         if problems:

@@ -3,7 +3,8 @@ policy it starts from, seeds, metrics.csv + TensorBoard, the progress bar and ch
 
 A loop (``train_ppo``, ``train_bc``, ``train_dagger``) gets an open :class:`Run`, trains
 ``run.policy``, calls :meth:`Run.advance` after each update and :meth:`Run.log` /
-:meth:`Run.checkpoint` when they are due, and returns its optimiser; :func:`open_run`
+:meth:`Run.checkpoint` when they are due, and returns its optimiser; building the
+:class:`Run` (which checks the run folder: :func:`check_run_folder`), :meth:`Run.finish`
 and :meth:`Run.close` do the rest. Only rank 0 writes.
 
 Run layout::
@@ -20,7 +21,7 @@ import csv
 import hashlib
 import json
 import os
-import re
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,8 +31,9 @@ import numpy as np
 import torch
 from torch import distributed as distrib
 
+from a2data.errors import InputError
 from a2train.augment import ImageAugment
-from a2train.checkpoint import Checkpoint, load_policy, save_checkpoint
+from a2train.checkpoint import CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, save_checkpoint
 from a2train.env import EnvConfig, dataset_selection, goal_dim
 from a2train.policy import PRESETS, ZSONPolicy
 from a2train.ppo import is_distributed
@@ -40,9 +42,6 @@ if TYPE_CHECKING:
     from a2train.finetune import FinetuneConfig
 
 SCRATCH = "scratch"
-CHECKPOINT_DIR = "checkpoints"
-CHECKPOINT_NAME = "ckpt-{update:06d}.pt"
-CHECKPOINT_PATTERN = re.compile(r"ckpt-(\d+)\.pt")
 #: Episode metrics averaged into the logs (keys of RewardTracker metrics).
 EPISODE_METRICS = ("success", "angle_success", "spl", "soft_spl", "distance_to_goal", "num_steps", "return")
 
@@ -76,11 +75,83 @@ def init_distributed(device_name: str) -> tuple[Ranks, torch.device]:
     return Ranks(rank, world, local_rank), device
 
 
-def latest_checkpoint(out: Path) -> Path | None:
-    """Newest ``ckpt-N.pt`` of a run directory (highest N), None if there is none."""
-    found = [(int(m.group(1)), p) for p in (Path(out) / CHECKPOINT_DIR).glob("ckpt-*.pt")
-             if (m := CHECKPOINT_PATTERN.fullmatch(p.name))]
-    return max(found)[1] if found else None
+#: FinetuneConfig fields a resumed run may change (how long, how often, on what machine).
+RESUMABLE_CHANGES = ("total_steps", "resume", "progress", "checkpoint_interval", "log_interval", "device", "num_envs",
+                     "env_processes", "debug_rank_hashes", "out")
+METRICS_FILE = "metrics.csv"
+CONFIG_FILE = "config.json"
+#: Seconds of training after which the time the whole run needs is estimated (once).
+ESTIMATE_AFTER_S = 10.0
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def config_changes(old: dict, new: dict) -> list[str]:
+    """``field: old → new`` for every field of two ``FinetuneConfig.to_dict()`` that a
+    resumed run may not change (the dataset compared as a resolved path)."""
+    a, b = _flat(old), _flat(new)
+    for d in (a, b):
+        if isinstance(d.get("data"), str):
+            d["data"] = os.path.realpath(d["data"])
+    keys = sorted(set(a) | set(b), key=lambda k: (k not in b, k))
+    return [f"{k}: {a.get(k, '(absent)')!r} → {b.get(k, '(absent)')!r}" for k in keys
+            if k.split(".")[0] not in RESUMABLE_CHANGES and a.get(k, "(absent)") != b.get(k, "(absent)")]
+
+
+def check_run_folder(config: "FinetuneConfig", columns: list[str]) -> None:
+    """Refuse a second run into the folder of another, and a resume that changes the run.
+
+    Without ``resume`` the folder must hold no run (config, checkpoints, metrics), as
+    ``a2data build`` refuses to build over a dataset. With ``resume`` its ``config.json``
+    must equal this config but for :data:`RESUMABLE_CHANGES`, and ``metrics.csv`` must
+    have these columns: a changed preset, algorithm, learning rate or dataset is another run.
+    """
+    out = config.out
+    held = [name for name in (CONFIG_FILE, METRICS_FILE) if (out / name).exists()]
+    newest = latest_checkpoint(out)
+    if newest is not None:
+        held.append(f"{CHECKPOINT_DIR}/{newest.name}")
+    if not config.resume:
+        if held:
+            raise InputError(f"--out {out} already holds a run ({', '.join(held)}): add --resume to continue it, "
+                             f"or give another --out")
+        return
+    if newest is None and (out / METRICS_FILE).exists():
+        raise InputError(f"--resume: {out} has {METRICS_FILE} but no checkpoint to continue from; give another --out")
+    if (out / CONFIG_FILE).exists():
+        try:
+            old = json.loads((out / CONFIG_FILE).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--resume: {out / CONFIG_FILE} is unreadable ({exc})") from exc
+        changes = config_changes(old, config.to_dict())
+        if changes:
+            raise InputError(f"--resume would change the run in {out}: " + "; ".join(changes)
+                             + " (resume with the same settings, or give another --out)")
+    if (out / METRICS_FILE).exists():
+        with open(out / METRICS_FILE, newline="") as f:
+            header = next(csv.reader(f), [])
+        if header != columns:
+            raise InputError(f"--resume: {out / METRICS_FILE} has the columns {header}, this run writes {columns}; "
+                             f"give another --out")
+
+
+def format_duration(seconds: float) -> str:
+    """``42 s``, ``12 min``, ``3.4 hours``, ``2.1 days``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 172800:
+        return f"{seconds / 3600:.1f} hours"
+    return f"{seconds / 86400:.1f} days"
 
 
 def build_policy(config: "FinetuneConfig", env_goal_dim: int, device: torch.device
@@ -128,7 +199,7 @@ class RunLog:
             return
         from torch.utils.tensorboard import SummaryWriter
 
-        path = out / "metrics.csv"
+        path = out / METRICS_FILE
         new = not path.exists()
         self.file = open(path, "a", newline="")
         self.csv = csv.DictWriter(self.file, fieldnames=columns, extrasaction="ignore")
@@ -178,10 +249,12 @@ class EpisodeStats:
 
 class Run:
     """One training run as the loops see it: the policy, counters, seeded generators,
-    logs, progress bar and checkpoints. Built by :func:`open_run`."""
+    logs, progress bar and checkpoints."""
 
     def __init__(self, config: "FinetuneConfig", ranks: Ranks, device: torch.device, stats: tuple[str, ...]):
         self.config, self.ranks, self.device = config, ranks, device
+        columns = ["update", "step", "time_s", "steps_per_s", "episodes", *EPISODE_METRICS, *stats, "epoch"]
+        check_run_folder(config, columns)
         probe = config.env_config()
         dataset_selection(probe)  # an action or split the dataset lacks fails here: no run folder, no progress bar
         self.policy, self.resumed, self.step, self.update = build_policy(config, goal_dim(probe), device)
@@ -196,9 +269,9 @@ class Run:
             if config.augment is not None else None
         if ranks.main:
             config.out.mkdir(parents=True, exist_ok=True)
-            (config.out / "config.json").write_text(json.dumps(config.to_dict(), indent=1) + "\n")
-        self._log = RunLog(config.out, ["update", "step", "time_s", "steps_per_s", "episodes", *EPISODE_METRICS,
-                                        *stats, "epoch"], ranks.main)
+            (config.out / CONFIG_FILE).write_text(json.dumps(config.to_dict(), indent=1) + "\n")
+        self._log = RunLog(config.out, columns, ranks.main)
+        self._estimated = False
         from tqdm import tqdm
 
         self.bar = tqdm(total=config.total_steps, initial=min(self.step, config.total_steps), unit="step",
@@ -216,6 +289,13 @@ class Run:
         self.step += steps
         self.update += 1
         self.bar.update(steps)
+        elapsed = time.perf_counter() - self.started
+        if not self._estimated and elapsed >= ESTIMATE_AFTER_S and self.ranks.main and not self.done:
+            self._estimated = True
+            rate = (self.step - self.start_step) / elapsed
+            left = (self.config.total_steps - self.step) / max(rate, 1e-9)
+            self.bar.write(f"a2train finetune: {rate:,.0f} steps/s so far; the {self.config.total_steps:,} of "
+                           f"--total-steps need ≈ {format_duration(left)} more at this speed", file=sys.stderr)
 
     def log_due(self) -> bool:
         return self.update % self.config.log_interval == 0

@@ -71,7 +71,7 @@ def test_ppo_after_imitation_warms_up_the_critic_only(dataset, tmp_path):
                  "--total-steps", "60", "--bc-batch-episodes", "2", *PIXELS]) == 0
     init = latest_checkpoint(imitation)
     ppo = tmp_path / "ppo"
-    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "ppo", "--init", str(init),
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "ppo", "--init", str(imitation),
                  "--critic-warmup", "2", "--total-steps", "32", "--num-envs", "2", "--num-steps", "8",
                  "--out", str(ppo), *PIXELS]) == 0
     a, b = read_checkpoint(init), read_checkpoint(latest_checkpoint(ppo))

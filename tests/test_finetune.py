@@ -117,3 +117,47 @@ def test_an_action_the_dataset_lacks_fails_before_the_run_starts(dataset, tmp_pa
 def test_inflection_weights():
     assert inflection_weights(np.array([1, 1, 1, 2, 0]), 2.5).tolist() == [2.5, 1.0, 1.0, 2.5, 2.5]
     assert inflection_coefficient([np.array([1, 1, 1, 0])]) == 2.0  # 4 steps, 2 inflections
+
+
+def test_a_run_folder_is_not_reused_nor_resumed_with_other_settings(dataset, tmp_path, capsys, monkeypatch):
+    import a2train.run
+
+    monkeypatch.setattr(a2train.run, "ESTIMATE_AFTER_S", 0.0)  # print the estimate after the first update
+    run = tmp_path / "bc"
+    base = ["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--bc-batch-episodes", "4",
+            "--no-progress", "--no-augment", "--out", str(run)]
+    assert main([*base, "--total-steps", "300"]) == 0
+    assert "--total-steps need ≈" in capsys.readouterr().err
+    rows = (run / "metrics.csv").read_text()
+    assert main([*base, "--total-steps", "500"]) == 2  # a second run into the same folder
+    assert "already holds a run" in capsys.readouterr().err
+    assert main([*base, "--total-steps", "500", "--resume", "--lr", "1e-3"]) == 2
+    assert "bc.lr: 0.00025 → 0.001" in capsys.readouterr().err
+    assert main([*base, "--total-steps", "500", "--resume", "--preset", "zson"]) == 2
+    assert "preset: 'small' → 'zson'" in capsys.readouterr().err
+    assert main([*base[:-1], str(run), "--total-steps", "500", "--resume", "--algo", "dagger"]) == 2
+    assert "algo: 'bc' → 'dagger'" in capsys.readouterr().err
+    assert (run / "metrics.csv").read_text() == rows  # nothing appended by a refused run
+    assert main([*base, "--total-steps", "500", "--resume"]) == 0  # the same settings, longer: continues
+    assert read_checkpoint(latest_checkpoint(run)).step >= 500
+
+
+def test_every_flag_says_what_it_does_and_its_default(capsys):
+    import argparse
+
+    from a2train.cli import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    for name in ("finetune", "eval"):
+        for action in commands[name]._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            flag = action.option_strings[0]
+            assert action.help, f"{name} {flag} has no help"
+            if not (action.required or isinstance(action, argparse._StoreTrueAction) or action.default is None
+                    or action.default == []):
+                assert "default" in action.help, f"{name} {flag} does not show its default"
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0 and capsys.readouterr().out.startswith("a2train ")

@@ -1,0 +1,114 @@
+"""Reading a checkpoint never runs code from it: a crafted .pt whose unpickling would call
+os.system / builtins.exec is refused before anything runs; a habitat-style file with a
+pickled config object of an unknown class loads through inert stand-ins without importing
+that class; run folders stand for their newest checkpoint."""
+
+from __future__ import annotations
+
+import os
+import sys
+import types
+
+import pytest
+import torch
+
+from dataset_fixtures import build_dataset
+
+from a2train.checkpoint import (CheckpointError, ForeignObject, latest_checkpoint, load_policy, read_checkpoint,
+                                save_checkpoint)
+from a2train.cli import main
+from a2train.policy import PolicyConfig, ZSONPolicy
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return ZSONPolicy(PolicyConfig.small(goal_dim=8))
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return build_dataset(tmp_path_factory.mktemp("ckpt"), ("procedural:7",), ("goTo",), episodes=2)
+
+
+def weights(policy):
+    return {"actor_critic." + k: v for k, v in policy.state_dict().items()}
+
+
+class RunsShell:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return os.system, (f"touch {self.marker}",)
+
+
+class RunsPython:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return exec, (f"open({str(self.marker)!r}, 'w').write('ran')",)
+
+
+@pytest.mark.parametrize("payload", [RunsShell, RunsPython])
+def test_a_crafted_checkpoint_runs_nothing_and_is_refused(policy, dataset, tmp_path, capsys, payload):
+    marker = tmp_path / "ran"
+    path = tmp_path / "evil.pt"
+    torch.save({"state_dict": weights(policy), "config": payload(marker)}, path)
+    with pytest.raises(CheckpointError, match="no checkpoint needs"):
+        read_checkpoint(path)
+    pixels = ["--goal-source", "pixels", "--pixel-goal-dim", "8"]
+    assert main(["eval", "--data", str(dataset), "--checkpoint", str(path), *pixels]) == 2
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--init", str(path),
+                 "--out", str(tmp_path / "run"), *pixels]) == 2
+    err = capsys.readouterr().err
+    assert err.count("refused, nothing of it was run") == 2 and "Traceback" not in err
+    assert not marker.exists()
+
+
+def test_weights_that_are_not_tensors_are_refused(policy, tmp_path):
+    module = types.ModuleType("some_plugin")
+
+    class Blob:
+        pass
+
+    Blob.__module__, Blob.__qualname__ = module.__name__, "Blob"
+    module.Blob = Blob
+    sys.modules[module.__name__] = module
+    try:
+        path = tmp_path / "odd.pt"
+        torch.save({"state_dict": {**weights(policy), "actor_critic.extra": Blob()}}, path)
+    finally:
+        del sys.modules[module.__name__]
+    with pytest.raises(CheckpointError, match="some_plugin.Blob besides tensors"):
+        read_checkpoint(path)
+
+
+def test_an_unknown_config_class_becomes_an_inert_stand_in_without_an_import(policy, tmp_path, monkeypatch):
+    module = types.ModuleType("yacs_like_config")
+    imported = []
+
+    class Config(dict):
+        def __setstate__(self, state):  # would run if the real class were used
+            imported.append("setstate")
+
+    Config.__module__, Config.__qualname__ = module.__name__, "Config"
+    module.Config = Config
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    path = tmp_path / "habitat.pth"
+    torch.save({"state_dict": weights(policy), "config": Config(RL=Config(POLICY=Config(name="ZSONPolicy")))}, path)
+    # the class is importable here, and still not used: stand-ins only
+    loaded, ckpt = load_policy(path, cfg=policy.cfg)
+    assert isinstance(ckpt.config, ForeignObject) and ckpt.config.foreign_name == "yacs_like_config.Config"
+    assert ckpt.config["RL"]["POLICY"]["name"] == "ZSONPolicy" and not imported
+    assert all(torch.equal(loaded.state_dict()[k], v) for k, v in policy.state_dict().items())
+
+
+def test_a_run_folder_stands_for_its_newest_checkpoint(policy, tmp_path):
+    run = tmp_path / "run"
+    for update in (2, 10, 7):
+        save_checkpoint(run / "checkpoints" / f"ckpt-{update:06d}.pt", policy, update=update)
+    assert latest_checkpoint(run).name == "ckpt-000010.pt"
+    assert read_checkpoint(run).update == 10
+    with pytest.raises(CheckpointError, match="without checkpoints/ckpt"):
+        read_checkpoint(tmp_path)
