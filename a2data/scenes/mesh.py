@@ -96,6 +96,78 @@ def _field(item: dict, key: str, kind, where: str, problems: _Problems, default=
     return value
 
 
+def _read_levels(items: list[dict], problems: _Problems) -> list[Level]:
+    """The sidecar's ``levels`` entries that are complete; each bad field goes to ``problems``."""
+    levels = []
+    for i, item in enumerate(items):
+        where = f"levels[{i}]"
+        index = _field(item, "index", int, where, problems, default=i)
+        floor_y = _field(item, "floor_y", float, where, problems)
+        if index is not None and floor_y is not None:
+            levels.append(Level(index, float(floor_y)))
+    return levels
+
+
+def _read_regions(items: list[dict], problems: _Problems) -> list[Region]:
+    """The complete ``regions`` entries (ids must be unique); each bad field goes to ``problems``."""
+    regions = []
+    for i, item in enumerate(items):
+        where = f"regions[{i}]"
+        rid = _field(item, "id", int, where, problems)
+        label = _field(item, "label", str, where, problems)
+        level = _field(item, "level", int, where, problems, default=0)
+        lo = _vector(item.get("aabb_min"), 3, f"{where}.aabb_min", problems)
+        hi = _vector(item.get("aabb_max"), 3, f"{where}.aabb_max", problems)
+        polygon = item.get("floor_polygon")
+        if polygon is not None:
+            ok = isinstance(polygon, list) and len(polygon) >= 3
+            points = [_vector(p, 2, f"{where}.floor_polygon[{j}]", problems) for j, p in enumerate(polygon)] if ok else []
+            if not ok:
+                problems.add(f"{where}.floor_polygon", "expected a list of at least 3 [x, z] points")
+            polygon = np.stack(points) if ok and all(p is not None for p in points) else None
+        if lo is not None and hi is not None and np.any(hi < lo):
+            problems.add(f"{where}.aabb_max", "is below aabb_min on some axis")
+        elif all(v is not None for v in (rid, label, level, lo, hi)):
+            regions.append(Region(rid, label, level, lo, hi, polygon))
+    ids = [r.id for r in regions]
+    if len(set(ids)) != len(ids):
+        problems.add("regions", "region ids must be unique")
+    return regions
+
+
+def _read_objects(items: list[dict], problems: _Problems) -> list[SceneObject]:
+    """The complete ``objects`` entries; each bad field goes to ``problems``."""
+    objects = []
+    for i, item in enumerate(items):
+        where = f"objects[{i}]"
+        oid = _field(item, "id", int, where, problems)
+        category = _field(item, "category", str, where, problems)
+        region_id = _field(item, "region_id", int, where, problems, default=-1)
+        lo = _vector(item.get("aabb_min"), 3, f"{where}.aabb_min", problems)
+        hi = _vector(item.get("aabb_max"), 3, f"{where}.aabb_max", problems)
+        if all(v is not None for v in (oid, category, lo, hi)):
+            objects.append(SceneObject(oid, category, lo, hi, region_id))
+    return objects
+
+
+def _read_doors(items: list[dict], region_ids_known: set[int], problems: _Problems) -> list[Door]:
+    """The complete ``doors`` entries, joining one or two of ``region_ids_known``; bad fields go to ``problems``."""
+    doors = []
+    for i, item in enumerate(items):
+        where = f"doors[{i}]"
+        center = _vector(item.get("center"), 3, f"{where}.center", problems)
+        width = _field(item, "width", float, where, problems)
+        region_ids = item.get("region_ids")
+        if not (isinstance(region_ids, list) and 1 <= len(region_ids) <= 2 and all(type(r) is int for r in region_ids)):
+            problems.add(f"{where}.region_ids", "expected a list of one or two region ids")
+            region_ids = None
+        elif set(region_ids) - region_ids_known:
+            problems.add(f"{where}.region_ids", f"names unknown region(s) {sorted(set(region_ids) - region_ids_known)}")
+        if all(v is not None for v in (center, width, region_ids)):
+            doors.append(Door(center, width, tuple(region_ids)))
+    return doors
+
+
 def read_sidecar(path: Path) -> dict:
     """Parse a regions sidecar into Scene keyword arguments (regions, objects, levels, doors).
 
@@ -124,61 +196,10 @@ def read_sidecar(path: Path) -> dict:
             value = []
         lists[key] = value
 
-    levels = []
-    for i, item in enumerate(lists["levels"]):
-        where = f"levels[{i}]"
-        index = _field(item, "index", int, where, problems, default=i)
-        floor_y = _field(item, "floor_y", float, where, problems)
-        if index is not None and floor_y is not None:
-            levels.append(Level(index, float(floor_y)))
-
-    regions = []
-    for i, item in enumerate(lists["regions"]):
-        where = f"regions[{i}]"
-        rid = _field(item, "id", int, where, problems)
-        label = _field(item, "label", str, where, problems)
-        level = _field(item, "level", int, where, problems, default=0)
-        lo = _vector(item.get("aabb_min"), 3, f"{where}.aabb_min", problems)
-        hi = _vector(item.get("aabb_max"), 3, f"{where}.aabb_max", problems)
-        polygon = item.get("floor_polygon")
-        if polygon is not None:
-            ok = isinstance(polygon, list) and len(polygon) >= 3
-            points = [_vector(p, 2, f"{where}.floor_polygon[{j}]", problems) for j, p in enumerate(polygon)] if ok else []
-            if not ok:
-                problems.add(f"{where}.floor_polygon", "expected a list of at least 3 [x, z] points")
-            polygon = np.stack(points) if ok and all(p is not None for p in points) else None
-        if lo is not None and hi is not None and np.any(hi < lo):
-            problems.add(f"{where}.aabb_max", "is below aabb_min on some axis")
-        elif all(v is not None for v in (rid, label, level, lo, hi)):
-            regions.append(Region(rid, label, level, lo, hi, polygon))
-    ids = [r.id for r in regions]
-    if len(set(ids)) != len(ids):
-        problems.add("regions", "region ids must be unique")
-
-    objects = []
-    for i, item in enumerate(lists["objects"]):
-        where = f"objects[{i}]"
-        oid = _field(item, "id", int, where, problems)
-        category = _field(item, "category", str, where, problems)
-        region_id = _field(item, "region_id", int, where, problems, default=-1)
-        lo = _vector(item.get("aabb_min"), 3, f"{where}.aabb_min", problems)
-        hi = _vector(item.get("aabb_max"), 3, f"{where}.aabb_max", problems)
-        if all(v is not None for v in (oid, category, lo, hi)):
-            objects.append(SceneObject(oid, category, lo, hi, region_id))
-
-    doors = []
-    for i, item in enumerate(lists["doors"]):
-        where = f"doors[{i}]"
-        center = _vector(item.get("center"), 3, f"{where}.center", problems)
-        width = _field(item, "width", float, where, problems)
-        region_ids = item.get("region_ids")
-        if not (isinstance(region_ids, list) and 1 <= len(region_ids) <= 2 and all(type(r) is int for r in region_ids)):
-            problems.add(f"{where}.region_ids", "expected a list of one or two region ids")
-            region_ids = None
-        elif set(region_ids) - set(ids):
-            problems.add(f"{where}.region_ids", f"names unknown region(s) {sorted(set(region_ids) - set(ids))}")
-        if all(v is not None for v in (center, width, region_ids)):
-            doors.append(Door(center, width, tuple(region_ids)))
+    levels = _read_levels(lists["levels"], problems)
+    regions = _read_regions(lists["regions"], problems)
+    objects = _read_objects(lists["objects"], problems)
+    doors = _read_doors(lists["doors"], {r.id for r in regions}, problems)
 
     if problems.items:
         raise SceneError(f"regions file {path}: " + "; ".join(problems.items))
