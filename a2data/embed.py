@@ -216,7 +216,7 @@ def encode_images(model, preprocess, images: list[bytes], device: str = "cpu") -
     import torch
     from PIL import Image
 
-    from .render import decode_png
+    from .images import decode_png
 
     batch = torch.stack([preprocess(Image.fromarray(decode_png(b))) for b in images]).to(device)
     with torch.no_grad():

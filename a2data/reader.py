@@ -42,7 +42,7 @@ import pyarrow.parquet as pq
 from .agent import AgentConfig, quaternion_to_yaw
 from .cache import LRUCache
 from .errors import DatasetError, InputError
-from .render import decode_png
+from .images import decode_png
 from .shards import (
     EPISODE_SCHEMA,
     DatasetLayout,

@@ -23,12 +23,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from .agent import AgentConfig
 from .agent import world_from_camera as agent_world_from_camera
-from .errors import DatasetError, InputError
+from .errors import InputError
 from .raycast import MISS, RayCaster
 from .scenes.meshio import face_normals
 from .scenes.model import Scene
@@ -38,11 +37,6 @@ SHADING_MODES = ("none", "lambert")
 #: Below this fraction of textured / vertex-interpolated hits, only those are
 #: recomputed on top of the flat colours; above it, every hit is (fewer gathers).
 SPARSE_SHADING_FRACTION = 0.5
-
-#: zlib level of :func:`encode_png`, pinned so the bytes do not follow OpenCV's
-#: default. At 128×128 on a generated house: level 1 ≈ 13 kB in 0.9 ms, 3 ≈ 12 kB
-#: in 1.3 ms, 9 ≈ 11 kB in 22 ms.
-PNG_COMPRESSION = 1
 
 #: How far the 3×3 block of a pose may be from orthonormal (max |RᵀR − I|).
 ROTATION_TOLERANCE = 1e-4
@@ -338,36 +332,3 @@ class Renderer:
         np.copyto(depth_flat, hits.distance, where=hit_flat)
         np.take(self._shader.object_ids, prim_ids, out=ids.reshape(-1))
         self._shader.shade(prim_ids, hits.u, hits.v, directions, out=rgb.reshape(-1, 3))
-
-
-def encode_png(rgb: np.ndarray, compression: int = PNG_COMPRESSION) -> bytes:
-    """PNG bytes of an RGB image (H, W, 3) uint8 at zlib level ``compression`` (0–9);
-    the same image and level always give the same bytes (with one OpenCV / zlib build).
-
-    >>> image = np.zeros((2, 3, 3), np.uint8); image[0, 0] = (255, 0, 0)
-    >>> bool(np.array_equal(decode_png(encode_png(image)), image))
-    True
-    """
-    rgb = np.asarray(rgb)
-    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise ValueError(f"encode_png: expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
-    if not 0 <= compression <= 9:
-        raise ValueError(f"encode_png: compression must be a zlib level 0..9, got {compression}")
-    params = [cv2.IMWRITE_PNG_COMPRESSION, int(compression)]
-    ok, data = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]), params)
-    if not ok:
-        raise ValueError(f"encode_png: OpenCV could not encode an image of shape {rgb.shape}")
-    return data.tobytes()
-
-
-def decode_png(data: bytes) -> np.ndarray:
-    """(H, W, 3) uint8 RGB image of PNG bytes (grey or alpha PNGs become RGB).
-
-    The bytes come from a file (a shard's goal image), so unreadable bytes raise
-    :class:`~a2data.errors.DatasetError`; callers add the file and row.
-    """
-    buffer = np.frombuffer(data, dtype=np.uint8)
-    bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR) if len(buffer) else None
-    if bgr is None:
-        raise DatasetError(f"decode_png: {len(data)} bytes are not a readable PNG image")
-    return np.ascontiguousarray(bgr[..., ::-1])

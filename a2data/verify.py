@@ -33,7 +33,7 @@ import pyarrow as pa
 
 from .agent import ACTION_NAMES, STOP
 from .errors import DatasetError, InputError
-from .render import decode_png
+from .images import decode_png
 from .shards import (
     INFO_NAME,
     META_DIR,

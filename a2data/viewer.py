@@ -48,9 +48,9 @@ import numpy as np
 
 from .agent import AgentConfig, world_from_camera
 from .errors import InputError
+from .images import encode_png
 from .navmap import NavMap
 from .reader import Dataset, Episode, SceneMaps
-from .render import encode_png
 from .scenes.meshio import triangle_normals_and_areas
 from .sim import replay_actions
 

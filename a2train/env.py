@@ -41,10 +41,11 @@ import numpy as np
 from a2data.agent import AgentConfig, quaternion_to_yaw
 from a2data.cache import LRUCache
 from a2data.errors import InputError
+from a2data.images import decode_png
 from a2data.navmap import NavMap, NavMapConfig, build_navmaps
 from a2data.paths import PathConfig, PathFinder
 from a2data.reader import Dataset, config_from_json, open_dataset
-from a2data.render import RenderConfig, Renderer, decode_png
+from a2data.render import RenderConfig, Renderer
 from a2data.scenes import load_scene
 from a2data.sim import Simulator, replay_actions
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from a2data.build import BuildConfig, build
-from a2data.render import encode_png
+from a2data.images import encode_png
 from a2data.sampling import ACTIONS, prepare_scene, sample_episodes
 from a2data.scenes import load_scene
 

@@ -14,7 +14,7 @@ import pytest
 from a2data.cli import main
 from a2data.errors import DatasetError
 from a2data.reader import Episode, open_dataset
-from a2data.render import decode_png
+from a2data.images import decode_png
 from a2data.shards import DatasetLayout, read_shard_records, read_shards_table
 
 SCENES = ("procedural:21", "procedural:22")

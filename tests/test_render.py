@@ -1,21 +1,19 @@
 """Ray-cast renderer: geometry (z-depth, yaw, image orientation), colours (face,
-vertex, texture), object ids, misses, batching, and PNG bytes."""
+vertex, texture), object ids, misses and batching."""
 
 from __future__ import annotations
 
 import doctest
-import io
 import math
 
 import numpy as np
 import pytest
 import trimesh
-from PIL import Image
 
 import a2data.render as render_module
 from a2data.agent import AgentConfig, world_from_camera
-from a2data.errors import DatasetError, InputError
-from a2data.render import RenderConfig, Renderer, camera_ray_directions, decode_png, encode_png
+from a2data.errors import InputError
+from a2data.render import RenderConfig, Renderer, camera_ray_directions
 from a2data.scenes.model import Scene
 
 AGENT = AgentConfig(image_width=64, image_height=48, hfov_deg=90.0)
@@ -343,26 +341,6 @@ def test_bad_arrays_raise_value_error_and_bad_config_input_error():
         RenderConfig(shading="phong")
     with pytest.raises(InputError, match="background"):
         RenderConfig(background=(0, 0, 256))
-
-
-def test_png_round_trip_exact_deterministic_rgb_order():
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
-    data = encode_png(image)
-    np.testing.assert_array_equal(decode_png(data), image)
-    assert encode_png(image.copy()) == data
-    assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    # Channel order on disk is RGB for any other reader.
-    red = np.zeros((4, 4, 3), np.uint8)
-    red[..., 0] = 255
-    assert np.array_equal(np.asarray(Image.open(io.BytesIO(encode_png(red))).convert("RGB")), red)
-    # A rendered image survives the round trip too.
-    out = Renderer(box_room(), AGENT).render_agent(np.zeros((1, 3)), np.zeros(1))
-    np.testing.assert_array_equal(decode_png(encode_png(out.rgb[0])), out.rgb[0])
-    with pytest.raises(DatasetError):  # bytes read from a file
-        decode_png(b"not a png")
-    with pytest.raises(ValueError):  # an array of the toolkit's own
-        encode_png(image.astype(np.float32))
 
 
 def test_generated_house_is_closed_and_depth_matches_the_metric_ray_casts():

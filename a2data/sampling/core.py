@@ -20,11 +20,12 @@ from ..agent import AgentConfig, yaw_from_direction, yaw_to_quaternion
 from ..entrances import Entrance, EntranceConfig, find_entrances, region_mask
 from ..errors import InputError
 from ..expert import ExpertConfig, follow_path
+from ..images import encode_png
 from ..navmap import NavMap, NavMapConfig, build_navmaps
 from ..paths import PathConfig, PathFinder, Polyline
-from ..render import RenderConfig, Renderer, encode_png
-from ..scenes.model import Region, Scene
 from ..records import EpisodeRecord
+from ..render import RenderConfig, Renderer
+from ..scenes.model import Region, Scene
 
 ACTIONS = ("goTo", "goPast", "goInto", "goThrough", "exit")
 """The A²Nav actions, in the paper's order."""
