@@ -35,8 +35,8 @@ import pyarrow.parquet as pq
 
 from a2data.atomic import atomic_write, sha256_file
 from a2data.errors import DatasetError
-# EpisodeRecord and ROTATION_NORM_TOLERANCE are re-exported: a2data.shards.EpisodeRecord is their documented home.
-from a2data.records import PATH_COMPONENT, ROTATION_NORM_TOLERANCE, EpisodeRecord  # noqa: F401
+# EpisodeRecord is also reachable here, its documented name (a2data.shards.EpisodeRecord).
+from a2data.records import PATH_COMPONENT, EpisodeRecord
 
 SCHEMA_VERSION = 1
 """Version of this layout and of every schema below; bump on any incompatible change."""

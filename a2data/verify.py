@@ -34,10 +34,10 @@ import pyarrow as pa
 from .agent import ACTION_NAMES, STOP
 from .errors import DatasetError, InputError
 from .images import decode_png
+from .records import ROTATION_NORM_TOLERANCE
 from .shards import (
     INFO_NAME,
     META_DIR,
-    ROTATION_NORM_TOLERANCE,
     SCENES_NAME,
     SHARDS_NAME,
     DatasetLayout,
