@@ -39,6 +39,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, heading_vector, wrap_angle, yaw_from_direction
+from .errors import InputError
 from .expert import ExpertConfig
 from .navmap import NavMap
 from .sim import replay_actions
@@ -65,7 +66,7 @@ class ExpertQueryConfig:
 
     def __post_init__(self) -> None:
         if self.exact_radius < 0 or self.aim_directions < 4:
-            raise ValueError("ExpertQueryConfig: exact_radius must be >= 0 and aim_directions >= 4")
+            raise InputError("ExpertQueryConfig: exact_radius must be >= 0 and aim_directions >= 4")
 
 
 class CellGraph:
