@@ -249,7 +249,9 @@ def segment_level(navmap: NavMap, overhead: np.ndarray | None, full_height: np.n
     res = navmap.resolution
     headers = header_cells(navmap, overhead, config) if (config.use_headers and overhead is not None) else np.zeros_like(nav)
     pieces = nav & ~headers
-    clearance = cv2.distanceTransform(nav.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * res
+    # Clearance within the pieces: a header is a room's edge, so a doorway does not
+    # widen the room it opens from (a hallway with doors is one wide basin, not many).
+    clearance = cv2.distanceTransform(pieces.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * res
     if config.use_passages:
         basins = _watershed_basins(pieces, clearance, config)
     else:
