@@ -158,3 +158,19 @@ def test_region_actions_build_on_a_mesh_without_sidecar(tmp_path):
         shard = next((out / "data" / action).rglob("shard-*.parquet"))
         episodes = read_shard_records(shard)
         assert len(episodes) == 3 and all(e.region_label == "room" and e.region_id >= 0 for e in episodes)
+
+
+def test_scenes_table_written_before_the_regions_inferred_column_still_reads(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from a2data import shards
+
+    layout = DatasetLayout(tmp_path)
+    layout.meta_dir.mkdir(parents=True)
+    old_schema = pa.schema([f for f in shards.SCENES_SCHEMA if f.name != "regions_inferred"],
+                           metadata=shards.SCENES_SCHEMA.metadata)
+    row = {"scene_id": "a", "uri": "procedural:1", "source": "procedural", "action": "goTo", "status": "ok",
+           "error": "", "navigable_area_m2": 40.0, "num_regions": 4, "num_entrances": 6, "episodes": 3}
+    pq.write_table(pa.Table.from_pylist([row], schema=old_schema), layout.scenes_path)
+    assert read_scenes_table(layout) == [{**row, "regions_inferred": None}]
