@@ -139,13 +139,16 @@ def full_height_cells(navmap: NavMap, mesh, config: RoomConfig) -> np.ndarray:
 def _spread(shifted: np.ndarray, todo: np.ndarray, steps: int) -> None:
     """In place: labels + 1 (uint16, 0 = unlabelled) spread by 4-neighbour steps over the
     ``todo`` cells (also updated in place); the larger label wins a tie."""
+    spread = np.empty_like(shifted)
+    grow = np.empty_like(todo)
     for _ in range(steps):
-        spread = cv2.dilate(shifted, _CROSS_KERNEL)
-        grow = todo & (spread > 0)
+        cv2.dilate(shifted, _CROSS_KERNEL, dst=spread)
+        np.greater(spread, 0, out=grow)
+        grow &= todo
         if not grow.any():
             break
-        shifted[grow] = spread[grow]
-        todo &= ~grow
+        np.copyto(shifted, spread, where=grow)
+        todo ^= grow
 
 
 def _grow_labels(labels: np.ndarray, allowed: np.ndarray, steps: int) -> np.ndarray:

@@ -33,6 +33,7 @@ import os
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -160,6 +161,7 @@ def main() -> None:
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
+    cv2.setNumThreads(1)
     config = RoomConfig()
     print(f"a2data.rooms with {config}")
     main_houses = run_houses(list(TUNING) + list(HELD_OUT), "?open_plan=0", config)
@@ -193,17 +195,18 @@ def main() -> None:
         f, d, m, e = interior.doors
         print(f"  interior doors only: recall {f}/{d} = {f / max(d, 1):.3f}, precision {m}/{e} = {m / max(e, 1):.3f}")
 
-    timings = []
-    for seed in range(TUNING.start, TUNING.start + 200):
+    timings, cpu = [], []
+    for seed in range(TUNING.start, TUNING.start + args.speed_houses):
         scene = load_scene(f"procedural:{seed}?rooms=10")
         navmaps = build_navmaps(scene)
-        started = time.perf_counter()
+        started, started_cpu = time.perf_counter(), time.process_time()
         infer_rooms(scene, navmaps, config)
         timings.append(time.perf_counter() - started)
-        if len(timings) == args.speed_houses:
-            break
-    print(f"speed: rooms of a 10-room house from its navigable map (mesh queries included), one core: "
-          f"median {np.median(timings):.3f} s, max {np.max(timings):.3f} s over {len(timings)} houses (target < 0.2 s)")
+        cpu.append(time.process_time() - started_cpu)
+    # Wall time counts waiting for the core on a busy machine; process CPU time does not.
+    print(f"speed: rooms of a 10-room house from its navigable map (mesh queries included), one core "
+          f"(load average {os.getloadavg()[0]:.1f}): wall median {np.median(timings):.3f} s, max {np.max(timings):.3f} s; "
+          f"CPU median {np.median(cpu):.3f} s, max {np.max(cpu):.3f} s over {len(timings)} houses (target < 0.2 s)")
 
 
 if __name__ == "__main__":
