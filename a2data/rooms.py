@@ -61,9 +61,10 @@ class RoomConfig:
     jamb_height: float = 1.8
     """Height (m) above the floor of the cross-section that shows full-height structure
     (walls, jambs) and not furniture."""
-    jamb_distance: float = 0.3
+    jamb_distance: float = 0.22
     """Both ends of a doorway without a header must lie within this distance (m) of
-    full-height structure."""
+    full-height structure: the agent radius and obstacle margin (0.14 m) plus a little,
+    so the end touches the jamb itself, not furniture standing in front of a wall."""
     level_step: float = 0.05
     """Clearance step (m) of the watershed's immersion."""
     min_room_area: float = 1.0
