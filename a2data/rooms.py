@@ -473,9 +473,6 @@ def room_viewpoints(scene: Scene, navmaps: tuple[NavMap, ...]) -> dict[int, np.n
     from .entrances import region_mask
 
     by_level = {m.level: m for m in navmaps}
-    clearances = {
-        m.level: cv2.distanceTransform(m.navigable.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) for m in navmaps
-    }
     points = {}
     for region in scene.regions:
         navmap = by_level.get(region.level)
@@ -484,7 +481,7 @@ def room_viewpoints(scene: Scene, navmaps: tuple[NavMap, ...]) -> dict[int, np.n
         mask = region_mask(region, navmap, True) & navmap.navigable
         if not mask.any():
             continue
-        clearance = clearances[region.level]
+        clearance = navmap.clearance
         cell = np.unravel_index(int(np.argmax(np.where(mask, clearance, -1))), mask.shape)
         xz = navmap.cells_to_xz(np.array([cell]))
         points[region.id] = np.array([xz[0, 0], navmap.height_at(xz)[0], xz[0, 1]])
