@@ -240,7 +240,7 @@ class VLNEvaluator:
                                               self.config.clip_pretrained)
             vector = self._text.embed([subtask.landmark])[0]
         elif action_source["source"] == "pixels":
-            from a2data.render import decode_png
+            from a2data.images import decode_png
             from a2train.env import pixel_goal_embedding
 
             vector = pixel_goal_embedding(decode_png(gold_subtask.goal_image)[None], action_source["pixel_dim"])[0]

@@ -55,7 +55,7 @@ def log_vln_episode(rec, record, navmap, agent, trajectory, subtasks, renderer=N
     import rerun as rr
 
     from a2data.agent import quaternion_to_yaw
-    from a2data.render import decode_png, encode_png
+    from a2data.images import decode_png, encode_png
     from a2data.viewer import WORLD, TOPDOWN, STEP_TIMELINE, ViewConfig, _camera_transform, _pinhole, xz_to_pixels
 
     config = ViewConfig()
