@@ -9,19 +9,25 @@ a killed build resumes (``--resume``) from the shards it finished.
 
 from __future__ import annotations
 
-import json
+import dataclasses
+import errno
+import fcntl
+import math
 import os
-import shutil
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections import Counter, OrderedDict
-from dataclasses import asdict, dataclass, field
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .agent import AgentConfig
 from .entrances import EntranceConfig
-from .errors import A2DataError, DatasetError, InputError
+from .errors import A2DataError, DatasetError, InputError, OutputError
+from .executors import probe_ray, run_local, run_ray
 from .expert import ExpertConfig
 from .navmap import NavMapConfig
 from .paths import PathConfig
@@ -29,19 +35,41 @@ from .render import RenderConfig
 from .sampling import SamplingConfig, check_action, eligibility_problem, prepare_scene, sample_episodes
 from .scenes import SceneURI, load_scene, read_manifest
 from .seeds import derive_seed
+from .metadata import (
+    ActionInfo,
+    ChecksumError,
+    DatasetInfo,
+    read_dataset_info,
+    read_scene_rows,
+    read_shard_rows,
+    shard_row_problems,
+    to_json,
+    write_tables,
+)
 from .shards import (
+    SHARD_NAME_PATTERN,
     DatasetLayout,
-    read_info,
     read_scenes_table,
     read_shards_table,
     verify_shard_against,
-    write_info,
-    write_scenes_table,
     write_shard,
-    write_shards_table,
 )
 
 EXECUTORS = ("local", "ray")
+MAX_EPISODES_PER_SCENE = 10_000_000
+"""Largest --episodes-per-scene accepted (the paper uses 9,000)."""
+MAX_SHARD_SIZE = 100_000
+"""Largest --shard-size accepted: a worker holds one shard's episodes in memory."""
+MAX_TASKS = 1_000_000
+"""Largest number of shard tasks one build plans (scenes × shards per scene)."""
+MAX_ERROR_CHARS = 2000
+"""Longest error message kept per shard."""
+OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
+"""Errors of the output folder (full, over quota, read-only, no permission), not of a scene."""
+LOCK_NAME = "build.lock"
+"""Lock file in ``meta/``: one build per dataset folder (``fcntl.flock``; the kernel frees it when the process dies)."""
+INTERRUPTED = 130
+"""Exit code of a build stopped by Ctrl-C (128 + SIGINT)."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +98,8 @@ class BuildConfig:
     """``local`` (process pool) or ``ray``."""
     ray_address: str | None = None
     """Ray cluster address (``auto`` for a running cluster); None starts a local Ray."""
+    ray_timeout_s: float = 60.0
+    """Seconds Ray gets to start or answer at ``ray_address`` before the build gives up."""
     data_root: Path | None = None
     """Folder relative manifest entries resolve against (default: the manifest's folder)."""
     progress: bool = True
@@ -84,10 +114,12 @@ class BuildConfig:
 
     def __post_init__(self) -> None:
         check_action(self.action)
-        if self.episodes_per_scene < 1:
-            raise InputError(f"--episodes-per-scene must be >= 1, got {self.episodes_per_scene}")
-        if self.shard_size < 1:
-            raise InputError(f"--shard-size must be >= 1, got {self.shard_size}")
+        if not 1 <= self.episodes_per_scene <= MAX_EPISODES_PER_SCENE:
+            raise InputError(f"--episodes-per-scene must be in 1..{MAX_EPISODES_PER_SCENE:,}, got {self.episodes_per_scene}")
+        if not 1 <= self.shard_size <= MAX_SHARD_SIZE:
+            raise InputError(f"--shard-size must be in 1..{MAX_SHARD_SIZE:,}, got {self.shard_size}")
+        if not (self.ray_timeout_s > 0 and math.isfinite(self.ray_timeout_s)):
+            raise InputError(f"--ray-timeout must be a positive number of seconds, got {self.ray_timeout_s}")
         if self.workers < 0:
             raise InputError(f"--workers must be >= 0, got {self.workers}")
         if self.executor not in EXECUTORS:
@@ -101,17 +133,17 @@ class BuildConfig:
 
     def sampling_settings(self) -> dict:
         """What decides the episodes (recorded in info.json, compared on resume), as JSON types."""
-        return json.loads(json.dumps({
+        return to_json({
             "episodes_per_scene": self.episodes_per_scene,
             "shard_size": self.shard_size,
             "seed": self.seed,
-            "navmap": asdict(self.navmap),
-            "entrances": asdict(self.entrances),
-            "paths": asdict(self.paths),
-            "render": asdict(self.render),
-            "sampling": asdict(self.sampling),
-            "expert": asdict(self.expert),
-        }))
+            "navmap": self.navmap,
+            "entrances": self.entrances,
+            "paths": self.paths,
+            "render": self.render,
+            "sampling": self.sampling,
+            "expert": self.expert,
+        })
 
 
 @dataclass(frozen=True)
@@ -136,6 +168,8 @@ class ShardResult:
     scene: dict = field(default_factory=dict)
     """source, navigable_area_m2, num_regions, num_entrances (when the scene loaded)."""
     seconds: float = 0.0
+    output_error: bool = False
+    """The shard could not be written (disk full, read-only): the build stops, the scene is not to blame."""
 
 
 def plan_tasks(config: BuildConfig, uris: list[SceneURI]) -> list[ShardTask]:
@@ -154,15 +188,6 @@ def plan_tasks(config: BuildConfig, uris: list[SceneURI]) -> list[ShardTask]:
 
 _CONTEXTS: OrderedDict = OrderedDict()
 _CONTEXT_CACHE_SIZE = 2
-_PROGRESS = None  # queue of accepted-episode counts, set in pool workers
-
-
-def _init_worker(queue) -> None:
-    import cv2
-
-    global _PROGRESS
-    _PROGRESS = queue
-    cv2.setNumThreads(1)  # one core per worker: the pool is the parallelism
 
 
 def _context(task: ShardTask, config: BuildConfig):
@@ -200,7 +225,13 @@ def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> 
             context, task.action, task.count, task.first_episode_id, task.seed, config.sampling, config.expert, progress
         )
         layout = DatasetLayout(out)
-        info = write_shard(layout.shard_path(task.action, task.scene_id, task.shard_index), records)
+        try:
+            info = write_shard(layout.shard_path(task.action, task.scene_id, task.shard_index), records)
+        except OSError as error:
+            if error.errno not in OUTPUT_ERRNOS:
+                raise
+            return ShardResult(task, "failed", f"{error.strerror} ({layout.root})", scene=scene_info,
+                               seconds=time.perf_counter() - started, output_error=True)
         row = info.as_row(layout, task.action, task.scene_id, task.shard_index, task.seed, rejections)
         return ShardResult(task, "ok", row=row, rejections=dict(rejections), scene=scene_info,
                            seconds=time.perf_counter() - started)
@@ -208,19 +239,21 @@ def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> 
         message = str(error)
     except Exception as error:  # a bug: keep the traceback's last line for the record
         message = f"{type(error).__name__}: {error} ({traceback.format_exc().strip().splitlines()[-3].strip()})"
-    return ShardResult(task, "failed", message, scene=scene_info, seconds=time.perf_counter() - started)
+    return ShardResult(task, "failed", message[:MAX_ERROR_CHARS], scene=scene_info, seconds=time.perf_counter() - started)
+
+
+def failed_result(task: ShardTask, message: str) -> ShardResult:
+    """The result of a task that could not run at all (its worker died, the build stopped)."""
+    return ShardResult(task, "failed", message[:MAX_ERROR_CHARS])
+
+
+def task_key(task: ShardTask) -> tuple[str, int]:
+    return task.scene_id, task.shard_index
 
 
 # --------------------------------------------------------------------------------------
 # Executors
 # --------------------------------------------------------------------------------------
-
-
-def _pool_job(tasks: list[ShardTask], config: BuildConfig, out: Path) -> list[ShardResult]:
-    """Shards of one scene in one pool worker (the scene is prepared once), reporting
-    accepted episodes through the shared queue."""
-    queue = _PROGRESS
-    return [run_task(task, config, out, queue.put if queue is not None else None) for task in tasks]
 
 
 def _jobs(tasks: list[ShardTask], workers: int) -> list[list[ShardTask]]:
@@ -234,140 +267,245 @@ def _jobs(tasks: list[ShardTask], workers: int) -> list[list[ShardTask]]:
     return [[task] for task in tasks]
 
 
-def _run_local(tasks, config: BuildConfig, out: Path, on_progress, on_result) -> None:
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    if config.num_workers == 1:
-        for task in tasks:
+def _run(todo: list[ShardTask], config: BuildConfig, out: Path, on_progress, on_result, stopping) -> None:
+    if config.executor == "ray":
+        run_ray(todo, config, out, on_progress, on_result, stopping)
+    elif config.num_workers == 1:
+        for task in todo:
+            if stopping():
+                return
             on_result(run_task(task, config, out, on_progress))
-        return
-    # forkserver: workers fork from a clean server that imported a2data once (fast
-    # start, no threads inherited from this process).
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["a2data.build"])
-    queue = ctx.Queue()
-    with ProcessPoolExecutor(config.num_workers, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
-        pending = {pool.submit(_pool_job, job, config, out) for job in _jobs(tasks, config.num_workers)}
-        while pending:
-            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-            while not queue.empty():
-                on_progress(queue.get())
-            for future in done:
-                for result in future.result():
-                    on_result(result)
-        while not queue.empty():
-            on_progress(queue.get())
+    else:
+        run_local(_jobs(todo, config.num_workers), config, out, on_progress, on_result, task_key, failed_result, stopping)
 
 
-def _run_ray(tasks, config: BuildConfig, out: Path, on_progress, on_result) -> None:
+# --------------------------------------------------------------------------------------
+# Orchestration (main process): lock, plan, resume, run, record metadata, summarise
+# --------------------------------------------------------------------------------------
+
+
+@contextmanager
+def _locked(layout: DatasetLayout):
+    """Hold an exclusive ``flock`` on ``meta/build.lock`` (released by the kernel if the process dies)."""
     try:
-        import ray
-    except ImportError:
-        raise InputError('--executor ray needs Ray: pip install "a2nav-toolkit[ray]"') from None
-    started_here = not ray.is_initialized()
-    if started_here:
-        if config.ray_address:
-            ray.init(address=config.ray_address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=config.num_workers, log_to_driver=False, include_dashboard=False)
+        layout.meta_dir.mkdir(parents=True, exist_ok=True)
+        handle = open(layout.meta_dir / LOCK_NAME, "a+", encoding="utf-8")
+    except OSError as error:
+        raise OutputError(f"--out {layout.root}: cannot write there ({error.strerror})") from None
     try:
-        remote = ray.remote(num_cpus=1)(run_task)
-        config_ref = ray.put(config)
-        pending = [remote.remote(task, config_ref, out) for task in tasks]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
-            for ref in done:
-                result = ray.get(ref)
-                on_progress(result.row["rows"] if result.row else 0)
-                on_result(result)
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise InputError(f"--out {layout.root}: another a2data build is writing to this dataset ({holder} holds "
+                             f"{layout.meta_dir / LOCK_NAME}); wait for it to finish or choose another --out") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"a2data build, pid {os.getpid()}\n")
+        handle.flush()
+        yield
     finally:
-        if started_here:
-            ray.shutdown()
+        handle.close()
 
 
-# --------------------------------------------------------------------------------------
-# Orchestration (main process): plan, resume, run, record metadata, summarise
-# --------------------------------------------------------------------------------------
+@contextmanager
+def _ctrl_c():
+    """First Ctrl-C: ``KeyboardInterrupt`` (the build stops and records what it has);
+    a second one exits at once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def second(signum, frame) -> None:
+        os.write(2, b"\na2data build: interrupted again, exiting now\n")
+        os._exit(INTERRUPTED)
+
+    def first(signum, frame) -> None:
+        signal.signal(signal.SIGINT, second)
+        os.write(2, b"\na2data build: interrupted: stopping, keeping finished shards (Ctrl-C again to exit at once)\n")
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, first)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
-def _prepare_out(config: BuildConfig, layout: DatasetLayout) -> dict | None:
-    """Check the output directory; returns its info.json (None for a new dataset)."""
+class _Meta:
+    """The dataset's meta files as this build keeps them; every write failure is an :class:`OutputError`."""
+
+    def __init__(self, layout: DatasetLayout, info: DatasetInfo):
+        self.layout, self.info = layout, info
+
+    def write(self, shard_rows=None, scene_rows=None) -> None:
+        try:
+            self.info = write_tables(self.layout, self.info, shard_rows, scene_rows)
+        except OSError as error:
+            raise OutputError(f"--out {self.layout.root}: cannot write {self.layout.meta_dir} ({error.strerror}); "
+                              f"the files already there are intact: free space or fix permissions, then rerun "
+                              f"with --resume") from None
+
+
+def _settings_diff(old, new, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two settings dicts."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [d for k in sorted(set(old) | set(new)) for d in _settings_diff(old.get(k), new.get(k), f"{prefix}{k}.")]
+    return [] if old == new else [f"{prefix.rstrip('.')} ({old!r} → {new!r})"]
+
+
+def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes) -> list[str]:
+    """What differs between the earlier build of this action and this one (empty: --resume may go on)."""
+    problems = [f"setting {d}" for d in _settings_diff(ours.settings, config.sampling_settings())]
+    recorded = dict(ours.uris) or {
+        **{r["scene_id"]: None for r in old_shards if r["action"] == config.action},
+        **{r["scene_id"]: r["uri"] for r in old_scenes if r["action"] == config.action},
+    }
+    now = {u.scene_id: u.canonical for u in uris}
+    gone = sorted(set(recorded) - set(now))
+    added = sorted(set(now) - set(recorded))
+    moved = sorted(s for s in set(recorded) & set(now) if recorded[s] and recorded[s] != now[s])
+    if gone:
+        problems.append(f"scenes of the earlier build missing from {config.scenes}: {', '.join(gone[:10])}"
+                        + (f" (+{len(gone) - 10} more)" if len(gone) > 10 else ""))
+    if added:
+        problems.append(f"scenes new in {config.scenes}: {', '.join(added[:10])}" + (f" (+{len(added) - 10} more)" if len(added) > 10 else ""))
+    problems += [f"scene {s}: URI {recorded[s]} → {now[s]}" for s in moved[:10]]
+    split = Path(config.scenes).stem
+    if ours.manifest and ours.split != split:
+        problems.append(f"split {ours.split!r} (manifest {ours.manifest}) → {split!r}")
+    return problems
+
+
+def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI]) -> tuple[DatasetInfo, list, list]:
+    """Check the output folder against this build; returns its info and meta rows (empty for a new dataset)."""
     root = layout.root
-    if root.exists() and not root.is_dir():
-        raise InputError(f"--out {root}: exists and is not a directory")
-    if not root.exists() or not any(root.iterdir()):
-        return None
-    if not layout.meta_dir.is_dir():
-        raise DatasetError(f"--out {root}: not empty and not an a2data dataset (no meta/); choose another directory")
-    info = read_info(layout) if layout.info_path.exists() else {}
-    ours = info.get("actions", {}).get(config.action)
-    has_shards = any((layout.data_dir / config.action).glob("*/shard-*.parquet"))
+    if not layout.info_path.exists():
+        if any(p.name != LOCK_NAME for p in layout.meta_dir.iterdir()) or any(root.glob(f"{layout.data_dir.name}/*")):
+            raise DatasetError(f"--out {root}: holds files but no {layout.info_path.name}; not a dataset this build can "
+                               f"add to: choose another directory")
+        return DatasetInfo(), [], []
+    info = read_dataset_info(layout)
+    ours = info.actions.get(config.action)
+    has_shards = any(layout.data_dir.joinpath(config.action).glob("*/shard-*.parquet"))
     if (ours or has_shards) and not (config.resume or config.overwrite):
         raise DatasetError(
             f"dataset at {root} already holds {config.action} episodes; pass --resume to continue that build "
             f"or --overwrite to replace them"
         )
-    if info.get("agent") and info["agent"] != json.loads(json.dumps(asdict(config.agent))):
-        raise DatasetError(f"dataset at {root} was built with another agent configuration; use another --out")
-    if config.resume and ours and ours.get("settings") != config.sampling_settings():
-        raise DatasetError(
-            f"dataset at {root}: --resume needs the same settings as the earlier {config.action} build "
-            f"(episodes per scene, shard size, seed and configs differ)"
-        )
-    return info
+    if info.agent and info.agent != to_json(config.agent):
+        raise DatasetError(f"dataset at {root} was built with another agent configuration "
+                           f"({'; '.join(_settings_diff(info.agent, to_json(config.agent)))}); use another --out")
+    old_shards = _old_rows(read_shard_rows, read_shards_table, layout, info, config)
+    old_scenes = _old_rows(read_scene_rows, read_scenes_table, layout, info, config)
+    if config.resume and ours:
+        problems = _resume_problems(config, ours, uris, old_shards, old_scenes)
+        if problems:
+            raise DatasetError(f"dataset at {root}: --resume needs the inputs of the earlier {config.action} build; "
+                               f"these differ: " + "; ".join(problems) +
+                               ". Nothing was changed: use --overwrite to replace that build, or another --out")
+    return info, old_shards, old_scenes
+
+
+def _old_rows(checked, raw, layout: DatasetLayout, info: DatasetInfo, config: BuildConfig) -> list[dict]:
+    """Rows of a meta table. A table whose checksum no longer matches (a build killed between
+    writing it and info.json) is accepted only for this action's rows, which are re-checked
+    shard by shard; rows of other actions would be copied on unchecked, so they must match."""
+    try:
+        return checked(layout, info, missing_ok=True)
+    except ChecksumError:
+        rows = raw(layout, missing_ok=True)
+        if not config.resume or any(r["action"] != config.action for r in rows):
+            raise
+        return rows
+
+
+def _remove_action_shards(layout: DatasetLayout, action: str) -> int:
+    """--overwrite: delete the shard files of ``action`` (and emptied folders), nothing else."""
+    removed = 0
+    folder = layout.data_dir / action
+    for path in sorted(folder.glob("*/*")):
+        if path.is_file() and SHARD_NAME_PATTERN.fullmatch(path.name):
+            path.unlink()
+            removed += 1
+    for sub in sorted(folder.glob("*")):
+        if sub.is_dir() and not any(sub.iterdir()):
+            sub.rmdir()
+    if folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+    return removed
+
+
+def _check_plan(config: BuildConfig, uris: list[SceneURI]) -> None:
+    shards_per_scene = -(-config.episodes_per_scene // config.shard_size)
+    if len(uris) * shards_per_scene > MAX_TASKS:
+        raise InputError(f"{len(uris)} scenes × {shards_per_scene:,} shards is more than the {MAX_TASKS:,} tasks one "
+                         f"build plans; raise --shard-size or split the manifest")
 
 
 def build(config: BuildConfig, log=print) -> int:
-    """Run a build; returns the exit code (0: all scenes ok or skipped, 1: some failed)."""
+    """Run a build; returns the exit code (0: all scenes ok or skipped, 1: some failed, 130: interrupted)."""
     started = time.perf_counter()
     uris = read_manifest(config.scenes, config.data_root)
+    _check_plan(config, uris)
     layout = DatasetLayout(Path(config.out))
-    info = _prepare_out(config, layout) or {}
-    if config.overwrite and layout.data_dir.joinpath(config.action).exists():
-        shutil.rmtree(layout.data_dir / config.action)
-    for stale in layout.stale_temp_files():
-        stale.unlink()
-    layout.meta_dir.mkdir(parents=True, exist_ok=True)
+    if layout.root.exists() and not layout.root.is_dir():
+        raise InputError(f"--out {layout.root}: exists and is not a directory")
+    if layout.root.is_dir() and any(layout.root.iterdir()) and not layout.meta_dir.is_dir():
+        raise DatasetError(f"--out {layout.root}: not empty and not an a2data dataset (no meta/); choose another directory")
+    probe_ray(config)
+    with _locked(layout), _ctrl_c():
+        return _build(config, uris, layout, started, log)
+
+
+def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, started: float, log) -> int:
+    info, old_shards, old_scenes = _prepare_out(config, layout, uris)
+    try:
+        for stale in layout.stale_temp_files():  # safe: the lock says no other build writes here
+            stale.unlink()
+        if config.overwrite:
+            _remove_action_shards(layout, config.action)
+    except OSError as error:
+        raise OutputError(f"--out {layout.root}: cannot write there ({error.strerror})") from None
 
     tasks = plan_tasks(config, uris)
-    old_shards = read_shards_table(layout, missing_ok=True)
-    old_scenes = read_scenes_table(layout, missing_ok=True)
     other_shards = [r for r in old_shards if r["action"] != config.action]
     other_scenes = [r for r in old_scenes if r["action"] != config.action]
-    by_key = {(t.scene_id, t.shard_index): t for t in tasks}
+    by_key = {task_key(t): t for t in tasks}
     kept: dict = {}
     if config.resume:
         for row in old_shards:
             task = by_key.get((row["scene_id"], row["shard_index"]))
             if row["action"] == config.action and task and row["seed"] == task.seed and row["rows"] == task.count:
-                if not verify_shard_against(row, layout):
-                    kept[(task.scene_id, task.shard_index)] = row
-    # Files of this action no task will write (or re-write) again are stale.
+                if not shard_row_problems(layout, row) and not verify_shard_against(row, layout):
+                    kept[task_key(task)] = row
     wanted = {layout.shard_path(t.action, t.scene_id, t.shard_index) for t in tasks}
-    for path in sorted(layout.data_dir.joinpath(config.action).glob("*/shard-*.parquet")):
-        if path not in wanted:
-            path.unlink()
-    todo = [t for t in tasks if (t.scene_id, t.shard_index) not in kept]
+    foreign = [p for p in sorted(layout.data_dir.joinpath(config.action).glob("*/shard-*.parquet")) if p not in wanted]
+    if foreign:
+        log(f"  left in place: {len(foreign)} {config.action} shard file(s) no task of this build writes, e.g. "
+            f"{layout.relative(foreign[0])} (a2data verify lists them)")
+    todo = [t for t in tasks if task_key(t) not in kept]
 
-    actions_info = dict(info.get("actions", {}))
-    actions_info[config.action] = {
-        "manifest": str(Path(config.scenes).resolve()),
-        "data_root": str(Path(config.data_root).resolve()) if config.data_root is not None else None,
-        "settings": config.sampling_settings(),
-        "complete": False,
-    }
-    base_info = {"agent": asdict(config.agent), "camera": {"intrinsics": config.agent.intrinsics().tolist()},
-                 "actions": actions_info}
-    write_info(layout, {**info, **base_info})
+    action_info = ActionInfo(
+        manifest=str(Path(config.scenes).resolve()),
+        data_root=str(Path(config.data_root).resolve()) if config.data_root is not None else None,
+        settings=config.sampling_settings(), complete=False, uris={u.scene_id: u.canonical for u in uris},
+    )
+    meta = _Meta(layout, info.replace(
+        agent=to_json(config.agent), camera={"intrinsics": config.agent.intrinsics().tolist()},
+        actions={**info.actions, config.action: action_info},
+    ))
+    meta.write()
 
     results: list[ShardResult] = []
     shard_rows = dict(kept)
     last_flush = [0.0]
+    output_error: list[str] = []
 
     def flush(force: bool = False) -> None:
         if force or time.monotonic() - last_flush[0] > 1.0:
-            write_shards_table(layout, other_shards + list(shard_rows.values()))
+            meta.write(shard_rows=other_shards + list(shard_rows.values()))
             last_flush[0] = time.monotonic()
 
     total = sum(t.count for t in todo)
@@ -382,9 +520,12 @@ def build(config: BuildConfig, log=print) -> int:
             bar.update(n)
 
     def on_result(result: ShardResult) -> None:
+        if result.output_error:
+            output_error.append(result.error)
+            return
         results.append(result)
         if result.row is not None:
-            shard_rows[(result.task.scene_id, result.task.shard_index)] = result.row
+            shard_rows[task_key(result.task)] = result.row
             flush()
         if result.status == "failed" and bar is not None:
             bar.write(f"  {result.task.scene_id} shard {result.task.shard_index}: failed: {result.error}")
@@ -394,30 +535,47 @@ def build(config: BuildConfig, log=print) -> int:
         f"{len(tasks)} shards ({len(kept)} kept from an earlier run), "
         f"{config.executor} executor, {config.num_workers} worker(s) → {layout.root}"
     )
+    interrupted = False
     try:
         if todo:
-            runner = _run_ray if config.executor == "ray" else _run_local
-            runner(todo, config, layout.root, on_progress, on_result)
+            _run(todo, config, layout.root, on_progress, on_result, lambda: bool(output_error))
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         if bar is not None:
             bar.close()
-        flush(force=True)
+    if output_error:
+        try:
+            flush(force=True)
+        except OutputError:
+            pass
+        raise OutputError(f"--out {layout.root}: cannot write shards ({output_error[0]}); the shards and meta files "
+                          f"already there are intact: free space or fix permissions, then rerun with --resume")
+    flush(force=True)
+    if interrupted:
+        finished = {task_key(r.task) for r in results}
+        results += [failed_result(t, "interrupted before this shard was written; rerun with --resume")
+                    for t in todo if task_key(t) not in finished]
 
     scene_rows = _scene_rows(config, uris, results, kept, old_scenes)
-    write_scenes_table(layout, other_scenes + scene_rows)
     episodes = {r["scene_id"]: r["episodes"] for r in scene_rows}
-    actions_info[config.action].update(
+    action_info = dataclasses.replace(
+        action_info,
         complete=all(r["status"] != "failed" for r in scene_rows),
         episodes=int(sum(episodes.values())),
-        scenes={s: {"status": r["status"], "episodes": r["episodes"]} for s, r in ((r["scene_id"], r) for r in scene_rows)},
+        scenes={r["scene_id"]: {"status": r["status"], "episodes": r["episodes"]} for r in scene_rows},
     )
     all_shards = other_shards + list(shard_rows.values())
     totals = Counter()
     for row in all_shards:
         totals[row["action"]] += row["rows"]
-    write_info(layout, {**info, **base_info, "actions": actions_info, "totals": dict(sorted(totals.items()))})
-    return _summarise(config, scene_rows, results, time.perf_counter() - started, log)
-
+    meta.info = meta.info.replace(actions={**meta.info.actions, config.action: action_info}, totals=dict(sorted(totals.items())))
+    meta.write(shard_rows=all_shards, scene_rows=other_scenes + scene_rows)
+    code = _summarise(config, scene_rows, results, time.perf_counter() - started, log)
+    if interrupted:
+        log(f"interrupted: {len(shard_rows)} of {len(tasks)} shards are written; rerun with --resume to finish")
+        return INTERRUPTED
+    return code
 
 def _scene_rows(config, uris, results, kept, old_scenes) -> list[dict]:
     old = {r["scene_id"]: r for r in old_scenes if r["action"] == config.action}

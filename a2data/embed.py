@@ -43,7 +43,8 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import DatasetError, InputError
-from .shards import DatasetLayout, _atomic_write, read_shard, read_shards_table, sha256_file
+from .metadata import VERIFY_HINT, read_meta
+from .shards import DatasetLayout, _atomic_write, read_shard, sha256_file, verify_shard_against
 
 EMBEDDINGS_DIR = "embeddings"
 """Folder under the dataset root holding one sub-folder per CLIP model."""
@@ -279,7 +280,7 @@ def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = 
     layout = DatasetLayout(config.root)
     if not layout.info_path.is_file():
         raise DatasetError(f"no dataset at {config.root} ({layout.info_path} missing)")
-    rows = sorted(read_shards_table(layout), key=lambda r: (r["action"], r["scene_id"], r["shard_index"]))
+    rows = sorted(read_meta(layout).shards, key=lambda r: (r["action"], r["scene_id"], r["shard_index"]))
     if config.actions:
         unknown = sorted(set(config.actions) - {r["action"] for r in rows})
         if unknown:
@@ -305,6 +306,9 @@ def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = 
     images = 0
     try:
         for row in todo:
+            problems = verify_shard_against(row, layout)
+            if problems:
+                raise DatasetError(f"dataset at {config.root}: " + "; ".join(problems) + f"; {VERIFY_HINT}")
             table = read_shard(layout.resolve(row["path"])).select(["episode_id", "goal_image"])
             goal_bytes = table.column("goal_image").combine_chunks().field("bytes").to_pylist()
             ids = table.column("episode_id").to_numpy()
@@ -371,7 +375,7 @@ def load_embeddings(dataset_root: Path | str, action: str, scene_id: str, clip_m
     root = Path(dataset_root)
     info = embedding_info(root, clip_model)
     model = info["clip_model"]
-    rows = sorted((r for r in read_shards_table(DatasetLayout(root))
+    rows = sorted((r for r in read_meta(DatasetLayout(root)).shards
                    if r["action"] == action and r["scene_id"] == scene_id), key=lambda r: r["shard_index"])
     if not rows:
         raise DatasetError(f"dataset at {root} has no {action} shards of scene {scene_id!r}")

@@ -26,3 +26,7 @@ class DatasetError(InputError):
 
 class SamplingError(A2DataError):
     """Episodes could not be sampled (too many rejections, no eligible region)."""
+
+
+class OutputError(InputError):
+    """The output folder cannot be written: full, over quota, read-only or not permitted."""

@@ -48,7 +48,6 @@ import gzip
 import io
 import json
 import os
-import shutil
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,16 +56,15 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .embed import embedding_models, load_embeddings, model_dir_name
-from .errors import DatasetError, InputError
+from .errors import DatasetError, InputError, OutputError
+from .metadata import VERIFY_HINT, DatasetInfo, read_meta
+from .names import check_path_name, path_name_problem
 from .scenes.uri import SceneURI, parse_uri
 from .shards import (
     DatasetLayout,
     _atomic_write,
     EpisodeRecord,
-    read_info,
-    read_scenes_table,
     read_shard_records,
-    read_shards_table,
     verify_shard_against,
 )
 
@@ -130,7 +128,7 @@ class HabitatExportConfig:
     def __post_init__(self) -> None:
         if self.scene_files not in SCENE_FILE_MODES:
             raise InputError(f"--scene-files must be one of {', '.join(SCENE_FILE_MODES)}, got {self.scene_files!r}")
-        if self.split is not None and (not self.split or "/" in self.split or self.split.startswith(".")):
+        if self.split is not None and (path_name_problem(self.split) or self.split.startswith(".")):
             raise InputError(f"--split must be a folder name, got {self.split!r}")
 
 
@@ -218,7 +216,10 @@ def goal_cache(embeddings: np.ndarray) -> np.ndarray:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    _atomic_write(path, lambda tmp: tmp.write_bytes(data))
+    try:
+        _atomic_write(path, lambda tmp: tmp.write_bytes(data))
+    except OSError as error:
+        raise OutputError(f"--out: cannot write {path} ({error.strerror}); files already written are intact") from None
 
 
 def json_gz_bytes(document: dict) -> bytes:
@@ -292,30 +293,47 @@ def scene_file(uri: SceneURI, config: HabitatExportConfig) -> Path:
 # --- Export ------------------------------------------------------------------------------
 
 
-def _split_name(config: HabitatExportConfig, info: dict, actions: Iterable[str]) -> str:
+def _split_name(config: HabitatExportConfig, info: DatasetInfo, actions: Iterable[str]) -> str:
     if config.split is not None:
         return config.split
-    stems = sorted({Path(info["actions"][a]["manifest"]).stem for a in actions if info["actions"][a].get("manifest")})
+    stems = sorted({info.action(a).split for a in actions if info.action(a).split})
     if len(stems) > 1:
         raise InputError(f"the exported actions were built from different manifests ({', '.join(stems)}); pass --split")
-    return stems[0] if stems else DEFAULT_SPLIT
+    return check_path_name(stems[0], "split (the manifest stem in meta/info.json)") if stems else DEFAULT_SPLIT
 
 
-def _manifest_folder(info: dict, actions: Iterable[str]) -> Path | None:
+def _manifest_folder(info: DatasetInfo, actions: Iterable[str]) -> Path | None:
     for action in actions:
-        if info["actions"][action].get("data_root"):
-            return Path(info["actions"][action]["data_root"])
-        manifest = info["actions"][action].get("manifest")
-        if manifest:
-            return Path(manifest).resolve().parent
+        if info.action(action).data_root:
+            return Path(info.action(action).data_root)
+        if info.action(action).manifest:
+            return Path(info.action(action).manifest).resolve().parent
     return None
+
+
+def _written_by_export(split_dir: Path, split: str) -> list[Path]:
+    """Files of an earlier export in ``split_dir`` (what ``--overwrite`` may delete), nothing else."""
+    found = [split_dir / f"{split}{JSON_GZ}", *split_dir.glob(f"{CONTENT_DIR}/*{JSON_GZ}"),
+             *split_dir.glob(f"{GOAL_CACHE_DIR}/*/*.npy")]
+    return [p for p in found if p.is_file() and not p.is_symlink()]
+
+
+def _clear_split(split_dir: Path, split: str) -> None:
+    """--overwrite: remove the files an export writes, and folders that are then empty."""
+    for path in _written_by_export(split_dir, split):
+        path.unlink()
+    for folder in sorted(split_dir.glob(f"{GOAL_CACHE_DIR}/*"), reverse=True) + [split_dir / GOAL_CACHE_DIR,
+                                                                                 split_dir / CONTENT_DIR]:
+        if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):
+            folder.rmdir()
 
 
 def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = print) -> HabitatExport:
     """Write the habitat PointNav-v1 layout of a dataset (see the module docstring)."""
     layout = DatasetLayout(Path(config.dataset))
-    info = read_info(layout)
-    available = sorted(info.get("actions", {}))
+    meta = read_meta(layout, scenes_missing_ok=False)
+    info = meta.info
+    available = sorted(info.actions)
     actions = tuple(config.actions) or tuple(available)
     missing = [a for a in actions if a not in available]
     if missing:
@@ -326,10 +344,12 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
         raise InputError(f"--numeric-ids needs exactly one --action (ids repeat across actions), got {', '.join(actions)}")
     split = _split_name(config, info, actions)
     split_dir = Path(config.out) / split
+    if split_dir.is_symlink() or split_dir.exists() and not split_dir.is_dir():
+        raise InputError(f"{split_dir} exists and is not a folder; choose another --split / --out")
     if split_dir.exists() and any(split_dir.iterdir()):
         if not config.overwrite:
             raise InputError(f"{split_dir} exists; pass --overwrite to replace it or choose another --split / --out")
-        shutil.rmtree(split_dir)
+        _clear_split(split_dir, split)
     base = Path(config.data_root) if config.data_root is not None else _manifest_folder(info, actions)
     models = embedding_models(layout.root)
     if config.clip_model is not None and model_dir_name(config.clip_model) not in models:
@@ -340,7 +360,7 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
                          f"choose one with --clip-model")
     clip_model = config.clip_model or (models[0] if models else None)
 
-    scene_rows = [r for r in read_scenes_table(layout) if r["action"] in actions]
+    scene_rows = [r for r in meta.scenes if r["action"] in actions]
     ok = {(r["scene_id"], r["action"]) for r in scene_rows if r["status"] == "ok"}
     left_out = tuple(
         f"{r['scene_id']} {r['action']}: {r['status']} ({r['error']})" for r in scene_rows if r["status"] != "ok"
@@ -351,7 +371,7 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
             uris[row["scene_id"]] = parse_uri(row["uri"], base=base)
 
     shards: dict = defaultdict(list)
-    for row in read_shards_table(layout):
+    for row in meta.shards:
         if (row["scene_id"], row["action"]) in ok:
             shards[row["scene_id"], row["action"]].append(row)
 
@@ -365,7 +385,7 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
             for row in sorted(shards[scene_id, action], key=lambda r: r["shard_index"]):
                 problems = verify_shard_against(row, layout)
                 if problems:
-                    raise DatasetError("; ".join(problems))
+                    raise DatasetError(f"dataset at {layout.root}: " + "; ".join(problems) + f"; {VERIFY_HINT}")
                 records.extend(read_shard_records(layout.resolve(row["path"])))
             ids = np.array([r.episode_id for r in records], dtype=np.int64)
             if not np.array_equal(ids, np.arange(len(ids))):

@@ -16,13 +16,14 @@ Floors are the heights with the most up-facing surface area.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from .agent import AgentConfig
-from .errors import SceneError
+from .errors import InputError, SceneError
 from .scenes.meshio import face_normals
 from .scenes.model import Level, Scene
 
@@ -56,9 +57,13 @@ class NavMapConfig:
     rasterised surface lies within √½ cell of a blocked centre, so 0.75 keeps every
     navigable centre at least the radius away from the true surface."""
 
+    max_cells: int = 50_000_000
+    """Largest grid (cells per level) built: a scene at the wrong scale (a mesh in millimetres
+    is 1000× too large) is refused before memory is allocated for it."""
+
     def __post_init__(self) -> None:
-        if self.resolution <= 0:
-            raise ValueError(f"NavMapConfig.resolution must be > 0, got {self.resolution}")
+        if not (math.isfinite(self.resolution) and self.resolution > 0):
+            raise InputError(f"navigable map resolution must be a finite number > 0 m, got {self.resolution}")
 
 
 @dataclass(frozen=True)
@@ -291,6 +296,7 @@ def build_navmap(
     queries: MeshQueries | None = None,
 ) -> NavMap:
     """The navigable map of one floor level (see the module docstring for the rules)."""
+    check_grid_size(scene, config)
     queries = queries if queries is not None else MeshQueries.of(scene)
     caster, mesh, normals, closed = queries.caster, queries.mesh, queries.normals, queries.closed
     res = config.resolution
@@ -364,9 +370,28 @@ def build_navmaps(
 ) -> tuple[NavMap, ...]:
     """One :class:`NavMap` per floor level of the scene (see :func:`find_floor_levels`);
     ``raycaster`` as in :meth:`MeshQueries.of`."""
+    check_grid_size(scene, config)
     levels = find_floor_levels(scene, config)
     queries = MeshQueries.of(scene, raycaster)
-    return tuple(build_navmap(scene, level, agent, config, queries) for level in levels)
+    navmaps = tuple(build_navmap(scene, level, agent, config, queries) for level in levels)
+    if not any(m.navigable.any() for m in navmaps):
+        floors = ", ".join(f"{m.floor_y:.2f} m" for m in navmaps)
+        raise SceneError(f"scene {scene.uri or scene.scene_id}: no navigable floor: the levels found (y = {floors}) have "
+                         f"no cell where the agent fits (walls with no floor? a mesh that is not Y-up? try ?up=z)")
+    return navmaps
+
+
+def check_grid_size(scene: Scene, config: NavMapConfig = NavMapConfig()) -> None:
+    """:class:`SceneError` when a level's grid over the scene's bounds would exceed ``config.max_cells``."""
+    lo, hi = scene.bounds
+    span = (np.asarray(hi, np.float64) - np.asarray(lo, np.float64))[[0, 2]] + 2 * config.margin
+    cells = float(np.prod(np.ceil(span / config.resolution) + 1))
+    if cells > config.max_cells:
+        raise SceneError(
+            f"scene {scene.uri or scene.scene_id}: spans {span[0]:.4g} × {span[1]:.4g} m; a {config.resolution} m grid "
+            f"would have {cells:.3g} cells per level (limit {config.max_cells:,}): is the mesh in millimetres or "
+            f"another unit? Scenes are read in metres"
+        )
 
 
 def save_navmaps(path, navmaps: tuple[NavMap, ...]) -> None:

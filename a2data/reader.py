@@ -8,7 +8,7 @@ Selection
     ``dataset.filter(action=..., scene=..., split=...)`` keeps the shards that
     match (each argument a name or a list of names). The *split* of an action is
     the stem of the manifest its build read, as recorded in
-    ``meta/info.json`` ``actions[<action>]["manifest"]``: ``train.txt`` → ``"train"``,
+    ``meta/info.json`` (:attr:`a2data.metadata.ActionInfo.split`): ``train.txt`` → ``"train"``,
     ``splits/val.txt`` → ``"val"``. A dataset holds one build per action, so every
     episode of an action has the same split.
 
@@ -43,16 +43,11 @@ import pyarrow.parquet as pq
 from .agent import AgentConfig, quaternion_to_yaw
 from .errors import DatasetError, InputError
 from .render import decode_png
-from .shards import (
-    EPISODE_SCHEMA,
-    DatasetLayout,
-    EpisodeRecord,
-    iter_records,
-    read_info,
-    read_scenes_table,
-    read_shard,
-    read_shards_table,
-)
+from .metadata import VERIFY_HINT, DatasetInfo, DatasetMeta, config_from_json, read_meta, read_scene_rows
+from .names import check_path_name
+from .shards import EPISODE_SCHEMA, DatasetLayout, EpisodeRecord, iter_records, read_shard, sha256_file
+
+__all__ = ["Dataset", "Episode", "ReaderConfig", "SceneMaps", "ShardEntry", "config_from_json", "open_dataset"]
 
 
 # --------------------------------------------------------------------------------------
@@ -134,6 +129,9 @@ class ShardEntry:
     first_episode_id: int
     split: str
     rejections: Mapping[str, int] = field(default_factory=dict)
+    sha256: str | None = None
+    """sha256 of the file recorded in ``meta/shards.parquet`` (None for a lone shard): checked
+    before the file is first read."""
 
 
 def split_of_manifest(manifest: str | None) -> str:
@@ -147,22 +145,17 @@ def _names(value: str | Iterable[str] | None) -> frozenset[str] | None:
     return frozenset([value] if isinstance(value, str) else value)
 
 
-def _entries(layout: DatasetLayout, info: Mapping[str, Any]) -> tuple[ShardEntry, ...]:
-    """Shard index of a dataset from ``meta/shards.parquet``."""
-    splits = {a: split_of_manifest(v.get("manifest")) for a, v in info.get("actions", {}).items()}
-    rows = sorted(read_shards_table(layout), key=lambda r: (r["action"], r["scene_id"], r["shard_index"]))
+def _entries(layout: DatasetLayout, meta: DatasetMeta) -> tuple[ShardEntry, ...]:
+    """Shard index of a dataset from its checked ``meta/shards.parquet`` rows."""
+    rows = sorted(meta.shards, key=lambda r: (r["action"], r["scene_id"], r["shard_index"]))
     entries, next_id = [], {}
     for row in rows:
         key = (row["scene_id"], row["action"])
         first = next_id.get(key, 0)
         next_id[key] = first + int(row["rows"])
-        try:
-            rejections = json.loads(row["rejections"] or "{}")
-        except ValueError:
-            rejections = {}
         entries.append(ShardEntry(
             layout.resolve(row["path"]), row["action"], row["scene_id"], int(row["shard_index"]), int(row["rows"]),
-            first, splits.get(row["action"], ""), rejections,
+            first, meta.info.action(row["action"]).split, json.loads(row["rejections"] or "{}"), row["sha256"],
         ))
     return tuple(entries)
 
@@ -174,8 +167,10 @@ def _lone_shard_entry(path: Path) -> ShardEntry:
         raise DatasetError(f"{path}: shard has no rows")
     ids = table.column("episode_id").to_numpy()
     index = int(path.stem.split("-")[-1]) if path.stem.startswith("shard-") else 0
-    return ShardEntry(path, table.column("action")[0].as_py(), table.column("scene_id")[0].as_py(), index,
-                      table.num_rows, int(ids[0]), "")
+    action, scene_id = table.column("action")[0].as_py(), table.column("scene_id")[0].as_py()
+    check_path_name(action, f"{path}: action")
+    check_path_name(scene_id, f"{path}: scene_id")
+    return ShardEntry(path, action, scene_id, index, table.num_rows, int(ids[0]), "")
 
 
 @dataclass(frozen=True)
@@ -212,6 +207,28 @@ class _LRU(OrderedDict):
         return value
 
 
+@dataclass
+class _Caches:
+    """What every view of one opened dataset shares (filters included)."""
+
+    files: _LRU
+    """path → open ``pq.ParquetFile``."""
+    groups: _LRU
+    """(path, row group) → decoded Arrow table."""
+    offsets: dict = field(default_factory=dict)
+    """path → (g + 1,) first row of each row group, then the row count."""
+    checked: set = field(default_factory=set)
+    """Paths whose bytes matched their recorded sha256 (checked once per open dataset)."""
+    damaged: dict = field(default_factory=dict)
+    """path → why it cannot be trusted, for shards found missing or damaged."""
+    scenes_table: list | None = None
+    """Rows of ``meta/scenes.parquet`` once read."""
+    scenes: dict = field(default_factory=dict)
+    """scene id → loaded :class:`~a2data.scenes.Scene`."""
+    maps: dict = field(default_factory=dict)
+    """scene id → :class:`SceneMaps`."""
+
+
 @dataclass(frozen=True)
 class ReaderConfig:
     """Cache sizes of a :class:`Dataset`."""
@@ -234,19 +251,18 @@ class Dataset:
     shards that shares the caches.
     """
 
-    def __init__(self, root: Path, info: Mapping[str, Any], entries: Sequence[ShardEntry],
-                 config: ReaderConfig = ReaderConfig(), _shared: dict | None = None):
+    def __init__(self, root: Path, info: DatasetInfo, entries: Sequence[ShardEntry],
+                 config: ReaderConfig = ReaderConfig(), _shared: _Caches | None = None):
         self.root = Path(root)
         self.layout = DatasetLayout(self.root)
-        self.info = dict(info)
+        self.info = info
         self.entries = tuple(entries)
         self.config = config
-        self._shared = _shared if _shared is not None else {
-            "files": _LRU(config.open_files), "groups": _LRU(config.row_groups), "scenes_table": None,
-        }
+        self._shared = _shared if _shared is not None else _Caches(_LRU(config.open_files), _LRU(config.row_groups))
         index: dict[tuple[str, str], list[ShardEntry]] = {}
         for entry in self.entries:
             index.setdefault((entry.scene_id, entry.action), []).append(entry)
+        self._by_path = {e.path: e for e in self.entries}
         self._index = {k: (v, np.array([e.first_episode_id for e in v], dtype=np.int64)) for k, v in index.items()}
 
     # -- what is in it ------------------------------------------------------------------
@@ -276,17 +292,17 @@ class Dataset:
     @property
     def agent(self) -> AgentConfig:
         """The agent the dataset was built with (``info.json``; defaults for a lone shard)."""
-        return config_from_json(AgentConfig, self.info.get("agent", {}))
+        return config_from_json(AgentConfig, self.info.agent)
 
     def settings(self, action: str) -> dict:
-        """Sampling settings recorded for ``action`` (``info.json`` ``actions[action]["settings"]``)."""
-        return dict(self.info.get("actions", {}).get(action, {}).get("settings", {}))
+        """Sampling settings recorded for ``action`` (:attr:`ActionInfo.settings`)."""
+        return dict(self.info.action(action).settings)
 
     def scenes_table(self) -> list[dict]:
-        """Rows of ``meta/scenes.parquet`` (empty for a lone shard)."""
-        if self._shared["scenes_table"] is None:
-            self._shared["scenes_table"] = read_scenes_table(self.layout, missing_ok=True)
-        return self._shared["scenes_table"]
+        """Rows of ``meta/scenes.parquet``, checked against ``info.json`` (empty for a lone shard)."""
+        if self._shared.scenes_table is None:
+            self._shared.scenes_table = read_scene_rows(self.layout, self.info, missing_ok=True) if self.info.actions else []
+        return self._shared.scenes_table
 
     def scene_uri(self, scene_id: str) -> str:
         """URI the scene was built from (``meta/scenes.parquet``); procedural URIs regenerate the scene."""
@@ -300,7 +316,7 @@ class Dataset:
         URI once and cached (procedural scenes regenerate deterministically)."""
         from .scenes import load_scene
 
-        cache = self._shared.setdefault("scenes", {})
+        cache = self._shared.scenes
         if scene_id not in cache:
             uri = self.scene_uri(scene_id)
             try:
@@ -314,10 +330,10 @@ class Dataset:
         from .entrances import EntranceConfig, find_entrances
         from .navmap import NavMapConfig, build_navmaps
 
-        cache = self._shared.setdefault("maps", {})
+        cache = self._shared.maps
         if scene_id not in cache:
             scene = self.load_scene(scene_id)
-            actions = [e.action for e in self.entries if e.scene_id == scene_id] or list(self.info.get("actions", {}))
+            actions = [e.action for e in self.entries if e.scene_id == scene_id] or list(self.info.actions)
             settings = self.settings(actions[0]) if actions else {}
             navmaps = build_navmaps(scene, self.agent, config_from_json(NavMapConfig, settings.get("navmap", {})))
             entrances = find_entrances(scene, navmaps, config_from_json(EntranceConfig, settings.get("entrances", {})))
@@ -344,15 +360,59 @@ class Dataset:
         kept = [e for e in self.entries if all(n is None or getattr(e, a) in n for a, n in wanted.items())]
         return Dataset(self.root, self.info, kept, self.config, self._shared)
 
+    # -- integrity ----------------------------------------------------------------------
+    def _entry_problem(self, entry: ShardEntry) -> str | None:
+        """Why ``entry``'s file cannot be trusted (missing, other bytes than recorded); None if it can."""
+        if entry.path in self._shared.checked:
+            return None
+        if entry.path in self._shared.damaged:
+            return self._shared.damaged[entry.path]
+        problem = None
+        if not entry.path.is_file():
+            problem = f"{entry.path}: shard file missing"
+        elif entry.sha256 is not None:
+            try:
+                digest = sha256_file(entry.path)
+            except OSError as e:
+                digest, problem = None, f"{entry.path}: unreadable ({e.strerror or e})"
+            if digest is not None and digest != entry.sha256:
+                problem = f"{entry.path}: sha256 {digest[:12]}…, meta/shards.parquet records {entry.sha256[:12]}…"
+        if problem is None:
+            self._shared.checked.add(entry.path)
+        else:
+            self._shared.damaged[entry.path] = problem
+        return problem
+
+    def _check(self, path: Path) -> None:
+        entry = self._by_path.get(path)
+        problem = self._entry_problem(entry) if entry is not None else None
+        if problem is not None:
+            raise DatasetError(f"{problem}: the shard is damaged or was changed; {VERIFY_HINT}")
+
+    def damaged(self, read: bool = True) -> dict[Path, str]:
+        """Shards of this selection that are missing or whose bytes differ from their recorded
+        sha256: path → what is wrong (empty when every shard is intact). Reads every file once;
+        with ``read=False`` only looks for missing files (and those already found damaged)."""
+        if not read:
+            return {e.path: self._shared.damaged.get(e.path) or f"{e.path}: shard file missing"
+                    for e in self.entries if e.path in self._shared.damaged or not e.path.is_file()}
+        return {e.path: p for e in self.entries if (p := self._entry_problem(e)) is not None}
+
+    def without(self, paths: Iterable[Path]) -> Dataset:
+        """This selection less the shards at ``paths`` (e.g. :meth:`damaged`); shares the caches."""
+        drop = set(paths)
+        return Dataset(self.root, self.info, [e for e in self.entries if e.path not in drop], self.config, self._shared)
+
     # -- reading ------------------------------------------------------------------------
     def _file(self, path: Path) -> pq.ParquetFile:
         def open_file() -> pq.ParquetFile:
+            self._check(path)
             try:
                 return pq.ParquetFile(path)
             except (pa.ArrowException, OSError) as e:
                 raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
 
-        return self._shared["files"].get_or(path, open_file)
+        return self._shared.files.get_or(path, open_file)
 
     def _row_group(self, path: Path, group: int) -> pa.Table:
         def read() -> pa.Table:
@@ -361,11 +421,11 @@ class Dataset:
             except (pa.ArrowException, OSError) as e:
                 raise DatasetError(f"{path}: row group {group} unreadable ({e})") from None
 
-        return self._shared["groups"].get_or((path, group), read)
+        return self._shared.groups.get_or((path, group), read)
 
     def _group_offsets(self, path: Path) -> np.ndarray:
         """(g + 1,) int64 first row of each row group of a shard, then its row count."""
-        cache = self._shared.setdefault("offsets", {})
+        cache = self._shared.offsets
         if path not in cache:
             meta = self._file(path).metadata
             sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
@@ -439,6 +499,7 @@ class Dataset:
             raise InputError(f"Dataset.table: unknown columns {unknown} (episode columns: {EPISODE_SCHEMA.names})")
         parts = []
         for entry in self.entries:
+            self._check(entry.path)
             try:
                 part = pq.read_table(entry.path, columns=columns)
             except (pa.ArrowException, OSError) as e:
@@ -448,18 +509,6 @@ class Dataset:
             schema = pa.schema([EPISODE_SCHEMA.field(c) for c in columns] + [pa.field("split", pa.string())])
             return schema.empty_table()
         return pa.concat_tables(parts)
-
-
-def config_from_json(cls, values: Mapping[str, Any]):
-    """A config dataclass from its recorded JSON: unknown keys ignored, lists back to tuples."""
-    known = {f.name: f for f in fields(cls)}
-    kwargs = {}
-    for name, value in values.items():
-        if name not in known:
-            continue
-        default = getattr(cls, name, None)
-        kwargs[name] = tuple(value) if isinstance(value, list) and isinstance(default, tuple) else value
-    return cls(**kwargs)
 
 
 def open_dataset(path: str | Path, config: ReaderConfig = ReaderConfig()) -> Dataset:
@@ -472,8 +521,10 @@ def open_dataset(path: str | Path, config: ReaderConfig = ReaderConfig()) -> Dat
     path = Path(path)
     if path.is_dir():
         layout = DatasetLayout(path)
-        info = read_info(layout)
-        return Dataset(path, info, _entries(layout, info), config)
+        meta = read_meta(layout, scenes_missing_ok=True)
+        dataset = Dataset(path, meta.info, _entries(layout, meta), config)
+        dataset._shared.scenes_table = list(meta.scenes)
+        return dataset
     if path.is_file() and path.suffix == ".parquet":
         root = path.resolve().parents[3] if len(path.resolve().parents) > 3 else None
         if root is not None and DatasetLayout(root).info_path.is_file():
@@ -482,5 +533,5 @@ def open_dataset(path: str | Path, config: ReaderConfig = ReaderConfig()) -> Dat
             if not kept:
                 raise DatasetError(f"{path}: shard not listed in {DatasetLayout(root).shards_path}")
             return Dataset(dataset.root, dataset.info, kept, config, dataset._shared)
-        return Dataset(path.parent, {}, [_lone_shard_entry(path)], config)
+        return Dataset(path.parent, DatasetInfo(), [_lone_shard_entry(path)], config)
     raise DatasetError(f"{path}: neither a dataset directory (with meta/info.json) nor a .parquet shard")

@@ -38,6 +38,7 @@ import pyarrow.parquet as pq
 
 from a2data.agent import ACTION_NAMES
 from a2data.errors import DatasetError
+from a2data.names import UnsafeNameError, check_path_name
 
 SCHEMA_VERSION = 1
 """Version of this layout and of every schema below; bump on any incompatible change."""
@@ -216,8 +217,9 @@ def _write_parquet(table: pa.Table, path: Path, fmt: ParquetFormat) -> None:
 
 
 def _check_component(kind: str, value: str) -> None:
-    if not isinstance(value, str) or not PATH_COMPONENT.fullmatch(value):
-        raise ValueError(f"{kind} {value!r} is not a folder name (letters, digits, '-', '_', '.', not leading '.')")
+    check_path_name(value, kind)
+    if not PATH_COMPONENT.fullmatch(value):
+        raise UnsafeNameError(f"{kind} {value!r} is not a folder name (letters, digits, '-', '_', '.', not leading '.')")
 
 
 @dataclass(frozen=True)
@@ -663,7 +665,7 @@ def _read_table(path: Path, expected: pa.Schema, table: str) -> pa.Table:
         raise DatasetError(f"{path}: no such file")
     try:
         data = pq.read_table(path)
-    except (pa.ArrowException, OSError) as e:
+    except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as e:
         raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
     problems = _schema_problems(data.schema, expected, table)
     if problems:
@@ -814,7 +816,10 @@ def _read_rows(path: Path, schema: pa.Schema, table: str, missing_ok: bool) -> l
     if missing_ok and not path.exists():
         return []
     data = _read_table(path, schema, table)
-    return data.select(schema.names).to_pylist()
+    try:
+        return data.select(schema.names).to_pylist()
+    except (pa.ArrowException, UnicodeDecodeError, ValueError, OverflowError) as e:
+        raise DatasetError(f"{path}: unreadable values ({type(e).__name__}: {str(e)[:120]})") from None
 
 
 def read_scenes_table(layout: DatasetLayout, missing_ok: bool = False) -> list[dict]:

@@ -24,6 +24,8 @@ from typing import Mapping
 
 import numpy as np
 
+from .errors import DatasetError
+from .names import check_path_name
 from .reader import Dataset
 
 
@@ -188,8 +190,12 @@ def _topdown(dataset: Dataset, scene_id: str, path: Path, config: StatsConfig) -
                         title=f"{scene_id}: {len(chosen)} of {len(keys)} paths")
 
 
-def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsConfig()) -> dict[str, Path]:
-    """Write the PNGs and ``README.md`` into ``out``; returns name → path of every file written."""
+def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsConfig(),
+                 problems: list[str] | None = None) -> dict[str, Path]:
+    """Write the PNGs and ``README.md`` into ``out``; returns name → path of every file written.
+
+    With ``problems`` (a list), a scene whose map cannot be rebuilt is left out of the
+    top-down figures and its error appended there, instead of stopping the report."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figures = dataset_figures(dataset)
@@ -211,7 +217,13 @@ def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsC
     )
     written["goal_images"] = _goal_image_grid(dataset, out / "goal_images.png", config)
     for scene_id in figures.scene_ids[: config.max_topdown_scenes]:
-        written[f"topdown_{scene_id}"] = _topdown(dataset, scene_id, out / f"topdown_{scene_id}.png", config)
+        name = f"topdown_{check_path_name(scene_id, 'scene id')}"
+        try:
+            written[name] = _topdown(dataset, scene_id, out / f"{name}.png", config)
+        except DatasetError as error:
+            if problems is None:
+                raise
+            problems.append(str(error))
     readme = out / "README.md"
     readme.write_text(_markdown(dataset, figures, written), encoding="utf-8")
     written["README"] = readme

@@ -34,6 +34,7 @@ import pyarrow as pa
 from .agent import ACTION_NAMES, STOP
 from .errors import DatasetError, InputError
 from .render import decode_png
+from .metadata import DatasetInfo, read_dataset_info, shard_row_problems, table_checksum_problem
 from .shards import (
     INFO_NAME,
     META_DIR,
@@ -41,7 +42,6 @@ from .shards import (
     SCENES_NAME,
     SHARDS_NAME,
     DatasetLayout,
-    read_info,
     read_scenes_table,
     read_shard,
     read_shards_table,
@@ -257,11 +257,15 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
     if not layout.info_path.exists() and not layout.shards_path.exists():
         raise DatasetError(f"{layout.root}: not an a2data dataset (no {INFO_FILE} or {SHARDS_FILE})")
     problems: list[Problem] = []
-    info: dict = {}
+    info = DatasetInfo()
     try:
-        info = read_info(layout)
+        info = read_dataset_info(layout)
     except DatasetError as e:
         problems.append(Problem(INFO_FILE, None, str(e).removeprefix(f"{layout.info_path}: ")))
+    for name, file in ((SHARDS_NAME, SHARDS_FILE), (SCENES_NAME, SCENES_FILE)):
+        problem = table_checksum_problem(layout, info, name)
+        if problem is not None:
+            problems.append(Problem(file, None, problem))
     try:
         shard_rows = read_shards_table(layout)
     except DatasetError as e:
@@ -281,8 +285,12 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
     for file in layout.stale_temp_files():
         problems.append(Problem(layout.relative(file), None, "temporary file of an interrupted write"))
 
-    agent = info.get("agent")
-    image_shape = (int(agent["image_height"]), int(agent["image_width"])) if agent else None
+    agent = info.agent
+    try:
+        image_shape = (int(agent["image_height"]), int(agent["image_width"])) if agent else None
+    except (KeyError, TypeError, ValueError):
+        problems.append(Problem(INFO_FILE, None, "agent: no image_height / image_width"))
+        image_shape = None
     uris = {r["scene_id"]: r["uri"] for r in scene_rows if r.get("uri")}
     scenes: dict[str, _SceneFacts | None] = {}
     next_id: Counter = Counter()
@@ -291,14 +299,10 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
         file = row["path"]
         first = next_id[(row["scene_id"], row["action"])]
         next_id[(row["scene_id"], row["action"])] += int(row["rows"])
-        try:
-            expected = layout.relative(layout.shard_path(row["action"], row["scene_id"], row["shard_index"]))
-        except ValueError as e:
-            problems.append(Problem(SHARDS_FILE, None, f"row for {file}: {e}"))
-            expected = file
-        if expected != file:
-            problems.append(Problem(file, None, f"listed for {row['action']}/{row['scene_id']} shard {row['shard_index']}, "
-                                                f"expected at {expected}"))
+        row_problems = shard_row_problems(layout, row)
+        if row_problems:  # a row naming another place is never followed there
+            problems += [Problem(SHARDS_FILE, None, f"row for {file!r}: {p}") for p in row_problems]
+            continue
         file_problems = verify_shard_against(row, layout)
         problems += _file_problems(file_problems, file)
         if not config.rows or any(m.endswith(": missing") or "not a readable Parquet file" in m for m in file_problems):
@@ -347,8 +351,8 @@ def _meta_problems(info: dict, shard_rows: list[dict], scene_rows: list[dict]) -
             json.loads(row["rejections"] or "{}")
         except ValueError:
             problems.append(Problem(SHARDS_FILE, None, f"row for {row['path']}: rejections is not JSON"))
-    totals = info.get("totals")
-    if totals is not None:
+    totals = info.totals
+    if totals:
         for action in sorted(set(totals) | set(per_action)):
             if int(totals.get(action, 0)) != per_action.get(action, 0):
                 problems.append(Problem(INFO_FILE, None, f"totals[{action!r}] = {totals.get(action, 0)}, "

@@ -47,7 +47,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .agent import AgentConfig, world_from_camera
-from .errors import InputError
+from .errors import DatasetError, InputError
 from .navmap import NavMap
 from .reader import Dataset, Episode, SceneMaps
 from .render import encode_png
@@ -361,9 +361,13 @@ def default_blueprint(first: Episode | None, scene_ids: Sequence[str], focus: np
     )
 
 
-def select_episodes(dataset: Dataset, episode_ids: Iterable[int | str] = (), limit: int | None = None) -> list[Episode]:
+def select_episodes(dataset: Dataset, episode_ids: Iterable[int | str] = (), limit: int | None = None,
+                    problems: list[str] | None = None) -> list[Episode]:
     """Episodes of a selection: the given ids (``7`` for id 7 in every scene/action of the
-    selection, or ``scene/action/7``), else all, in dataset order; at most ``limit``."""
+    selection, or ``scene/action/7``), else all, in dataset order; at most ``limit``.
+
+    With ``problems`` (a list), episodes of missing or damaged shards are skipped (and
+    ``limit`` filled from the next ones) and each problem appended once."""
     wanted = list(episode_ids)
     if not wanted:
         keys = list(dataset.keys())
@@ -383,15 +387,26 @@ def select_episodes(dataset: Dataset, episode_ids: Iterable[int | str] = (), lim
                 keys.extend(matches)
             else:
                 raise InputError(f"--episode {text!r}: expected an id or scene/action/id")
-    if limit is not None:
-        keys = keys[: max(int(limit), 0)]
-    return [dataset.episode(*key) for key in keys]
+    if problems is None:
+        return [dataset.episode(*key) for key in (keys if limit is None else keys[: max(int(limit), 0)])]
+    episodes: list[Episode] = []
+    for key in keys:
+        if limit is not None and len(episodes) >= limit:
+            break
+        try:
+            episodes.append(dataset.episode(*key))
+        except DatasetError as error:
+            if str(error) not in problems:
+                problems.append(str(error))
+    return episodes
 
 
-def log_dataset(rec, dataset: Dataset, episodes: Sequence[Episode], config: ViewConfig = ViewConfig(), log=None) -> dict:
+def log_dataset(rec, dataset: Dataset, episodes: Sequence[Episode], config: ViewConfig = ViewConfig(), log=None,
+                problems: list[str] | None = None) -> dict:
     """Log the scenes of ``episodes`` (all scenes of the dataset when none) and the episodes.
 
-    Returns counts: ``{"scenes": ..., "episodes": ..., "steps": ...}``.
+    Returns counts: ``{"scenes": ..., "episodes": ..., "steps": ...}``. With ``problems`` (a
+    list), a scene that cannot be rebuilt is left out (with its episodes) and its error appended.
     """
     from .render import Renderer
 
@@ -399,7 +414,16 @@ def log_dataset(rec, dataset: Dataset, episodes: Sequence[Episode], config: View
     scene_ids = list(dict.fromkeys(e.scene_id for e in episodes)) or list(dataset.scene_ids)
     rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
     agent = dataset.agent
-    maps = [dataset.scene_maps(s) for s in scene_ids]
+    maps = []
+    for scene_id in scene_ids:
+        try:
+            maps.append(dataset.scene_maps(scene_id))
+        except DatasetError as error:
+            if problems is None:
+                raise
+            problems.append(str(error))
+    shown = {m.scene.scene_id for m in maps}
+    episodes = [e for e in episodes if e.scene_id in shown]
     steps = 0
     for scene_maps, offset in zip(maps, scene_offsets(maps, config.scene_gap)):
         log_scene(rec, scene_maps, offset, config)

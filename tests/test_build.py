@@ -205,7 +205,7 @@ def test_sigkill_then_resume_is_byte_identical(tmp_path):
     reference = tmp_path / "reference"
     assert build(tmp_path, reference, "goTo", "--workers", "1", uris=uris, episodes=8, shard=2) == 0
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "a2data.cli", "build", "--action", "goTo", "--scenes", str(manifest(tmp_path, uris, "k.txt")),
+    cmd = [sys.executable, "-m", "a2data.cli", "build", "--action", "goTo", "--scenes", str(manifest(tmp_path, uris)),
            "--out", str(out), "--episodes-per-scene", "8", "--shard-size", "2", "--workers", "1", "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from a2data.metadata import read_dataset_info, write_tables
 import pytest
 
 from dataset_fixtures import build_dataset, run_command
@@ -53,7 +55,7 @@ def relist(root: Path, path: Path) -> None:
     for row in rows:
         if row["path"] == rel:
             row.update(sha256=sha256_file(path), rows=footer.num_rows)
-    write_shards_table(layout, rows)
+    write_tables(layout, read_dataset_info(layout), shard_rows=rows)  # the table's new sha256 into info.json
 
 
 def test_fresh_build_is_clean(built, capsys):

@@ -21,6 +21,16 @@ COMMANDS = {
 }
 
 
+def report_problems(command: str, problems: list[str]) -> int:
+    """Print what a reading command had to leave out (to stderr); exit code 1 if anything, else 0."""
+    for problem in problems:
+        print(f"a2data {command}: left out: {problem}", file=sys.stderr)
+    if problems:
+        print(f"a2data {command}: {len(problems)} problem(s), the rest is shown; run `a2data verify` for the full list",
+              file=sys.stderr)
+    return 1 if problems else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 

@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace this action's episodes in --out")
     parser.add_argument("--executor", choices=EXECUTORS, default=d.executor, help="local process pool or Ray (default %(default)s)")
     parser.add_argument("--ray-address", default=None, help="Ray cluster address, e.g. auto (default: start a local Ray)")
+    parser.add_argument("--ray-timeout", type=float, default=d.ray_timeout_s, metavar="S",
+                        help="seconds Ray gets to start or answer (default %(default)s)")
     parser.add_argument("--data-root", type=Path, default=None, help="resolve relative manifest entries against this folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -42,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         executor=args.executor,
         ray_address=args.ray_address,
+        ray_timeout_s=args.ray_timeout,
         data_root=args.data_root,
         progress=not args.no_progress,
     )

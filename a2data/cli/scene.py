@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from ..entrances import MODES, EntranceConfig, find_entrances
@@ -61,10 +62,10 @@ def run(args: argparse.Namespace) -> int:
     from ..scenes.mesh import export_scene
     from ..topdown import save_topdown
 
-    if args.resolution <= 0:
+    if not (math.isfinite(args.resolution) and args.resolution > 0):
         from ..errors import InputError
 
-        raise InputError(f"--resolution must be > 0 m, got {args.resolution}")
+        raise InputError(f"--resolution must be a finite number > 0 m, got {args.resolution}")
     scene = load_scene(args.uri, base=args.data_root)
     navmaps = build_navmaps(scene, config=NavMapConfig(resolution=args.resolution))
     entrances = find_entrances(scene, navmaps, EntranceConfig(mode=args.entrance_mode))

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import InputError
+from . import report_problems
 from ..reader import open_dataset
 from ..stats import StatsConfig, write_report
 
@@ -31,6 +32,11 @@ def run(args: argparse.Namespace) -> int:
     dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
     if len(dataset) == 0:
         raise InputError(f"{args.path}: no episodes match the selection")
-    written = write_report(dataset, args.out, StatsConfig(bins=args.bins, paths_per_scene=args.paths_per_scene, seed=args.seed))
-    print(f"a2data stats: {len(dataset)} episodes → {len(written) - 1} figures and {written['README']}")
-    return 0
+    damaged = dataset.damaged()
+    problems = list(damaged.values())
+    dataset = dataset.without(damaged)
+    if len(dataset):
+        config = StatsConfig(bins=args.bins, paths_per_scene=args.paths_per_scene, seed=args.seed)
+        written = write_report(dataset, args.out, config, problems)
+        print(f"a2data stats: {len(dataset)} episodes → {len(written) - 1} figures and {written['README']}")
+    return report_problems("stats", problems)

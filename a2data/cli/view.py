@@ -11,7 +11,8 @@ import argparse
 import time
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import DatasetError, InputError
+from . import report_problems
 from ..reader import open_dataset
 from ..viewer import ViewConfig, default_blueprint, log_dataset, recording, select_episodes
 
@@ -45,14 +46,21 @@ def run(args: argparse.Namespace) -> int:
     dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
     if len(dataset) == 0:
         raise InputError(f"{args.path}: no episodes match the selection")
-    episodes = select_episodes(dataset, args.episode, args.limit)
+    problems: list[str] = []
+    episodes = select_episodes(dataset, args.episode, args.limit, problems)
+    dataset = dataset.without(dataset.damaged(read=False))
     config = ViewConfig(max_mesh_faces=args.max_faces, observations=not args.no_observations)
     first_scene = episodes[0].scene_id if episodes else (dataset.scene_ids[0] if dataset.scene_ids else None)
-    focus = dataset.scene_maps(first_scene).scene.bounds if first_scene is not None else None
+    focus = None
+    if first_scene is not None:
+        try:
+            focus = dataset.scene_maps(first_scene).scene.bounds
+        except DatasetError:  # reported when the scene is logged
+            pass
     blueprint = default_blueprint(episodes[0] if episodes else None, dataset.scene_ids, focus)
     rec = recording(save=args.save, serve=args.serve, spawn=args.save is None and not args.serve, blueprint=blueprint)
     started = time.perf_counter()
-    counts = log_dataset(rec, dataset, episodes, config)
+    counts = log_dataset(rec, dataset, episodes, config, problems=problems)
     try:
         rec.flush()
     except RuntimeError as e:  # a spawned viewer that could not start (no display) is never reachable
@@ -67,4 +75,4 @@ def run(args: argparse.Namespace) -> int:
                 time.sleep(1.0)
         except KeyboardInterrupt:
             pass
-    return 0
+    return report_problems("view", problems)

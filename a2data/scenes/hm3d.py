@@ -35,6 +35,7 @@ render face takes the object id of the nearest semantic face centroid (within
 from __future__ import annotations
 
 import csv
+import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +45,7 @@ import numpy as np
 from ..errors import SceneError
 from .meshio import MeshArrays, check_not_basis, face_centroids, face_normals, read_mesh_arrays, transfer_face_ids
 from .model import Level, Region, Scene, SceneObject
-from .uri import SceneURI
+from .uri import SceneURI, read_text_file
 
 SEMANTIC_HEADER = "HM3D Semantic Annotations"
 """First line of an HM3D ``.semantic.txt``."""
@@ -93,11 +94,7 @@ class SemanticEntry:
 def parse_semantic_txt(path: Path) -> tuple[SemanticEntry, ...]:
     """Read an HM3D ``.semantic.txt`` (errors name the file, line and field)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise SceneError(f"{path}: cannot read ({error})") from None
-    lines = text.splitlines()
+    lines = read_text_file(path, SceneError).splitlines()
     if not lines or lines[0].strip() != SEMANTIC_HEADER:
         raise SceneError(f"{path}, line 1: expected the header {SEMANTIC_HEADER!r}, got {lines[0][:40] if lines else ''!r}")
     entries = []
@@ -128,18 +125,17 @@ def parse_semantic_txt(path: Path) -> tuple[SemanticEntry, ...]:
 def read_region_labels(path: Path) -> dict[int, str]:
     """``region_id,label`` lines (a header line is allowed) → {region id: label}."""
     labels = {}
-    with open(path, newline="", encoding="utf-8") as handle:
-        for number, row in enumerate(csv.reader(handle), start=1):
-            if not row or not "".join(row).strip():
-                continue
-            if len(row) != 2:
-                raise SceneError(f"{path}, line {number}: expected 2 fields region_id,label, got {len(row)}")
-            try:
-                labels[int(row[0])] = row[1].strip()
-            except ValueError:
-                if number == 1:
-                    continue  # header
-                raise SceneError(f"{path}, line {number}: field region_id must be an integer, got {row[0]!r}") from None
+    for number, row in enumerate(csv.reader(io.StringIO(read_text_file(path, SceneError), newline="")), start=1):
+        if not row or not "".join(row).strip():
+            continue
+        if len(row) != 2:
+            raise SceneError(f"{path}, line {number}: expected 2 fields region_id,label, got {len(row)}")
+        try:
+            labels[int(row[0])] = row[1].strip()
+        except ValueError:
+            if number == 1:
+                continue  # header
+            raise SceneError(f"{path}, line {number}: field region_id must be an integer, got {row[0]!r}") from None
     return labels
 
 

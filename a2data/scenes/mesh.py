@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import SceneError
 from .meshio import read_mesh_arrays
 from .model import Door, Level, Region, Scene, SceneObject
-from .uri import SceneURI
+from .uri import SceneURI, read_text_file
 
 SIDECAR_SUFFIX = ".regions.json"
 SIDECAR_FORMAT = "a2data.regions"
@@ -87,8 +87,8 @@ def _field(item: dict, key: str, kind, where: str, problems: _Problems, default=
     if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
         problems.add(f"{where}.{key}", f"expected an integer, got {json.dumps(value)[:40]}")
         return None
-    if kind is float and (isinstance(value, bool) or not isinstance(value, (int, float))):
-        problems.add(f"{where}.{key}", f"expected a number, got {json.dumps(value)[:40]}")
+    if kind is float and (isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value)):
+        problems.add(f"{where}.{key}", f"expected a finite number, got {json.dumps(value)[:40]}")
         return None
     if kind is str and not isinstance(value, str):
         problems.add(f"{where}.{key}", f"expected a string, got {json.dumps(value)[:40]}")
@@ -102,7 +102,7 @@ def read_sidecar(path: Path) -> dict:
     Raises :class:`SceneError` naming the file and every bad field.
     """
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        data = json.loads(read_text_file(path, SceneError, "regions file "))
     except json.JSONDecodeError as error:
         raise SceneError(f"regions file {path}: not valid JSON: {error}") from None
     if not isinstance(data, dict):
@@ -131,6 +131,9 @@ def read_sidecar(path: Path) -> dict:
         floor_y = _field(item, "floor_y", float, where, problems)
         if index is not None and floor_y is not None:
             levels.append(Level(index, float(floor_y)))
+    level_ids = [level.index for level in levels]
+    if len(set(level_ids)) != len(level_ids):
+        problems.add("levels", f"level indices must be unique, got {level_ids}")
 
     regions = []
     for i, item in enumerate(lists["regions"]):
@@ -147,6 +150,8 @@ def read_sidecar(path: Path) -> dict:
             if not ok:
                 problems.add(f"{where}.floor_polygon", "expected a list of at least 3 [x, z] points")
             polygon = np.stack(points) if ok and all(p is not None for p in points) else None
+        if level is not None and lists["levels"] and level not in level_ids:
+            problems.add(f"{where}.level", f"level {level} is not one of the declared levels {sorted(level_ids)}")
         if lo is not None and hi is not None and np.any(hi < lo):
             problems.add(f"{where}.aabb_max", "is below aabb_min on some axis")
         elif all(v is not None for v in (rid, label, level, lo, hi)):
@@ -171,6 +176,9 @@ def read_sidecar(path: Path) -> dict:
         where = f"doors[{i}]"
         center = _vector(item.get("center"), 3, f"{where}.center", problems)
         width = _field(item, "width", float, where, problems)
+        if width is not None and width <= 0:
+            problems.add(f"{where}.width", f"expected a width > 0 m, got {width}")
+            width = None
         region_ids = item.get("region_ids")
         if not (isinstance(region_ids, list) and 1 <= len(region_ids) <= 2 and all(type(r) is int for r in region_ids)):
             problems.add(f"{where}.region_ids", "expected a list of one or two region ids")

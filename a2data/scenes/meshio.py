@@ -230,6 +230,10 @@ def read_mesh_arrays(path: Path, up: str = "y") -> MeshArrays:
     if not parts:
         raise SceneError(f"{path}: no triangles (expected at least one triangle mesh)")
     arrays = _concatenate(parts)
+    bad = ~np.isfinite(arrays.vertices).all(axis=1)
+    if bad.any():
+        raise SceneError(f"{path}: {int(bad.sum())} of {len(bad)} vertices are not finite (NaN or infinite), e.g. vertex "
+                         f"{int(np.flatnonzero(bad)[0])}; expected finite coordinates in metres")
     if up == "z":
         arrays = _replace_vertices(arrays, z_up_to_y_up(arrays.vertices).astype(np.float32))
     return arrays

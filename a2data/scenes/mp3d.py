@@ -45,7 +45,7 @@ from .meshio import (
     z_up_to_y_up,
 )
 from .model import Door, Level, Region, Scene, SceneObject
-from .uri import SceneURI
+from .uri import SceneURI, read_text_file
 
 REGION_LABELS = {
     "a": "bathroom", "b": "bedroom", "c": "closet", "d": "dining room", "e": "entryway",
@@ -153,10 +153,7 @@ class House:
 def parse_house(path: Path) -> House:
     """Read and validate the records of a ``.house`` file (see the module docstring)."""
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
-    except OSError as error:
-        raise SceneError(f"{path}: cannot read ({error})") from None
+    lines = read_text_file(path, SceneError).splitlines()
     if not lines or lines[0].split()[:2] != ["ASCII", "1.1"]:
         first = lines[0][:40] if lines else ""
         raise SceneError(f"{path}, line 1: expected 'ASCII 1.1' (a Matterport .house file), got {first!r}")
@@ -171,6 +168,12 @@ def parse_house(path: Path) -> House:
     house = House(path, header, (), (), (), (), (), (), (), ())
     num_portals = house.field(header, "num_portals", int)
     portals = groups["P"][:num_portals]  # the rest are panorama records
+    for kind, count in (("L", "num_levels"), ("R", "num_regions"), ("P", "num_portals"), ("S", "num_surfaces"),
+                        ("V", "num_vertices"), ("C", "num_categories"), ("O", "num_objects"), ("E", "num_segments")):
+        declared = house.field(header, count, int)
+        if len(groups[kind]) < declared:
+            raise SceneError(f"{path}: the H record (line {header.line}) declares {declared} {kind} records ({count}), "
+                             f"the file holds {len(groups[kind])}: it is cut short or damaged")
     house = House(
         path=path,
         header=header,

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import SceneError
 from .model import Door, Level, Region, Scene, SceneObject
-from .uri import SceneURI
+from .uri import SceneURI, read_text_file
 
 
 @dataclass(frozen=True)
@@ -170,9 +170,7 @@ def material_color(material, fallback_name: str) -> np.ndarray:
 def read_house(path: Path) -> dict:
     """The parsed JSON of a ProcTHOR house file (errors name the file)."""
     try:
-        house = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as error:
-        raise SceneError(f"{path}: cannot read ({error})") from None
+        house = json.loads(read_text_file(path, SceneError))
     except json.JSONDecodeError as error:
         raise SceneError(f"{path}, line {error.lineno}: not valid JSON ({error.msg})") from None
     if not isinstance(house, dict) or "rooms" not in house or "walls" not in house:

@@ -79,9 +79,14 @@ def parse_uri(text: str, base: Path | None = None) -> SceneURI:
         raise InputError("empty scene URI")
     body, _, query = raw.partition("?")
     try:
-        options = dict(parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query)))
+        pairs = parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query))
     except ValueError:
         raise InputError(f"scene URI {raw!r}: options after '?' must be key=value pairs joined by '&'") from None
+    keys = [k for k, _ in pairs]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise InputError(f"scene URI {raw!r}: option {', '.join(map(repr, repeated))} given more than once; give each option once")
+    options = dict(pairs)
     scheme, sep, rest = body.partition(":")
     # A Windows drive letter or a plain path has no scheme of ours.
     if sep and len(scheme) > 1 and "/" not in scheme:
@@ -115,6 +120,22 @@ def parse_uri(text: str, base: Path | None = None) -> SceneURI:
     return SceneURI(scheme, str(path), options, raw)
 
 
+def read_text_file(path: Path, error=InputError, what: str = "") -> str:
+    """A text input's content, strictly UTF-8: a file in another encoding is an ``error``
+    naming the file, the line and the byte, never a traceback or silently replaced characters."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise error(f"{what}{path}: cannot read ({e.strerror or e})") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise error(f"{what}{path}, line {line}: not UTF-8 text (byte {data[e.start:e.start + 1]!r} at offset {e.start}); "
+                    f"save the file as UTF-8") from None
+
+
 def _hm3d_semantic_txt(path: Path) -> Path:
     stem = path.name.split(".")[0]
     return path.with_name(f"{stem}.semantic.txt")
@@ -127,7 +148,7 @@ def read_manifest(path: str | Path, data_root: str | Path | None = None) -> list
         raise InputError(f"manifest {path}: no such file")
     base = Path(data_root) if data_root is not None else path.resolve().parent
     uris: list[SceneURI] = []
-    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+    for number, line in enumerate(read_text_file(path, InputError, "manifest ").splitlines(), start=1):
         text = line.split("#", 1)[0].strip()
         if not text:
             continue

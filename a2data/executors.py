@@ -1,0 +1,296 @@
+"""Where ``a2data build`` runs its shard tasks: a local process pool that survives its
+workers, or Ray.
+
+Local pool (``forkserver`` workers, one job = the shards of one scene or one shard):
+
+- A worker reports each job's start (its pid) and each finished shard through a queue,
+  so the shards a job finished are kept even if its process dies later.
+- A worker that dies (``kill -9``, the OOM killer, a segfault) breaks the pool: the pool
+  is started again and the unfinished jobs are resubmitted. The job that was running in
+  the dead process is retried once; if it dies again, its remaining shards are reported
+  failed with the signal and the build goes on.
+- Workers ignore Ctrl-C (the main process decides) and exit by themselves when the main
+  process is gone (their parent, the fork server, exits with it).
+- ``KeyboardInterrupt`` in the main process (the first Ctrl-C) cancels what is queued and
+  stops the workers at once; finished shards are already reported.
+
+Ray: a cluster address gets ``BuildConfig.ray_timeout_s`` to answer a probe before the build connects.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .errors import InputError
+
+MAX_JOB_ATTEMPTS = 2
+"""Tries of a job whose worker process died (the first run and one retry)."""
+PARENT_POLL_S = 0.5
+"""How often (s) a worker checks that its parent still lives."""
+WAIT_S = 0.25
+"""How often (s) the main process collects progress while jobs run."""
+
+_QUEUE = None  # message queue of the pool, set in each worker
+
+
+# --------------------------------------------------------------------------------------
+# Worker side
+# --------------------------------------------------------------------------------------
+
+
+def _watch_parent(parent: int) -> None:
+    """Exit this worker as soon as its parent (the fork server, which exits with the main
+    process) is gone: a SIGKILLed build leaves no workers behind."""
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(queue) -> None:
+    import cv2
+
+    global _QUEUE
+    _QUEUE = queue
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
+    cv2.setNumThreads(1)  # one core per worker: the pool is the parallelism
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="parent-watch").start()
+
+
+def _pool_job(job_id: int, tasks: list, config, out: Path) -> list:
+    """Shards of one job in a pool worker; every result is also sent as soon as it exists."""
+    from .build import run_task
+
+    queue = _QUEUE
+    queue.put(("start", job_id, os.getpid()))
+    results = []
+    for task in tasks:
+        result = run_task(task, config, out, lambda n: queue.put(("progress", n)))
+        queue.put(("result", job_id, result))
+        results.append(result)
+    return results
+
+
+# --------------------------------------------------------------------------------------
+# Main side
+# --------------------------------------------------------------------------------------
+
+
+def _signal_name(exitcode: int | None) -> str:
+    if exitcode is None:
+        return "unknown cause"
+    if exitcode < 0:
+        try:
+            return f"signal {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"signal {-exitcode}"
+    return f"exit code {exitcode}"
+
+
+@dataclass
+class _Job:
+    tasks: list
+    attempts: int = 0
+    pid: int | None = None
+    done: set = field(default_factory=set)
+    """Keys of the tasks whose results came back."""
+
+    def remaining(self, key) -> list:
+        return [t for t in self.tasks if key(t) not in self.done]
+
+
+class _Pool:
+    """One ``ProcessPoolExecutor`` and its queue; started again after a break."""
+
+    def __init__(self, workers: int):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["a2data.build"])
+        self.queue = ctx.Queue()
+        self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(self.queue,))
+        self.processes: dict = {}
+
+    def submit(self, job_id: int, tasks: list, config, out: Path):
+        future = self.executor.submit(_pool_job, job_id, tasks, config, out)
+        self.processes.update(getattr(self.executor, "_processes", None) or {})
+        return future
+
+    def messages(self) -> list:
+        out = []
+        while True:
+            try:
+                out.append(self.queue.get_nowait())
+            except Exception:  # queue.Empty, or a queue a dying worker left unreadable
+                return out
+
+    def exitcode(self, pid: int | None, wait_s: float = 2.0) -> int | None:
+        process = self.processes.get(pid)
+        if process is None:
+            return None
+        process.join(wait_s)
+        return process.exitcode
+
+    def stop(self) -> None:
+        """Cancel queued jobs and end the workers now (no waiting for running jobs)."""
+        self.processes.update(getattr(self.executor, "_processes", None) or {})
+        self.executor.shutdown(wait=False, cancel_futures=True)
+        for process in list(self.processes.values()):
+            if process.is_alive():
+                process.terminate()
+        for process in list(self.processes.values()):
+            process.join(5.0)
+        self.queue.close()
+        self.queue.cancel_join_thread()
+
+
+def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], None],
+              on_result: Callable, key: Callable, failed: Callable, stopping: Callable[[], bool] = lambda: False) -> None:
+    """Run ``jobs`` (lists of tasks) on ``config.num_workers`` processes.
+
+    ``on_result(result)`` gets every task result once; ``key(task)`` identifies a task;
+    ``failed(task, message)`` makes the result of a task that could not run; when
+    ``stopping()`` turns true no further job is started and queued ones are dropped.
+    """
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    todo = {i: _Job(list(tasks)) for i, tasks in enumerate(jobs)}
+    restarts = 0
+    pool = _Pool(config.num_workers)
+    try:
+        futures = {pool.submit(i, job.tasks, config, out): i for i, job in todo.items()}
+
+        def take(messages) -> None:
+            for message in messages:
+                if message[0] == "progress":
+                    on_progress(message[1])
+                elif message[0] == "start":
+                    todo[message[1]].pid = message[2]
+                elif message[0] == "result" and key(message[2].task) not in todo[message[1]].done:
+                    todo[message[1]].done.add(key(message[2].task))
+                    on_result(message[2])
+
+        while futures:
+            done, _ = wait(futures, timeout=WAIT_S, return_when=FIRST_COMPLETED)
+            take(pool.messages())
+            if stopping():
+                return
+            broken = []
+            for future in done:
+                job_id = futures.pop(future)
+                job = todo[job_id]
+                try:
+                    results = future.result()
+                except BrokenProcessPool:
+                    broken.append(job_id)
+                    continue
+                except Exception as error:  # the job itself could not run (a bug): its shards fail
+                    results = [failed(t, f"worker job failed: {type(error).__name__}: {error}") for t in job.remaining(key)]
+                for result in results:
+                    if key(result.task) not in job.done:
+                        job.done.add(key(result.task))
+                        on_result(result)
+            if not broken:
+                continue
+            # The pool is broken: every unfinished job comes back here. Find the one
+            # whose process died, charge it a try, start a new pool, resubmit.
+            broken += [futures.pop(f) for f in list(futures)]
+            time.sleep(WAIT_S)
+            take(pool.messages())
+            dead = {}
+            for job_id in broken:
+                code = pool.exitcode(todo[job_id].pid, wait_s=0.5)
+                if code is not None and code != -signal.SIGTERM:
+                    dead[job_id] = code
+            pool.stop()
+            restarts += 1
+            if restarts > 2 * len(jobs) + 2:  # processes die whatever runs: give up on the rest
+                dead = {job_id: None for job_id in broken}
+            for job_id in broken:
+                job = todo[job_id]
+                if job_id in dead:
+                    job.attempts += 1
+                    if job.attempts >= MAX_JOB_ATTEMPTS or restarts > 2 * len(jobs) + 2:
+                        message = f"worker process died ({_signal_name(dead[job_id])}) {job.attempts} time(s) running this shard"
+                        for task in job.remaining(key):
+                            job.done.add(key(task))
+                            on_result(failed(task, message))
+            pool = _Pool(config.num_workers)
+            for job_id in broken:
+                job = todo[job_id]
+                if job.remaining(key):
+                    job.pid = None
+                    futures[pool.submit(job_id, job.remaining(key), config, out)] = job_id
+        take(pool.messages())
+    finally:
+        pool.stop()
+
+
+def run_ray(tasks: list, config, out: Path, on_progress, on_result, stopping: Callable[[], bool] = lambda: False) -> None:
+    """Run ``tasks`` as Ray tasks (one CPU each) on a local Ray or the cluster at ``config.ray_address``."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError('--executor ray needs Ray: pip install "a2nav-toolkit[ray]"') from None
+    from .build import run_task
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        _ray_init(ray, config)
+    try:
+        remote = ray.remote(num_cpus=1)(run_task)
+        config_ref = ray.put(config)
+        pending = [remote.remote(task, config_ref, out) for task in tasks]
+        while pending:
+            if stopping():
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+                return
+            done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+            for ref in done:
+                result = ray.get(ref)
+                on_progress(result.row["rows"] if result.row else 0)
+                on_result(result)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+RAY_PROBE = "import sys, ray; ray.init(address=sys.argv[1], log_to_driver=False); ray.shutdown()"
+"""Run in a child process before the build connects: a cluster that never answers costs that
+child, not a hung build (``ray.init`` blocks in native code, out of reach of timers)."""
+
+
+def _ray_init(ray, config) -> None:
+    if config.ray_address:
+        ray.init(address=config.ray_address, log_to_driver=False)
+    else:
+        ray.init(num_cpus=config.num_workers, log_to_driver=False, include_dashboard=False)
+
+
+def probe_ray(config) -> None:
+    """With ``--executor ray --ray-address A``: check that the cluster answers within
+    ``config.ray_timeout_s``, so an address that never answers is a clear error, not a hang."""
+    if config.executor != "ray" or not config.ray_address:
+        return
+    import subprocess
+    import sys
+
+    where = f"--ray-address {config.ray_address}"
+    try:
+        probe = subprocess.run([sys.executable, "-c", RAY_PROBE, config.ray_address], capture_output=True, text=True,
+                               timeout=config.ray_timeout_s)
+    except subprocess.TimeoutExpired:
+        raise InputError(f"{where}: no answer within {config.ray_timeout_s:g} s (--ray-timeout); "
+                         f"check the address and that the cluster is up (`ray status`)") from None
+    if probe.returncode != 0:
+        lines = [line for line in probe.stderr.strip().splitlines() if line.strip()]
+        raise InputError(f"{where}: cannot connect ({(lines[-1] if lines else f'exit code {probe.returncode}')[:300]})")

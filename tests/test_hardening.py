@@ -1,0 +1,386 @@
+"""Hostile and careless use of the reading and building commands: names from data never
+leave their folder, damaged meta is found, builds lock their folder, a dead worker or a
+full disk costs no data, bad inputs are exit 2 with the input named."""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from a2data import shards as shards_module
+from a2data.cli import main
+from a2data.metadata import read_dataset_info, write_tables
+from a2data.shards import DatasetLayout, read_scenes_table, read_shards_table
+
+from dataset_fixtures import build_dataset
+
+SCENES = ("procedural:11", "procedural:12?rooms=6")
+
+
+def build(tmp: Path, out: Path, *extra: str, uris=SCENES, episodes=4, shard=2, name="m.txt") -> int:
+    manifest = tmp / name
+    manifest.write_text("\n".join(uris) + "\n")
+    return main(["build", "--action", "goTo", "--scenes", str(manifest), "--out", str(out), "--episodes-per-scene",
+                 str(episodes), "--shard-size", str(shard), "--no-progress", *extra])
+
+
+def shard_bytes(out: Path) -> dict:
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted((out / "data").rglob("shard-*.parquet"))}
+
+
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory) -> Path:
+    return build_dataset(tmp_path_factory.mktemp("hard"), SCENES, ("goTo",), episodes=4, shard_size=2)
+
+
+@pytest.fixture()
+def ds(pristine, tmp_path) -> Path:
+    copy = tmp_path / "ds"
+    shutil.copytree(pristine, copy)
+    return copy
+
+
+def raw_info(ds: Path) -> dict:
+    return json.loads((ds / "meta" / "info.json").read_text())
+
+
+def write_raw_info(ds: Path, info: dict) -> None:
+    info.pop("info_sha256", None)  # as a crafted file would: no self-checksum
+    (ds / "meta" / "info.json").write_text(json.dumps(info))
+
+
+READERS = {
+    "view": lambda ds, tmp: ["view", str(ds), "--save", str(tmp / "v.rrd"), "--no-observations", "--limit", "1"],
+    "stats": lambda ds, tmp: ["stats", str(ds), "--out", str(tmp / "stats")],
+    "export": lambda ds, tmp: ["export", "habitat", str(ds), "--out", str(tmp / "exp"), "--overwrite"],
+    "embed": lambda ds, tmp: ["embed", str(ds), "--clip-pretrained", "none", "--no-progress"],
+}
+
+
+# -- 2. names from data ------------------------------------------------------------------
+
+
+def test_split_from_info_cannot_leave_the_export_folder(ds, tmp_path, capsys):
+    info = raw_info(ds)
+    info["actions"]["goTo"]["manifest"] = str(tmp_path / "...txt")  # stem ".." = the parent of --out
+    write_raw_info(ds, info)
+    victim = tmp_path / "keep.txt"
+    victim.write_text("mine")
+    assert main(["export", "habitat", str(ds), "--out", str(tmp_path / "exp"), "--overwrite"]) == 2
+    assert "'..'" in capsys.readouterr().err
+    assert victim.read_text() == "mine"
+
+
+@pytest.mark.parametrize("scene_id", ["../../evil", "/abs", "a\x00b", "tab\there"])
+def test_scene_ids_from_meta_tables_are_refused_by_every_reader(ds, tmp_path, capsys, scene_id):
+    layout = DatasetLayout(ds)
+    rows = read_shards_table(layout)
+    rows[0]["scene_id"] = scene_id
+    shards_module.write_shards_table(layout, rows)
+    info = raw_info(ds)
+    info.pop("meta_sha256")
+    write_raw_info(ds, info)
+    for name, argv in READERS.items():
+        assert main(argv(ds, tmp_path)) == 2, name
+        assert "scene" in capsys.readouterr().err, name
+    assert not (tmp_path / "evil").exists() and not list(tmp_path.glob("exp/**/evil*"))
+
+
+def test_export_overwrite_removes_only_what_export_writes(ds, tmp_path):
+    out = tmp_path / "exp"
+    assert main(["export", "habitat", str(ds), "--out", str(out)]) == 0
+    notes = out / "train" / "notes.txt"
+    notes.write_text("mine")
+    (out / "train" / "content" / "extra.md").write_text("mine too")
+    assert main(["export", "habitat", str(ds), "--out", str(out), "--overwrite"]) == 0
+    assert notes.read_text() == "mine" and (out / "train" / "content" / "extra.md").exists()
+    assert (out / "train" / "train.json.gz").exists()
+
+
+# -- 3. meta checksums -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("table", ["shards.parquet", "scenes.parquet", "info.json"])
+def test_flipped_meta_byte_is_caught_by_every_reader(ds, tmp_path, capsys, table):
+    path = ds / "meta" / table
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    for name, argv in READERS.items():
+        assert main(argv(ds, tmp_path)) == 2, name
+        assert "a2data verify" in capsys.readouterr().err, name
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    from a2train.cli import main as a2train_main
+
+    assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1"]) == 2
+    assert "a2data verify" in capsys.readouterr().err
+
+
+def test_shard_reassigned_to_another_scene_is_caught(ds, tmp_path, capsys):
+    layout = DatasetLayout(ds)
+    rows = read_shards_table(layout)
+    rows[0]["scene_id"], rows[-1]["scene_id"] = rows[-1]["scene_id"], rows[0]["scene_id"]
+    write_tables(layout, read_dataset_info(layout), shard_rows=rows)  # checksums re-recorded: only the rows lie
+    assert main(READERS["export"](ds, tmp_path)) == 2
+    assert "expected 'data/goTo/" in capsys.readouterr().err
+
+
+def test_damaged_shard_is_caught_on_open(ds, tmp_path, capsys):
+    from a2data.reader import open_dataset
+    from a2data.errors import DatasetError
+
+    shard = sorted((ds / "data").rglob("shard-*.parquet"))[0]
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 3] ^= 0x10
+    shard.write_bytes(bytes(data))
+    with pytest.raises(DatasetError, match="a2data verify"):
+        list(open_dataset(ds).records())
+
+
+# -- 4. resume with other inputs ---------------------------------------------------------
+
+
+def test_resume_with_a_scene_missing_from_the_manifest_refuses_and_deletes_nothing(tmp_path, capsys):
+    out = tmp_path / "ds"
+    assert build(tmp_path, out, "--workers", "1") == 0
+    before = shard_bytes(out)
+    assert build(tmp_path, out, "--workers", "1", "--resume", uris=SCENES[:1]) == 2
+    err = capsys.readouterr().err
+    assert "missing from" in err and "procedural-12-rooms6" in err
+    assert shard_bytes(out) == before
+    assert build(tmp_path, out, "--workers", "1", "--resume", "--episodes-per-scene", "6") == 2
+    assert "episodes_per_scene (4 → 6)" in capsys.readouterr().err
+    assert shard_bytes(out) == before
+
+
+# -- 5. one build per folder -------------------------------------------------------------
+
+
+def test_second_build_in_the_same_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "ds"
+    (out / "meta").mkdir(parents=True)
+    with open(out / "meta" / "build.lock", "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert build(tmp_path, out, "--workers", "1") == 2
+        assert "another a2data build" in capsys.readouterr().err
+    assert not (out / "data").exists()
+
+
+# -- 6. / 7. dead workers, Ctrl-C, SIGKILL -----------------------------------------------
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+def _workers(pid: int) -> set[int]:
+    """Pool workers below ``pid``: the forkserver's children."""
+    out = set()
+    for child in _descendants(pid):
+        try:
+            cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"forkserver" in cmdline:
+            out |= _descendants(child)
+    return out
+
+
+def _build_cmd(tmp: Path, out: Path, uris, episodes: int, shard: int, workers: int = 2) -> list[str]:
+    manifest = tmp / "m.txt"
+    manifest.write_text("\n".join(uris) + "\n")
+    return [sys.executable, "-m", "a2data.cli", "build", "--action", "goTo", "--scenes", str(manifest), "--out", str(out),
+            "--episodes-per-scene", str(episodes), "--shard-size", str(shard), "--workers", str(workers), "--no-progress"]
+
+
+def _wait_for(condition, seconds: float = 120.0) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+def test_killed_worker_is_retried_and_the_build_is_unchanged(tmp_path):
+    uris = ("procedural:21", "procedural:22")
+    reference = tmp_path / "reference"
+    assert build(tmp_path, reference, "--workers", "1", uris=uris, episodes=4, shard=2) == 0
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_build_cmd(tmp_path, out, uris, 4, 2), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: len(_workers(proc.pid)) >= 1)
+    time.sleep(1.0)
+    os.kill(sorted(_workers(proc.pid))[0], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    assert "Traceback" not in stderr and "done in" in stdout
+    assert shard_bytes(out) == shard_bytes(reference)
+
+
+def test_worker_killed_on_every_try_fails_its_scene_and_the_build_ends(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_build_cmd(tmp_path, out, ("procedural:21",), 2, 1), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    while proc.poll() is None:  # the OOM killer at its worst: every worker dies as it starts
+        for pid in _workers(proc.pid):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        time.sleep(0.05)
+    stdout, stderr = proc.communicate()
+    assert proc.returncode == 1, stderr
+    assert "Traceback" not in stderr and "FAILED procedural-21" in stdout and "SIGKILL" in stdout
+    rows = read_scenes_table(DatasetLayout(out))
+    assert rows[0]["status"] == "failed" and "SIGKILL" in rows[0]["error"]
+
+
+def test_ctrl_c_stops_quickly_keeps_shards_and_resume_finishes(tmp_path):
+    uris = ("procedural:21", "procedural:22", "procedural:23")
+    reference = tmp_path / "reference"
+    assert build(tmp_path, reference, "--workers", "1", uris=uris, episodes=6, shard=1) == 0
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_build_cmd(tmp_path, out, uris, 6, 1), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: len(list(out.glob("data/goTo/*/shard-*.parquet"))) >= 2)
+    proc.send_signal(signal.SIGINT)
+    sent = time.monotonic()
+    stdout, stderr = proc.communicate(timeout=60)
+    waited = time.monotonic() - sent
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted" in stdout
+    print(f"Ctrl-C to exit: {waited:.1f} s")
+    assert (out / "meta" / "scenes.parquet").exists()
+    kept = len(read_shards_table(DatasetLayout(out)))
+    assert 2 <= kept < 18
+    assert build(tmp_path, out, "--workers", "2", "--resume", uris=uris, episodes=6, shard=1) == 0
+    assert shard_bytes(out) == shard_bytes(reference)
+
+
+def test_workers_exit_when_the_build_is_sigkilled(tmp_path):
+    proc = subprocess.Popen(_build_cmd(tmp_path, tmp_path / "out", ("procedural:21", "procedural:22"), 8, 1),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for(lambda: len(_workers(proc.pid)) >= 2)
+    workers = _workers(proc.pid) | _descendants(proc.pid)
+    proc.kill()
+    proc.wait()
+
+    def gone() -> bool:
+        alive = []
+        for pid in workers:
+            try:
+                state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                continue
+            if state != "Z":
+                alive.append(pid)
+        return not alive
+
+    _wait_for(gone, 30.0)
+
+
+# -- 8. disk full ------------------------------------------------------------------------
+
+
+def test_disk_full_is_a_clear_error_and_resume_completes(tmp_path, capsys, monkeypatch):
+    reference = tmp_path / "reference"
+    assert build(tmp_path, reference, "--workers", "1") == 0
+    out = tmp_path / "out"
+    real = shards_module._write_parquet
+    written = []
+
+    def full_after_two(table, path, fmt):
+        if "data" in Path(path).parts and len(written) >= 2:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        written.append(path)
+        real(table, path, fmt)
+
+    monkeypatch.setattr(shards_module, "_write_parquet", full_after_two)
+    assert build(tmp_path, out, "--workers", "1") == 2
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and str(out) in err and "Traceback" not in err
+    assert len(read_shards_table(DatasetLayout(out))) == 2  # what was written is recorded and intact
+    assert main(["verify", str(out), "--files-only"]) in (0, 1)
+    monkeypatch.setattr(shards_module, "_write_parquet", real)
+    assert build(tmp_path, out, "--workers", "1", "--resume") == 0
+    assert shard_bytes(out) == shard_bytes(reference)
+
+
+def test_meta_write_failure_names_the_folder_and_keeps_the_old_meta(ds, tmp_path, capsys, monkeypatch):
+    before = {p.name: p.read_bytes() for p in (ds / "meta").iterdir() if p.is_file() and p.name != "build.lock"}
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(shards_module, "_atomic_write", read_only)
+    manifest = tmp_path / "train.txt"
+    manifest.write_text("\n".join(SCENES) + "\n")
+    code = main(["build", "--action", "goPast", "--scenes", str(manifest), "--out", str(ds), "--episodes-per-scene", "2",
+                 "--workers", "1", "--no-progress"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "Read-only file system" in err and str(ds) in err and "Traceback" not in err
+    after = {p.name: p.read_bytes() for p in (ds / "meta").iterdir() if p.is_file() and p.name != "build.lock"}
+    assert after == before
+
+
+# -- 9. unbounded requests ---------------------------------------------------------------
+
+
+def test_huge_episode_counts_are_refused(tmp_path, capsys):
+    assert build(tmp_path, tmp_path / "ds", "--workers", "1", episodes=10**15) == 2
+    assert "--episodes-per-scene must be in 1..10,000,000" in capsys.readouterr().err
+    assert build(tmp_path, tmp_path / "ds", "--workers", "1", episodes=10**7, shard=1) == 2
+    assert "tasks one build plans" in capsys.readouterr().err
+
+
+def test_ray_address_that_never_answers_times_out(tmp_path, capsys):
+    pytest.importorskip("ray")
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(1)  # accepts connections, never says a word
+    address = f"127.0.0.1:{silent.getsockname()[1]}"
+    started = time.monotonic()
+    assert build(tmp_path, tmp_path / "ds", "--executor", "ray", "--ray-address", address, "--ray-timeout", "3") == 2
+    assert time.monotonic() - started < 60
+    assert f"--ray-address {address}: no answer within 3 s" in capsys.readouterr().err
+    assert not (tmp_path / "ds").exists()
+    silent.close()
+
+
+# -- 11. view and stats with a damaged shard ---------------------------------------------
+
+
+def test_view_and_stats_report_a_missing_shard_and_show_the_rest(ds, tmp_path, capsys):
+    victim = sorted((ds / "data").rglob("shard-*.parquet"))[0]
+    victim.unlink()
+    assert main(["stats", str(ds), "--out", str(tmp_path / "stats")]) == 1
+    err = capsys.readouterr().err
+    assert victim.name in err and "missing" in err
+    assert "6 episodes" in (tmp_path / "stats" / "README.md").read_text()
+    assert main(["view", str(ds), "--save", str(tmp_path / "v.rrd"), "--no-observations", "--limit", "2"]) == 1
+    assert "missing" in capsys.readouterr().err
+    assert (tmp_path / "v.rrd").stat().st_size > 0
