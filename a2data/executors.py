@@ -32,7 +32,7 @@ from .errors import InputError
 MAX_JOB_ATTEMPTS = 2
 """Tries of a job whose worker process died (the first run and one retry)."""
 PARENT_POLL_S = 0.5
-"""How often (s) a worker checks that its parent still lives."""
+"""How often (s) a worker checks that the main process still lives."""
 WAIT_S = 0.25
 """How often (s) the main process collects progress while jobs run."""
 
@@ -44,23 +44,37 @@ _QUEUE = None  # message queue of the pool, set in each worker
 # --------------------------------------------------------------------------------------
 
 
-def _watch_parent(parent: int) -> None:
-    """Exit this worker as soon as its parent (the fork server, which exits with the main
-    process) is gone: a SIGKILLed build leaves no workers behind."""
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed but not yet reaped, does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _watch_main(main_pid: int) -> None:
+    """Exit this worker as soon as the main process is gone: a SIGKILLed build leaves no
+    workers behind (and the fork server, which lives while its children do, exits then too)."""
     while True:
         time.sleep(PARENT_POLL_S)
-        if os.getppid() != parent:
+        if not _alive(main_pid):
             os._exit(1)
 
 
-def _init_worker(queue) -> None:
+def _init_worker(queue, main_pid: int) -> None:
     import cv2
 
     global _QUEUE
     _QUEUE = queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
     cv2.setNumThreads(1)  # one core per worker: the pool is the parallelism
-    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="parent-watch").start()
+    threading.Thread(target=_watch_main, args=(main_pid,), daemon=True, name="main-watch").start()
 
 
 def _pool_job(job_id: int, tasks: list, config, out: Path) -> list:
@@ -115,7 +129,8 @@ class _Pool:
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(["a2data.build"])
         self.queue = ctx.Queue()
-        self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(self.queue,))
+        self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                            initargs=(self.queue, os.getpid()))
         self.processes: dict = {}
 
     def submit(self, job_id: int, tasks: list, config, out: Path):
@@ -164,19 +179,20 @@ def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], 
 
     todo = {i: _Job(list(tasks)) for i, tasks in enumerate(jobs)}
     restarts = 0
+
+    def take(messages) -> None:
+        for message in messages:
+            if message[0] == "progress":
+                on_progress(message[1])
+            elif message[0] == "start":
+                todo[message[1]].pid = message[2]
+            elif message[0] == "result" and key(message[2].task) not in todo[message[1]].done:
+                todo[message[1]].done.add(key(message[2].task))
+                on_result(message[2])
+
     pool = _Pool(config.num_workers)
     try:
         futures = {pool.submit(i, job.tasks, config, out): i for i, job in todo.items()}
-
-        def take(messages) -> None:
-            for message in messages:
-                if message[0] == "progress":
-                    on_progress(message[1])
-                elif message[0] == "start":
-                    todo[message[1]].pid = message[2]
-                elif message[0] == "result" and key(message[2].task) not in todo[message[1]].done:
-                    todo[message[1]].done.add(key(message[2].task))
-                    on_result(message[2])
 
         while futures:
             done, _ = wait(futures, timeout=WAIT_S, return_when=FIRST_COMPLETED)
@@ -229,8 +245,8 @@ def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], 
                 if job.remaining(key):
                     job.pid = None
                     futures[pool.submit(job_id, job.remaining(key), config, out)] = job_id
-        take(pool.messages())
     finally:
+        take(pool.messages())  # shards finished before a stop or an interrupt are kept
         pool.stop()
 
 

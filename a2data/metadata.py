@@ -254,7 +254,12 @@ def _content_sha256(values: Mapping[str, Any]) -> str:
 
 def read_dataset_info(layout: DatasetLayout) -> DatasetInfo:
     """``meta/info.json`` checked against its own checksum and validated."""
-    raw = read_info(layout)
+    try:
+        raw = read_info(layout)
+    except DatasetError as error:
+        if not layout.info_path.is_file():
+            raise
+        raise DatasetError(f"{error}; {VERIFY_HINT}") from None
     recorded = raw.get("info_sha256")
     if recorded is not None:
         try:
@@ -264,7 +269,10 @@ def read_dataset_info(layout: DatasetLayout) -> DatasetInfo:
         if recorded != actual:
             raise ChecksumError(f"{layout.info_path}: content does not match its recorded checksum (info_sha256): "
                                f"the file was changed or damaged; {VERIFY_HINT}")
-    return DatasetInfo.from_dict(raw, str(layout.info_path))
+    try:
+        return DatasetInfo.from_dict(raw, str(layout.info_path))
+    except DatasetError as error:
+        raise DatasetError(f"{error}; {VERIFY_HINT}") from None
 
 
 def write_dataset_info(layout: DatasetLayout, info: DatasetInfo) -> DatasetInfo:

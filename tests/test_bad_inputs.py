@@ -78,7 +78,7 @@ def test_repeated_uri_options(capsys):
 
 
 @pytest.mark.parametrize("change, expected", [
-    (lambda s: s["levels"].append({"index": 0, "floor_y": float("nan")}) or s, "levels[0].floor_y: expected a finite number"),
+    (lambda s: s.update(levels=[{"index": 0, "floor_y": float("nan")}]) or s, "levels[0].floor_y: expected a finite number"),
     (lambda s: s["regions"][0].update(level=7) or s.update(levels=[{"index": 0, "floor_y": 0.0}]) or s,
      "regions[0].level: level 7 is not one of the declared levels"),
     (lambda s: s.update(doors=[{"center": [1, 0, 1], "width": -0.9, "region_ids": [0]}]) or s,

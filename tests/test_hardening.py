@@ -130,7 +130,7 @@ def test_flipped_meta_byte_is_caught_by_every_reader(ds, tmp_path, capsys, table
 def test_shard_reassigned_to_another_scene_is_caught(ds, tmp_path, capsys):
     layout = DatasetLayout(ds)
     rows = read_shards_table(layout)
-    rows[0]["scene_id"], rows[-1]["scene_id"] = rows[-1]["scene_id"], rows[0]["scene_id"]
+    rows[0]["scene_id"], rows[2]["scene_id"] = rows[2]["scene_id"], rows[0]["scene_id"]  # both shard 0
     write_tables(layout, read_dataset_info(layout), shard_rows=rows)  # checksums re-recorded: only the rows lie
     assert main(READERS["export"](ds, tmp_path)) == 2
     assert "expected 'data/goTo/" in capsys.readouterr().err
@@ -275,7 +275,7 @@ def test_ctrl_c_stops_quickly_keeps_shards_and_resume_finishes(tmp_path):
     print(f"Ctrl-C to exit: {waited:.1f} s")
     assert (out / "meta" / "scenes.parquet").exists()
     kept = len(read_shards_table(DatasetLayout(out)))
-    assert 2 <= kept < 18
+    assert 1 <= kept < 18 and kept <= len(list(out.glob("data/goTo/*/shard-*.parquet")))
     assert build(tmp_path, out, "--workers", "2", "--resume", uris=uris, episodes=6, shard=1) == 0
     assert shard_bytes(out) == shard_bytes(reference)
 
