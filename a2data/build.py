@@ -19,12 +19,13 @@ import sys
 import threading
 import time
 import traceback
-from collections import Counter, OrderedDict
+from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .agent import AgentConfig
+from .cache import LRUCache
 from .entrances import EntranceConfig
 from .errors import A2DataError, DatasetError, InputError, OutputError
 from .executors import probe_ray, run_local, run_ray
@@ -32,7 +33,7 @@ from .expert import ExpertConfig
 from .navmap import NavMapConfig
 from .paths import PathConfig
 from .render import RenderConfig
-from .sampling import SamplingConfig, check_action, eligibility_problem, prepare_scene, sample_episodes
+from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
 from .scenes import SceneURI, load_scene, read_manifest
 from .seeds import derive_seed
 from .metadata import (
@@ -166,7 +167,7 @@ class ShardResult:
     row: dict | None = None
     rejections: dict = field(default_factory=dict)
     scene: dict = field(default_factory=dict)
-    """source, navigable_area_m2, num_regions, num_entrances (when the scene loaded)."""
+    """source, navigable_area_m2, num_regions, num_entrances, regions_inferred (when the scene loaded)."""
     seconds: float = 0.0
     output_error: bool = False
     """The shard could not be written (disk full, read-only): the build stops, the scene is not to blame."""
@@ -186,23 +187,17 @@ def plan_tasks(config: BuildConfig, uris: list[SceneURI]) -> list[ShardTask]:
 # Worker side
 # --------------------------------------------------------------------------------------
 
-_CONTEXTS: OrderedDict = OrderedDict()
 _CONTEXT_CACHE_SIZE = 2
+"""Prepared scenes a worker keeps: its tasks come scene by scene, so two cover a change of scene."""
+_CONTEXTS: LRUCache[str, SceneContext] = LRUCache(_CONTEXT_CACHE_SIZE)
 
 
 def _context(task: ShardTask, config: BuildConfig):
-    key = task.uri.text
-    if key in _CONTEXTS:
-        _CONTEXTS.move_to_end(key)
-        return _CONTEXTS[key]
-    scene = load_scene(task.uri)
-    context = prepare_scene(
-        scene, config.agent, config.navmap, config.entrances, config.paths, config.render, config.sampling
-    )
-    _CONTEXTS[key] = context
-    while len(_CONTEXTS) > _CONTEXT_CACHE_SIZE:
-        _CONTEXTS.popitem(last=False)
-    return context
+    def prepare() -> SceneContext:
+        c = config
+        return prepare_scene(load_scene(task.uri), c.agent, c.navmap, c.entrances, c.paths, c.render, c.sampling)
+
+    return _CONTEXTS.get_or_make(task.uri.text, prepare)
 
 
 def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> ShardResult:
@@ -217,6 +212,7 @@ def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> 
             "navigable_area_m2": round(context.navigable_area, 3),
             "num_regions": len(context.scene.regions),
             "num_entrances": len(context.entrances),
+            "regions_inferred": bool(context.scene.metadata.get("regions_inferred", False)),
         }
         problem = eligibility_problem(context, task.action)
         if problem is not None:
@@ -596,7 +592,8 @@ def _scene_rows(config, uris, results, kept, old_scenes) -> list[dict]:
         error = failed[0].error if failed else skipped[0].error if skipped else ""
         episodes = sum(r.row["rows"] for r in mine if r.row) + sum(row["rows"] for row in kept_rows)
         if not scene and uri.scene_id in old:
-            scene = {k: old[uri.scene_id].get(k) for k in ("source", "navigable_area_m2", "num_regions", "num_entrances")}
+            scene = {k: old[uri.scene_id].get(k)
+                     for k in ("source", "navigable_area_m2", "num_regions", "num_entrances", "regions_inferred")}
         rows.append(
             {
                 "scene_id": uri.scene_id,
@@ -608,6 +605,7 @@ def _scene_rows(config, uris, results, kept, old_scenes) -> list[dict]:
                 "navigable_area_m2": scene.get("navigable_area_m2"),
                 "num_regions": scene.get("num_regions"),
                 "num_entrances": scene.get("num_entrances"),
+                "regions_inferred": scene.get("regions_inferred"),
                 "episodes": int(episodes),
             }
         )

@@ -55,6 +55,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from .atomic import atomic_write
 from .embed import embedding_models, load_embeddings, model_dir_name
 from .errors import DatasetError, InputError, OutputError
 from .metadata import VERIFY_HINT, DatasetInfo, read_meta
@@ -62,7 +63,6 @@ from .names import check_path_name, path_name_problem
 from .scenes.uri import SceneURI, parse_uri
 from .shards import (
     DatasetLayout,
-    _atomic_write,
     EpisodeRecord,
     read_shard_records,
     verify_shard_against,
@@ -217,7 +217,7 @@ def goal_cache(embeddings: np.ndarray) -> np.ndarray:
 
 def _write_atomic(path: Path, data: bytes) -> None:
     try:
-        _atomic_write(path, lambda tmp: tmp.write_bytes(data))
+        atomic_write(path, lambda tmp: tmp.write_bytes(data))
     except OSError as error:
         raise OutputError(f"--out: cannot write {path} ({error.strerror}); files already written are intact") from None
 

@@ -31,7 +31,6 @@ Example::
 from __future__ import annotations
 
 import json
-from collections import OrderedDict
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
@@ -41,6 +40,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .agent import AgentConfig, quaternion_to_yaw
+from .cache import LRUCache
 from .errors import DatasetError, InputError
 from .render import decode_png
 from .metadata import VERIFY_HINT, DatasetInfo, DatasetMeta, config_from_json, read_meta, read_scene_rows
@@ -190,30 +190,13 @@ class SceneMaps:
         raise DatasetError(f"scene {self.scene.scene_id}: no navigable map for level {level}")
 
 
-class _LRU(OrderedDict):
-    """Least-recently-used cache of at most ``size`` entries."""
-
-    def __init__(self, size: int):
-        super().__init__()
-        self.size = size
-
-    def get_or(self, key, make):
-        if key in self:
-            self.move_to_end(key)
-            return self[key]
-        value = self[key] = make()
-        while len(self) > self.size:
-            self.popitem(last=False)
-        return value
-
-
 @dataclass
 class _Caches:
     """What every view of one opened dataset shares (filters included)."""
 
-    files: _LRU
+    files: LRUCache
     """path → open ``pq.ParquetFile``."""
-    groups: _LRU
+    groups: LRUCache
     """(path, row group) → decoded Arrow table."""
     offsets: dict = field(default_factory=dict)
     """path → (g + 1,) first row of each row group, then the row count."""
@@ -258,7 +241,7 @@ class Dataset:
         self.info = info
         self.entries = tuple(entries)
         self.config = config
-        self._shared = _shared if _shared is not None else _Caches(_LRU(config.open_files), _LRU(config.row_groups))
+        self._shared = _shared if _shared is not None else _Caches(LRUCache(config.open_files), LRUCache(config.row_groups))
         index: dict[tuple[str, str], list[ShardEntry]] = {}
         for entry in self.entries:
             index.setdefault((entry.scene_id, entry.action), []).append(entry)
@@ -412,7 +395,7 @@ class Dataset:
             except (pa.ArrowException, OSError) as e:
                 raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
 
-        return self._shared.files.get_or(path, open_file)
+        return self._shared.files.get_or_make(path, open_file)
 
     def _row_group(self, path: Path, group: int) -> pa.Table:
         def read() -> pa.Table:
@@ -421,7 +404,7 @@ class Dataset:
             except (pa.ArrowException, OSError) as e:
                 raise DatasetError(f"{path}: row group {group} unreadable ({e})") from None
 
-        return self._shared.groups.get_or((path, group), read)
+        return self._shared.groups.get_or_make((path, group), read)
 
     def _group_offsets(self, path: Path) -> np.ndarray:
         """(g + 1,) int64 first row of each row group of a shard, then its row count."""

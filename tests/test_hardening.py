@@ -335,7 +335,7 @@ def test_meta_write_failure_names_the_folder_and_keeps_the_old_meta(ds, tmp_path
     def read_only(*args, **kwargs):
         raise OSError(errno.EROFS, "Read-only file system")
 
-    monkeypatch.setattr(shards_module, "_atomic_write", read_only)
+    monkeypatch.setattr(shards_module, "atomic_write", read_only)
     manifest = tmp_path / "train.txt"
     manifest.write_text("\n".join(SCENES) + "\n")
     code = main(["build", "--action", "goPast", "--scenes", str(manifest), "--out", str(ds), "--episodes-per-scene", "2",
