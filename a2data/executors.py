@@ -226,10 +226,11 @@ def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], 
                 code = pool.exitcode(todo[job_id].pid, wait_s=0.5)
                 if code is not None and code != -signal.SIGTERM:
                     dead[job_id] = code
+            causes = [p.exitcode for p in pool.processes.values() if p.exitcode not in (None, 0, -signal.SIGTERM)]
             pool.stop()
             restarts += 1
             if restarts > 2 * len(jobs) + 2:  # processes die whatever runs: give up on the rest
-                dead = {job_id: None for job_id in broken}
+                dead = {job_id: dead.get(job_id, causes[0] if causes else None) for job_id in broken}
             for job_id in broken:
                 job = todo[job_id]
                 if job_id in dead:

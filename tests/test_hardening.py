@@ -313,9 +313,10 @@ def test_disk_full_is_a_clear_error_and_resume_completes(tmp_path, capsys, monke
     written = []
 
     def full_after_two(table, path, fmt):
-        if "data" in Path(path).parts and len(written) >= 2:
-            raise OSError(errno.ENOSPC, "No space left on device", str(path))
-        written.append(path)
+        if "data" in Path(path).parts:
+            if len(written) >= 2:
+                raise OSError(errno.ENOSPC, "No space left on device", str(path))
+            written.append(path)
         real(table, path, fmt)
 
     monkeypatch.setattr(shards_module, "_write_parquet", full_after_two)
