@@ -61,6 +61,8 @@ MAX_EPISODES_PER_SCENE = 10_000_000
 """Largest --episodes-per-scene accepted (the paper uses 9,000)."""
 MAX_SHARD_SIZE = 100_000
 """Largest --shard-size accepted: a worker holds one shard's episodes in memory."""
+MAX_WORKERS = 1024
+"""Most worker processes one build starts."""
 MAX_TASKS = 1_000_000
 """Largest number of shard tasks one build plans (scenes × shards per scene)."""
 MAX_ERROR_CHARS = 2000
@@ -121,8 +123,8 @@ class BuildConfig:
             raise InputError(f"--shard-size must be in 1..{MAX_SHARD_SIZE:,}, got {self.shard_size}")
         if not (self.ray_timeout_s > 0 and math.isfinite(self.ray_timeout_s)):
             raise InputError(f"--ray-timeout must be a positive number of seconds, got {self.ray_timeout_s}")
-        if self.workers < 0:
-            raise InputError(f"--workers must be >= 0, got {self.workers}")
+        if not 0 <= self.workers <= MAX_WORKERS:
+            raise InputError(f"--workers must be in 0..{MAX_WORKERS} (0 = one per core), got {self.workers}")
         if self.executor not in EXECUTORS:
             raise InputError(f"--executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
         if self.resume and self.overwrite:

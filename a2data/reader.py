@@ -43,7 +43,8 @@ from .agent import AgentConfig, quaternion_to_yaw
 from .cache import LRUCache
 from .errors import DatasetError, InputError
 from .render import decode_png
-from .metadata import VERIFY_HINT, DatasetInfo, DatasetMeta, config_from_json, read_meta, read_scene_rows
+from .jsontypes import config_from_json
+from .metadata import VERIFY_HINT, DatasetInfo, DatasetMeta, read_meta, read_scene_rows
 from .names import check_path_name
 from .shards import EPISODE_SCHEMA, DatasetLayout, EpisodeRecord, iter_records, read_shard, sha256_file
 

@@ -35,6 +35,7 @@ import pyarrow.parquet as pq
 
 from a2data.atomic import atomic_write, sha256_file
 from a2data.errors import DatasetError
+from a2data.jsontypes import to_json
 from a2data.names import UnsafeNameError, check_path_name
 # EpisodeRecord and ROTATION_NORM_TOLERANCE are re-exported: a2data.shards.EpisodeRecord is their documented home.
 from a2data.records import PATH_COMPONENT, ROTATION_NORM_TOLERANCE, EpisodeRecord  # noqa: F401
@@ -479,16 +480,6 @@ def code_version() -> str:
     return a2data.__version__
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return value.as_posix()
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
-
-
 def write_info(layout: DatasetLayout, info: Mapping[str, Any]) -> dict:
     """Write ``meta/info.json`` atomically; stamps ``schema_version`` and (unless given) ``code_version``.
 
@@ -498,7 +489,7 @@ def write_info(layout: DatasetLayout, info: Mapping[str, Any]) -> dict:
     if info.setdefault("schema_version", SCHEMA_VERSION) != SCHEMA_VERSION:
         raise ValueError(f"info schema_version {info['schema_version']} != {SCHEMA_VERSION}")
     info.setdefault("code_version", code_version())
-    text = json.dumps(info, indent=2, sort_keys=True, default=_json_default) + "\n"
+    text = json.dumps(to_json(info), indent=2, sort_keys=True) + "\n"
     atomic_write(layout.info_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return info
 

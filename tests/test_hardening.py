@@ -356,6 +356,16 @@ def test_huge_episode_counts_are_refused(tmp_path, capsys):
     assert "--episodes-per-scene must be in 1..10,000,000" in capsys.readouterr().err
     assert build(tmp_path, tmp_path / "ds", "--workers", "1", episodes=10**7, shard=1) == 2
     assert "tasks one build plans" in capsys.readouterr().err
+    assert build(tmp_path, tmp_path / "ds", "--workers", "100000") == 2
+    assert "--workers must be in 0..1024" in capsys.readouterr().err
+    assert not (tmp_path / "ds").exists()
+
+
+def test_unbounded_or_nan_reader_options_are_refused(ds, tmp_path, capsys):
+    assert main(["stats", str(ds), "--out", str(tmp_path / "s"), "--bins", str(10**9)]) == 2
+    assert "--bins must be in 1..10000" in capsys.readouterr().err
+    assert main(["verify", str(ds), "--bounds-margin", "nan"]) == 2
+    assert "--bounds-margin must be a finite number" in capsys.readouterr().err
 
 
 def test_ray_address_that_never_answers_times_out(tmp_path, capsys):

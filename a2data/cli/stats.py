@@ -11,6 +11,10 @@ from ..reader import open_dataset
 from ..stats import StatsConfig, write_report
 
 
+MAX_BINS = 10_000
+"""Most histogram bins drawn (a figure is a few hundred pixels wide)."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = StatsConfig()
     parser.add_argument("path", type=Path, help="dataset directory or one shard .parquet")
@@ -25,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.bins < 1:
-        raise InputError(f"--bins must be >= 1, got {args.bins}")
+    if not 1 <= args.bins <= MAX_BINS:
+        raise InputError(f"--bins must be in 1..{MAX_BINS}, got {args.bins}")
     if args.paths_per_scene < 0:
         raise InputError(f"--paths-per-scene must be >= 0, got {args.paths_per_scene}")
     dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)

@@ -7,8 +7,10 @@ exits 1 if there is any, 0 when the dataset is clean.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
+from ..errors import InputError
 from ..verify import VerifyConfig, verify_dataset
 
 
@@ -25,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.bounds_margin) and args.bounds_margin >= 0):
+        raise InputError(f"--bounds-margin must be a finite number >= 0 m, got {args.bounds_margin}")
     config = VerifyConfig(rows=not args.files_only, scenes=not args.no_scenes, bounds_margin=args.bounds_margin,
                           max_rows_per_check=max(args.max_rows_per_check, 1))
     report = verify_dataset(args.path, config, log=print if args.verbose else None)
