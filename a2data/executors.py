@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -70,6 +71,10 @@ def _watch_main(main_pid: int) -> None:
 def _init_worker(queue, main_pid: int) -> None:
     import cv2
 
+    # Workers say nothing themselves: every error comes back as a task result. A worker
+    # the pool ends while it starts (after another one died) would otherwise print a
+    # traceback of the closed pipe it was reading.
+    sys.stderr = open(os.devnull, "w")
     global _QUEUE
     _QUEUE = queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle

@@ -10,7 +10,7 @@ reach outside the folder it is joined to, or that no file system shows faithfull
 >>> check_path_name("../x", "scene id")
 Traceback (most recent call last):
 ...
-a2data.names.UnsafeNameError: scene id '../x': not a plain file name (it holds a path separator)
+a2data.names.UnsafeNameError: scene id '../x': not a plain file or folder name (it holds a path separator)
 """
 
 from __future__ import annotations
@@ -57,5 +57,5 @@ def check_path_name(value: object, what: str) -> str:
     """
     problem = path_name_problem(value)
     if problem is not None:
-        raise UnsafeNameError(f"{what} {value!r}: not a plain file name ({problem})")
+        raise UnsafeNameError(f"{what} {value!r}: not a plain file or folder name ({problem})")
     return value  # type: ignore[return-value]
