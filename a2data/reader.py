@@ -42,7 +42,7 @@ import pyarrow.parquet as pq
 from .agent import AgentConfig, quaternion_to_yaw
 from .cache import LRUCache
 from .errors import DatasetError, InputError
-from .render import decode_png
+from .images import decode_png
 from .jsontypes import config_from_json
 from .metadata import VERIFY_HINT, DatasetInfo, DatasetMeta, read_meta, read_scene_rows
 from .names import check_path_name

@@ -33,12 +33,12 @@ import pyarrow as pa
 
 from .agent import ACTION_NAMES, STOP
 from .errors import DatasetError, InputError
-from .render import decode_png
+from .images import decode_png
 from .metadata import DatasetInfo, read_dataset_info, shard_row_problems, table_checksum_problem
+from .records import ROTATION_NORM_TOLERANCE
 from .shards import (
     INFO_NAME,
     META_DIR,
-    ROTATION_NORM_TOLERANCE,
     SCENES_NAME,
     SHARDS_NAME,
     DatasetLayout,
