@@ -162,21 +162,13 @@ class NavMap:
 
     @cached_property
     def clearance(self) -> np.ndarray:
-        """(H, W) float64: distance (m) from each cell centre to the nearest centre of a cell
-        that is not navigable (cells off the grid count as such); 0 on those cells.
-        The exact Euclidean distance transform, computed on first use and kept."""
-        from scipy.ndimage import distance_transform_edt
-
-        padded = np.zeros((self.shape[0] + 2, self.shape[1] + 2), bool)
-        padded[1:-1, 1:-1] = self.navigable
-        clearance = distance_transform_edt(padded)[1:-1, 1:-1] * self.resolution
-        clearance.setflags(write=False)
-        return clearance
+        """(H, W) float64 :func:`clearance` of the navigable cells, computed on first use and kept."""
+        return clearance(self.navigable, self.resolution)
 
     @cached_property
     def clearance_field(self) -> ClearanceField:
         """Scalar navigability queries through :attr:`clearance` (built on first use, kept)."""
-        return ClearanceField(self)
+        return ClearanceField(self.navigable, self.x0, self.z0, self.resolution, self.clearance)
 
     def to_npz_dict(self, prefix: str = "") -> dict[str, np.ndarray]:
         return {
@@ -188,50 +180,84 @@ class NavMap:
         }
 
 
-_FREE_RADIUS_EPSILON = 1e-9
-"""Margin (m) taken off every free radius, far above the rounding of the sample points."""
+def clearance(mask: np.ndarray, resolution: float) -> np.ndarray:
+    """(H, W) bool → (H, W) float64: distance (m) from each cell centre to the nearest centre
+    of a cell outside the mask (cells off the grid count as outside); 0 outside the mask.
+    The exact Euclidean distance transform."""
+    from scipy.ndimage import distance_transform_edt
+
+    padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
+    padded[1:-1, 1:-1] = mask
+    result = distance_transform_edt(padded)[1:-1, 1:-1] * resolution
+    result.setflags(write=False)
+    return result
+
+
+FREE_RADIUS_EPSILON = 1e-9
+"""Margin (m) taken off every free radius, far above the rounding of sample points."""
+
+#: :meth:`ClearanceField.trace` outcomes.
+BLOCKED, SAMPLES_FREE, SEGMENT_CLEAR = 0, 1, 2
 
 
 class ClearanceField:
-    """:meth:`NavMap.is_navigable` for runs of points along one segment, in plain Python
-    floats: the per-step queries of the motion model and the expert cost microseconds
-    instead of numpy's per-call overhead, and the points within the free radius of one
-    looked-up point are accepted without a lookup of their own.
+    """Point tests on a mask of grid cells (a map's navigable cells) for runs of points along
+    one segment, in plain Python floats: the per-step queries of the motion model and the
+    expert cost microseconds instead of numpy's per-call overhead, and the points within
+    the free radius of one looked-up point are accepted without a lookup of their own.
 
-    The free radius of a navigable cell is ``clearance − res/√2``: every point of a cell
-    that is not navigable lies within ``res/√2`` of that cell's centre, so no such point
-    is nearer the navigable cell's centre than that. A point ``p`` in the cell is then at
-    least ``radius − |p − centre|`` from every point that is not navigable, and so are the
-    sample points nearer ``p`` than that. The answers equal ``is_navigable(points).all()``
+    The free radius of a cell in the mask is ``clearance − res/√2``: every point of a cell
+    outside the mask lies within ``res/√2`` of that cell's centre, so no such point is
+    nearer the centre than that. A point ``p`` in the cell is then at least
+    ``radius − |p − centre|`` from every point outside the mask, and so are the sample
+    points nearer ``p`` than that. Answers equal ``NavMap.is_navigable(points).all()``
     exactly: points are formed and binned with the same float arithmetic.
+
+    ``radius`` : (H, W) float64 free radius (m), 0 outside the mask.
     """
 
-    def __init__(self, navmap: NavMap):
-        self.x0, self.z0, self.resolution = navmap.x0, navmap.z0, navmap.resolution
-        self.rows, self.cols = navmap.shape
-        radius = np.where(navmap.navigable, navmap.clearance - navmap.resolution / math.sqrt(2), 0.0)
+    def __init__(self, mask: np.ndarray, x0: float, z0: float, resolution: float, clearance_m: np.ndarray | None = None):
+        self.x0, self.z0, self.resolution = x0, z0, resolution
+        self.rows, self.cols = mask.shape
+        clearance_m = clearance(mask, resolution) if clearance_m is None else clearance_m
+        self.radius = np.where(mask, clearance_m - resolution / math.sqrt(2), 0.0)
+        self.radius.setflags(write=False)
         self._radius = array("d")
-        self._radius.frombytes(np.ascontiguousarray(radius, np.float64).tobytes())
+        self._radius.frombytes(np.ascontiguousarray(self.radius, np.float64).tobytes())
 
     def samples_free(self, ax: float, az: float, dx: float, dz: float, fractions: Sequence[float]) -> bool:
         """Whether every point ``(ax + dx·t, az + dz·t)`` for ``t`` in ``fractions``
-        (increasing) lies on a navigable cell; points off the grid do not."""
+        (increasing) lies on a cell of the mask; points off the grid do not."""
+        return self.trace(ax, az, dx, dz, fractions) != BLOCKED
+
+    def trace(self, ax: float, az: float, dx: float, dz: float, fractions: Sequence[float]) -> int:
+        """:data:`BLOCKED` when a point ``(ax + dx·t, az + dz·t)``, ``t`` in ``fractions``
+        (increasing, the first 0 and the last 1 for :data:`SEGMENT_CLEAR`), lies off the
+        mask; else :data:`SEGMENT_CLEAR` when the free discs of the looked-up points cover
+        the whole segment (every point of it is at least :data:`FREE_RADIUS_EPSILON` from
+        every cell outside the mask), else :data:`SAMPLES_FREE`."""
         x0, z0, res, rows, cols, radius = self.x0, self.z0, self.resolution, self.rows, self.cols, self._radius
         length = math.sqrt(dx * dx + dz * dz)
         per_metre = 1.0 / length if length > 0 else math.inf  # fraction of the segment per metre
         n, i = len(fractions), 0
+        covered, reach = True, 0.0  # reach: fraction up to which the discs so far cover the segment
         while i < n:
             t = fractions[i]
             x, z = ax + dx * t, az + dz * t
             col, row = math.floor((x - x0) / res), math.floor((z - z0) / res)
             if row < 0 or row >= rows or col < 0 or col >= cols:
-                return False
+                return BLOCKED
             free = radius[row * cols + col]
             if free <= 0:
-                return False
-            free -= math.hypot(x - (x0 + (col + 0.5) * res), z - (z0 + (row + 0.5) * res)) + _FREE_RADIUS_EPSILON
-            i = bisect_left(fractions, t + free * per_metre, i + 1) if free > 0 else i + 1
-        return True
+                return BLOCKED
+            free = (free - math.hypot(x - (x0 + (col + 0.5) * res), z - (z0 + (row + 0.5) * res)) - FREE_RADIUS_EPSILON) * per_metre
+            if free > 0:
+                covered = covered and t - free <= reach
+                reach = t + free
+                i = bisect_left(fractions, reach, i + 1)
+            else:
+                covered, i = False, i + 1
+        return SEGMENT_CLEAR if covered and reach >= 1.0 else SAMPLES_FREE
 
 
 # --------------------------------------------------------------------------------------

@@ -35,14 +35,14 @@ from __future__ import annotations
 import math
 from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .navmap import NavMap
+from .navmap import BLOCKED, FREE_RADIUS_EPSILON, SAMPLES_FREE, SEGMENT_CLEAR, ClearanceField, NavMap
 
 
 _KERNELS = {"rect": cv2.MORPH_RECT, "ellipse": cv2.MORPH_ELLIPSE}
@@ -178,67 +178,189 @@ def polyline_length(points: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class _Grid:
-    """A boolean mask in the navmap's frame, padded by one blocked cell for cheap lookups."""
+    """A boolean mask in the navmap's frame, padded by one blocked cell for cheap lookups,
+    with its clearance field: free radii (m) per cell for tracing segments."""
 
     x0: float
     z0: float
     resolution: float
     padded: np.ndarray  # (H + 2, W + 2) bool, border False
+    field: ClearanceField
+    radius: np.ndarray  # (H + 2, W + 2) float64 free radius, 0 off the mask and on the border
 
     @classmethod
-    def of(cls, navmap: NavMap, mask: np.ndarray) -> _Grid:
+    def of(cls, navmap: NavMap, mask: np.ndarray, field: ClearanceField | None = None) -> _Grid:
+        """``field``: the mask's clearance field when one exists (the map's own)."""
+        field = field if field is not None else ClearanceField(mask, navmap.x0, navmap.z0, navmap.resolution)
         padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
         padded[1:-1, 1:-1] = mask
-        return cls(navmap.x0, navmap.z0, navmap.resolution, padded)
+        radius = np.zeros(padded.shape)
+        radius[1:-1, 1:-1] = field.radius
+        return cls(navmap.x0, navmap.z0, navmap.resolution, padded, field, radius)
 
-    def lookup(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Mask value at points (off-grid → False), with NavMap.xz_to_cells' arithmetic."""
+    def cells(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Padded (row, col) indices of points, off-grid clamped onto the blocked border, and
+        the unclamped (row, col) cells (float), with NavMap.xz_to_cells' arithmetic."""
         h, w = self.padded.shape
         col = np.floor((x - self.x0) / self.resolution)
         row = np.floor((z - self.z0) / self.resolution)
         # np.minimum/np.maximum: np.clip's Python wrapper costs more than the work here
-        col = np.minimum(np.maximum(col + 1, 0), w - 1).astype(np.intp)
-        row = np.minimum(np.maximum(row + 1, 0), h - 1).astype(np.intp)
+        padded_col = np.minimum(np.maximum(col + 1, 0), w - 1).astype(np.intp)
+        padded_row = np.minimum(np.maximum(row + 1, 0), h - 1).astype(np.intp)
+        return padded_row, padded_col, row, col
+
+    def lookup(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Mask value at points (off-grid → False)."""
+        row, col, _, _ = self.cells(x, z)
         return self.padded[row, col]
 
 
-def _ragged_samples(a: np.ndarray, b: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _sample_counts(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+    """(n,) int64 ``m_i = max(ceil(|b−a|/step) + 1, 2)`` points per segment."""
+    return np.maximum(np.ceil(np.linalg.norm(b - a, axis=-1) / step).astype(np.int64) + 1, 2)
+
+
+def _ragged_samples(
+    a: np.ndarray, b: np.ndarray, step: float, first: np.ndarray | None = None, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample points of each segment the way ``NavMap.segment_free`` samples a single one.
 
     a, b : (n, 2). Segment i gets ``m_i = max(ceil(|b−a|/step) + 1, 2)`` points at
-    ``t = k / (m_i − 1)`` (the last exactly 1), i.e. ``np.linspace(0, 1, m_i)``.
+    ``t = k / (m_i − 1)`` (the last exactly 1), i.e. ``np.linspace(0, 1, m_i)``; only
+    ``k = first[i], first[i] + stride, …`` when ``first`` (n,) int is given.
     Returns x (M,), z (M,), segment index (M,).
     """
     delta = b - a
-    length = np.linalg.norm(delta, axis=-1)
-    counts = np.maximum(np.ceil(length / step).astype(np.int64) + 1, 2)
+    total = _sample_counts(a, b, step)
+    first = np.zeros(len(a), np.int64) if first is None else first
+    counts = (total - first + stride - 1) // stride
     seg = np.repeat(np.arange(len(a)), counts)
     starts = np.cumsum(counts) - counts
-    k = np.arange(len(seg)) - starts[seg]
-    div = (counts - 1)[seg].astype(np.float64)
+    k = (np.arange(len(seg)) - starts[seg]) * stride + first[seg]
+    div = (total - 1)[seg].astype(np.float64)
     t = k * (1.0 / div)
-    t[(starts + counts - 1)] = 1.0
+    t[k == total[seg] - 1] = 1.0
     x = a[seg, 0] + delta[seg, 0] * t
     z = a[seg, 1] + delta[seg, 1] * t
     return x, z, seg
 
 
-def _free(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, max_points: int) -> np.ndarray:
-    """(n, 2), (n, 2) → (n,) bool: every sample point of segment i lies in the mask."""
+def _free(
+    grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, max_points: int,
+    first: np.ndarray | None = None, stride: int = 1,
+) -> np.ndarray:
+    """(n, 2), (n, 2) → (n,) bool: every sample point of segment i (those of
+    :func:`_ragged_samples` with ``first`` and ``stride``) lies in the mask."""
     n = len(a)
     result = np.zeros(n, bool)
     if n == 0:
         return result
-    cumulative = np.cumsum(np.maximum(np.ceil(np.linalg.norm(b - a, axis=-1) / step) + 1, 2))
+    first = np.zeros(n, np.int64) if first is None else first
+    cumulative = np.cumsum((_sample_counts(a, b, step) - first + stride - 1) // stride)
     begin = 0
     while begin < n:
-        before = cumulative[begin - 1] if begin else 0.0
+        before = cumulative[begin - 1] if begin else 0
         end = max(int(np.searchsorted(cumulative, before + max_points, side="right")), begin + 1)
-        x, z, seg = _ragged_samples(a[begin:end], b[begin:end], step)
+        x, z, seg = _ragged_samples(a[begin:end], b[begin:end], step, first[begin:end], stride)
         blocked = np.bincount(seg[~grid.lookup(x, z)], minlength=end - begin)
         result[begin:end] = blocked == 0
         begin = end
     return result
+
+
+@lru_cache(maxsize=4096)
+def _fractions(count: int) -> tuple[float, ...]:
+    """The sample fractions of :func:`_ragged_samples` for a segment of ``count`` points."""
+    t = np.arange(count) * (1.0 / float(count - 1))
+    t[-1] = 1.0
+    return tuple(t.tolist())
+
+
+_SCALAR_SEGMENTS = 16
+"""Batches of up to this many segments are traced one by one in plain floats (numpy's
+per-call cost dominates there); larger batches first take the coarse pass at once."""
+
+_SCALAR_SURVIVORS = 64
+"""After the coarse pass, up to this many segments left are traced one by one; more are
+traced vectorised."""
+
+_COARSE_STRIDE = 4
+"""Larger batches first look up every this many samples of every segment at once: a wall
+crossing spans more samples than that, so most blocked segments end there."""
+
+_TRACE_ROUNDS = 8
+"""Rounds of the vectorised trace; the samples a segment has left after them are looked
+up all at once."""
+
+
+def _trace(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, max_points: int) -> np.ndarray:
+    """(n,) int8 :meth:`ClearanceField.trace` outcome of each segment's samples at ``step``
+    (:func:`_ragged_samples`): BLOCKED exactly when :func:`_free` is False, SEGMENT_CLEAR
+    only when the whole continuous segment is clear of cells off the mask."""
+    n = len(a)
+    if n <= _SCALAR_SEGMENTS:
+        return _trace_scalar(grid, a, b, step)
+    outcome = np.full(n, BLOCKED, np.int8)
+    left = np.nonzero(_free(grid, a, b, step, max_points, stride=_COARSE_STRIDE))[0]
+    if len(left) > _SCALAR_SURVIVORS:
+        outcome[left] = _trace_vectorised(grid, a[left], b[left], step, max_points)
+    elif len(left):
+        outcome[left] = _trace_scalar(grid, a[left], b[left], step)
+    return outcome
+
+
+def _trace_scalar(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+    """:func:`_trace` one segment at a time with :meth:`ClearanceField.trace`."""
+    counts = _sample_counts(a, b, step).tolist()
+    return np.array(
+        [grid.field.trace(ax, az, bx - ax, bz - az, _fractions(m)) for (ax, az), (bx, bz), m in zip(a.tolist(), b.tolist(), counts)],
+        np.int8,
+    )
+
+
+def _trace_vectorised(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, max_points: int) -> np.ndarray:
+    """:func:`_trace` of every segment, in rounds over all segments at once."""
+    n = len(a)
+    delta = b - a
+    length = np.linalg.norm(delta, axis=-1)
+    last = _sample_counts(a, b, step) - 1
+    with np.errstate(divide="ignore"):
+        per_metre = 1.0 / length  # fraction of the segment per metre (inf for a point)
+    outcome = np.full(n, SEGMENT_CLEAR, np.int8)
+    k = np.zeros(n, np.int64)
+    reach = np.zeros(n)  # fraction up to which the free discs so far cover the segment
+    covered = np.ones(n, bool)
+    active = np.arange(n)
+    for _ in range(_TRACE_ROUNDS):
+        if len(active) == 0:
+            break
+        kk, end = k[active], last[active]
+        t = kk * (1.0 / end.astype(np.float64))
+        t[kk == end] = 1.0
+        x = a[active, 0] + delta[active, 0] * t
+        z = a[active, 1] + delta[active, 1] * t
+        padded_row, padded_col, row, col = grid.cells(x, z)
+        radius = grid.radius[padded_row, padded_col]
+        blocked = radius <= 0
+        offset = np.hypot(x - (grid.x0 + (col + 0.5) * grid.resolution), z - (grid.z0 + (row + 0.5) * grid.resolution))
+        with np.errstate(invalid="ignore"):
+            free = (radius - offset - FREE_RADIUS_EPSILON) * per_metre[active]
+            positive = free > 0  # False for nan (a point: 0 · inf)
+        cover = positive & (t - free <= reach[active])
+        covered[active] &= cover
+        reach[active] = np.where(positive, t + free, reach[active])
+        # the next sample not within the free radius: first j with j / (m − 1) ≥ t + free
+        skip = np.ceil(np.minimum(np.where(positive, free, 0.0), 2.0) * end).astype(np.int64)
+        k[active] = kk + np.maximum(skip, 1)
+        outcome[active[blocked]] = BLOCKED
+        finished = ~blocked & (k[active] > end)
+        done = active[finished]
+        outcome[done] = np.where(covered[done] & (reach[done] >= 1.0), SEGMENT_CLEAR, SAMPLES_FREE)
+        active = active[~blocked & ~finished]
+    if len(active):
+        free = _free(grid, a[active], b[active], step, max_points, k[active])
+        outcome[active] = np.where(free, SAMPLES_FREE, BLOCKED)
+    return outcome
 
 
 def _crossings(ua: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -287,15 +409,19 @@ def _supercover_free(grid: _Grid, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _exact_free(grid: _Grid, a: np.ndarray, b: np.ndarray, config: PathConfig) -> np.ndarray:
     """Line of sight: the segment passes ``navmap.segment_free(a[i], b[i])`` (on ``grid``'s mask,
     the very same quarter-cell samples) and touches no blocked cell at all (exact traversal).
-    A one-cell pre-check rejects most blocked segments first; it only rejects."""
+    A one-cell pre-check rejects most blocked segments first; it only rejects. It is traced
+    through the clearance field, which also proves most open segments clear of every
+    blocked cell, and those need neither of the two exact tests."""
     a = np.asarray(a, np.float64).reshape(-1, 2)
     b = np.asarray(b, np.float64).reshape(-1, 2)
     a, b = np.broadcast_arrays(a, b)
-    result = _free(grid, a, b, grid.resolution * config.prefilter_step_cells, config.max_points_per_batch)
-    todo = np.nonzero(result)[0]
-    result[todo] = _supercover_free(grid, a[todo], b[todo])
-    todo = todo[result[todo]]
-    result[todo] = _free(grid, a[todo], b[todo], grid.resolution / 4, config.max_points_per_batch)
+    outcome = _trace(grid, a, b, grid.resolution * config.prefilter_step_cells, config.max_points_per_batch)
+    result = outcome != BLOCKED
+    todo = np.nonzero(outcome == SAMPLES_FREE)[0]
+    if len(todo):
+        result[todo] = _supercover_free(grid, a[todo], b[todo])
+        todo = todo[result[todo]]
+        result[todo] = _free(grid, a[todo], b[todo], grid.resolution / 4, config.max_points_per_batch)
     return result
 
 
@@ -361,7 +487,7 @@ class PathFinder:
         margin_cells = int(round(config.wall_margin / navmap.resolution))
         self._eroded = _erode(navmap.navigable, margin_cells, config.kernel_shape)
         edge_mask = _erode(navmap.navigable, margin_cells - config.edge_slack_cells, config.kernel_shape)
-        self._nav_grid = _Grid.of(navmap, navmap.navigable)
+        self._nav_grid = _Grid.of(navmap, navmap.navigable, navmap.clearance_field)
         self._edge_grid = _Grid.of(navmap, edge_mask)
         cells = _corner_nodes(self._eroded, config)
         self.nodes = navmap.cells_to_xz(cells).reshape(-1, 2)

@@ -169,3 +169,26 @@ def test_polyline_arc_length_queries():
     assert s == 4.0 and d == pytest.approx(np.hypot(1.0, 0.0))
     s, d = path.project(3.5, 6.0, 0.0, 2.0)  # past the window's end: its end point
     assert s == 2.0 and d == pytest.approx(np.hypot(1.5, 6.0))
+
+
+@pytest.mark.parametrize("batch", [1, 12, 40, 600])
+def test_traced_line_of_sight_equals_the_three_sampled_tests(batch):
+    """The clearance trace only skips work: the answer is the one-cell pre-check, the exact
+    cell traversal and the quarter-cell samples, whatever the batch size (scalar, coarse
+    pass then scalar, vectorised)."""
+    from a2data.paths import _exact_free, _free, _Grid, _supercover_free
+
+    navmap = navmap_from_grid(multi_room(np.random.default_rng(4), 90, 120, 3), x0=0.3, z0=-0.2)
+    grid = _Grid.of(navmap, navmap.navigable, navmap.clearance_field)
+    config = PathConfig()
+    rng = np.random.default_rng(batch)
+    answers = []
+    for _ in range(max(1, 1200 // batch)):
+        a = random_free_points(navmap, rng, batch)
+        b = np.where(rng.random((batch, 1)) < 0.5, random_free_points(navmap, rng, batch),
+                     a + rng.normal(0, 0.4, (batch, 2)))
+        expected = (_free(grid, a, b, navmap.resolution, 10**6) & _supercover_free(grid, a, b)
+                    & _free(grid, a, b, navmap.resolution / 4, 10**6))
+        np.testing.assert_array_equal(_exact_free(grid, a, b, config), expected)
+        answers.append(expected)
+    assert 0.1 < np.mean(np.concatenate(answers)) < 0.9
