@@ -222,8 +222,8 @@ class ClearanceField:
         clearance_m = clearance(mask, resolution) if clearance_m is None else clearance_m
         self.radius = np.where(mask, clearance_m - resolution / math.sqrt(2), 0.0)
         self.radius.setflags(write=False)
-        self._radius = array("d")
-        self._radius.frombytes(np.ascontiguousarray(self.radius, np.float64).tobytes())
+        self._radius_cells = array("d")  # flat, in cells: the trace works in cell units
+        self._radius_cells.frombytes(np.ascontiguousarray(self.radius / resolution, np.float64).tobytes())
 
     def samples_free(self, ax: float, az: float, dx: float, dz: float, fractions: Sequence[float]) -> bool:
         """Whether every point ``(ax + dx·t, az + dz·t)`` for ``t`` in ``fractions``
@@ -236,21 +236,22 @@ class ClearanceField:
         mask; else :data:`SEGMENT_CLEAR` when the free discs of the looked-up points cover
         the whole segment (every point of it is at least :data:`FREE_RADIUS_EPSILON` from
         every cell outside the mask), else :data:`SAMPLES_FREE`."""
-        x0, z0, res, rows, cols, radius = self.x0, self.z0, self.resolution, self.rows, self.cols, self._radius
+        x0, z0, res, rows, cols, radius = self.x0, self.z0, self.resolution, self.rows, self.cols, self._radius_cells
         length = math.sqrt(dx * dx + dz * dz)
-        per_metre = 1.0 / length if length > 0 else math.inf  # fraction of the segment per metre
+        per_cell = res / length if length > 0 else math.inf  # fraction of the segment per cell
+        margin = FREE_RADIUS_EPSILON / res
         n, i = len(fractions), 0
         covered, reach = True, 0.0  # reach: fraction up to which the discs so far cover the segment
         while i < n:
             t = fractions[i]
-            x, z = ax + dx * t, az + dz * t
-            col, row = math.floor((x - x0) / res), math.floor((z - z0) / res)
-            if row < 0 or row >= rows or col < 0 or col >= cols:
+            u, v = (ax + dx * t - x0) / res, (az + dz * t - z0) / res  # NavMap.xz_to_cells' arithmetic
+            col, row = math.floor(u), math.floor(v)
+            if not (0 <= row < rows and 0 <= col < cols):
                 return BLOCKED
             free = radius[row * cols + col]
             if free <= 0:
                 return BLOCKED
-            free = (free - math.hypot(x - (x0 + (col + 0.5) * res), z - (z0 + (row + 0.5) * res)) - FREE_RADIUS_EPSILON) * per_metre
+            free = (free - math.hypot(u - col - 0.5, v - row - 0.5) - margin) * per_cell
             if free > 0:
                 covered = covered and t - free <= reach
                 reach = t + free
