@@ -206,14 +206,21 @@ class ClearanceField:
     expert cost microseconds instead of numpy's per-call overhead, and the points within
     the free radius of one looked-up point are accepted without a lookup of their own.
 
-    The free radius of a cell in the mask is ``clearance − res/√2``: every point of a cell
-    outside the mask lies within ``res/√2`` of that cell's centre, so no such point is
-    nearer the centre than that. A point ``p`` in the cell is then at least
-    ``radius − |p − centre|`` from every point outside the mask, and so are the sample
-    points nearer ``p`` than that. Answers equal ``NavMap.is_navigable(points).all()``
-    exactly: points are formed and binned with the same float arithmetic.
+    A point ``p`` of a cell in the mask is at least ``max(gap, radius − |p − centre|)``
+    from every point of every cell outside the mask (off the grid included), where
 
-    ``radius`` : (H, W) float64 free radius (m), 0 outside the mask.
+    * ``radius = clearance − res/√2``: every point of a cell outside the mask lies within
+      ``res/√2`` of that cell's centre, which is at least ``clearance`` away;
+    * ``gap`` is the distance between the cell's square and the nearest square outside the
+      mask: the distance transform of the outside grown by one cell (3 × 3), since the
+      squares of cells ``(di, dj)`` apart are ``hypot(max(|di| − 1, 0), max(|dj| − 1, 0))``
+      cells apart.
+
+    The sample points nearer ``p`` than that lie in the mask. Answers equal
+    ``NavMap.is_navigable(points).all()`` exactly: points are formed and binned with the
+    same float arithmetic.
+
+    ``radius``, ``gap`` : (H, W) float64 (m), 0 outside the mask.
     """
 
     def __init__(self, mask: np.ndarray, x0: float, z0: float, resolution: float, clearance_m: np.ndarray | None = None):
@@ -221,9 +228,14 @@ class ClearanceField:
         self.rows, self.cols = mask.shape
         clearance_m = clearance(mask, resolution) if clearance_m is None else clearance_m
         self.radius = np.where(mask, clearance_m - resolution / math.sqrt(2), 0.0)
-        self.radius.setflags(write=False)
-        self._radius_cells = array("d")  # flat, in cells: the trace works in cell units
+        outside_grown = cv2.dilate((~mask).astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+        self.gap = np.where(mask, clearance(outside_grown == 0, resolution), 0.0)
+        for array_m in (self.radius, self.gap):
+            array_m.setflags(write=False)
+        # flat, in cells: the trace works in cell units
+        self._radius_cells, self._gap_cells = array("d"), array("d")
         self._radius_cells.frombytes(np.ascontiguousarray(self.radius / resolution, np.float64).tobytes())
+        self._gap_cells.frombytes(np.ascontiguousarray(self.gap / resolution, np.float64).tobytes())
 
     def samples_free(self, ax: float, az: float, dx: float, dz: float, fractions: Sequence[float]) -> bool:
         """Whether every point ``(ax + dx·t, az + dz·t)`` for ``t`` in ``fractions``
@@ -236,7 +248,8 @@ class ClearanceField:
         mask; else :data:`SEGMENT_CLEAR` when the free discs of the looked-up points cover
         the whole segment (every point of it is at least :data:`FREE_RADIUS_EPSILON` from
         every cell outside the mask), else :data:`SAMPLES_FREE`."""
-        x0, z0, res, rows, cols, radius = self.x0, self.z0, self.resolution, self.rows, self.cols, self._radius_cells
+        x0, z0, res, rows, cols = self.x0, self.z0, self.resolution, self.rows, self.cols
+        radius, gaps = self._radius_cells, self._gap_cells
         length = math.sqrt(dx * dx + dz * dz)
         per_cell = res / length if length > 0 else math.inf  # fraction of the segment per cell
         margin = FREE_RADIUS_EPSILON / res
@@ -248,10 +261,13 @@ class ClearanceField:
             col, row = math.floor(u), math.floor(v)
             if not (0 <= row < rows and 0 <= col < cols):
                 return BLOCKED
-            free = radius[row * cols + col]
-            if free <= 0:
+            cell = row * cols + col
+            free = radius[cell]
+            if free <= 0:  # outside the mask (every cell in it has radius ≥ 1 − √½ cells)
                 return BLOCKED
-            free = (free - math.hypot(u - col - 0.5, v - row - 0.5) - margin) * per_cell
+            free -= math.hypot(u - col - 0.5, v - row - 0.5)
+            gap = gaps[cell]
+            free = ((gap if gap > free else free) - margin) * per_cell
             if free > 0:
                 covered = covered and t - free <= reach
                 reach = t + free

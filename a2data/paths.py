@@ -186,7 +186,8 @@ class _Grid:
     resolution: float
     padded: np.ndarray  # (H + 2, W + 2) bool, border False
     field: ClearanceField
-    radius: np.ndarray  # (H + 2, W + 2) float64 free radius, 0 off the mask and on the border
+    radius: np.ndarray  # (H + 2, W + 2) float64 field radius (m), 0 off the mask and on the border
+    gap: np.ndarray  # (H + 2, W + 2) float64 field gap (m), likewise
 
     @classmethod
     def of(cls, navmap: NavMap, mask: np.ndarray, field: ClearanceField | None = None) -> _Grid:
@@ -194,9 +195,9 @@ class _Grid:
         field = field if field is not None else ClearanceField(mask, navmap.x0, navmap.z0, navmap.resolution)
         padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
         padded[1:-1, 1:-1] = mask
-        radius = np.zeros(padded.shape)
-        radius[1:-1, 1:-1] = field.radius
-        return cls(navmap.x0, navmap.z0, navmap.resolution, padded, field, radius)
+        radius, gap = np.zeros(padded.shape), np.zeros(padded.shape)
+        radius[1:-1, 1:-1], gap[1:-1, 1:-1] = field.radius, field.gap
+        return cls(navmap.x0, navmap.z0, navmap.resolution, padded, field, radius, gap)
 
     def cells(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Padded (row, col) indices of points, off-grid clamped onto the blocked border, and
@@ -343,8 +344,9 @@ def _trace_vectorised(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, ma
         radius = grid.radius[padded_row, padded_col]
         blocked = radius <= 0
         offset = np.hypot(x - (grid.x0 + (col + 0.5) * grid.resolution), z - (grid.z0 + (row + 0.5) * grid.resolution))
+        free = np.maximum(radius - offset, grid.gap[padded_row, padded_col])  # see ClearanceField
         with np.errstate(invalid="ignore"):
-            free = (radius - offset - FREE_RADIUS_EPSILON) * per_metre[active]
+            free = (free - FREE_RADIUS_EPSILON) * per_metre[active]
             positive = free > 0  # False for nan (a point: 0 · inf)
         cover = positive & (t - free <= reach[active])
         covered[active] &= cover
