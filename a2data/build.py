@@ -244,9 +244,10 @@ def _run_local(tasks, config: BuildConfig, out: Path, on_progress, on_result) ->
             on_result(run_task(task, config, out, on_progress))
         return
     # forkserver: workers fork from a clean server that imported a2data once (fast
-    # start, no threads inherited from this process).
+    # start, no threads inherited from this process). trimesh and scipy.ndimage are
+    # imported on a worker's first scene otherwise: once in the server, not per worker.
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["a2data.build"])
+    ctx.set_forkserver_preload(["a2data.build", "trimesh", "scipy.ndimage"])
     queue = ctx.Queue()
     with ProcessPoolExecutor(config.num_workers, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
         pending = {pool.submit(_pool_job, job, config, out) for job in _jobs(tasks, config.num_workers)}

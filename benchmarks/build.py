@@ -9,9 +9,9 @@
    then each action's episodes/s (proposals, paths, goal views, PNG, expert) and its
    ratio to that bound, all in the same run.
 2. Whole ``a2data build`` (goPast) with 1 and 2 workers on the same manifest, run
-   alternately ``--repeats`` times, with the load average around each run and the CPU
-   seconds the build's processes used (extra CPU with 2 workers is work repeated per
-   worker; wall time beyond half the 1-worker time with no extra CPU is idle cores).
+   alternately ``--repeats`` times, with the load average around each run and (with
+   psutil) the CPU seconds of all the build's processes: extra CPU with 2 workers is
+   work done again per worker or in the pool's start.
 3. Peak RSS of a one-worker build process on a 12-room two-storey generated house and
    on the largest ProcTHOR house (by floor area) in ``--procthor``.
 
@@ -97,9 +97,22 @@ def per_core(houses: int, episodes: int, renders_per_house: int) -> None:
               f"{made / wall / bound_wall:>9.2f}{(made + rejected) / made:>14.2f}")
 
 
-def children_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
+def tree_cpu() -> float | None:
+    """CPU seconds of this process, its waited-for children and its live children with
+    theirs (the forkserver holds the pool workers' times); None without psutil."""
+    try:
+        import psutil
+    except ImportError:
+        return None
+    usage = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = sum(u.ru_utime + u.ru_stime for u in usage)
+    for child in psutil.Process().children(recursive=True):
+        try:
+            times = child.cpu_times()
+        except psutil.Error:
+            continue
+        total += times.user + times.system + times.children_user + times.children_system
+    return total
 
 
 def scaling(houses: int, episodes: int, repeats: int) -> None:
@@ -114,14 +127,15 @@ def scaling(houses: int, episodes: int, repeats: int) -> None:
             out = tmp / f"w{workers}"
             shutil.rmtree(out, ignore_errors=True)
             load_before = os.getloadavg()[0]
-            clock, child_cpu = Clock(), children_cpu()
+            clock, cpu_before = Clock(), tree_cpu()
             build(BuildConfig("goPast", manifest, out, episodes_per_scene=episodes, shard_size=max(episodes // 2, 1),
                               workers=workers, progress=False), log=lambda *_: None)
-            wall, cpu = clock.elapsed()
-            cpu += children_cpu() - child_cpu
+            wall, _ = clock.elapsed()
+            cpu_after = tree_cpu()
+            cpu = "" if cpu_before is None else f", {cpu_after - cpu_before:.1f} CPU-s in all its processes"
             seconds[workers] = wall
-            print(f"  run {repeat + 1}, {workers} worker(s): {wall:.1f} s, {houses * episodes / wall:.1f} ep/s, "
-                  f"{cpu:.1f} CPU-s in all (load average {load_before:.1f} → {os.getloadavg()[0]:.1f})")
+            print(f"  run {repeat + 1}, {workers} worker(s): {wall:.1f} s, {houses * episodes / wall:.1f} ep/s{cpu} "
+                  f"(load average {load_before:.1f} → {os.getloadavg()[0]:.1f})")
         speedups.append(seconds[1] / seconds[2])
         print(f"  run {repeat + 1}: speed-up 1 → 2 workers {speedups[-1]:.2f}×")
     print(f"  speed-up: {', '.join(f'{s:.2f}×' for s in speedups)} (cores available: {len(os.sched_getaffinity(0))})")
