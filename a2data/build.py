@@ -15,18 +15,19 @@ import shutil
 import sys
 import time
 import traceback
-from collections import Counter, OrderedDict
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .agent import AgentConfig
+from .cache import LRUCache
 from .entrances import EntranceConfig
 from .errors import A2DataError, DatasetError, InputError
 from .expert import ExpertConfig
 from .navmap import NavMapConfig
 from .paths import PathConfig
 from .render import RenderConfig
-from .sampling import SamplingConfig, check_action, eligibility_problem, prepare_scene, sample_episodes
+from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
 from .scenes import SceneURI, load_scene, read_manifest
 from .seeds import derive_seed
 from .shards import (
@@ -152,8 +153,9 @@ def plan_tasks(config: BuildConfig, uris: list[SceneURI]) -> list[ShardTask]:
 # Worker side
 # --------------------------------------------------------------------------------------
 
-_CONTEXTS: OrderedDict = OrderedDict()
 _CONTEXT_CACHE_SIZE = 2
+"""Prepared scenes a worker keeps: its tasks come scene by scene, so two cover a change of scene."""
+_CONTEXTS: LRUCache[str, SceneContext] = LRUCache(_CONTEXT_CACHE_SIZE)
 _PROGRESS = None  # queue of accepted-episode counts, set in pool workers
 
 
@@ -166,18 +168,11 @@ def _init_worker(queue) -> None:
 
 
 def _context(task: ShardTask, config: BuildConfig):
-    key = task.uri.text
-    if key in _CONTEXTS:
-        _CONTEXTS.move_to_end(key)
-        return _CONTEXTS[key]
-    scene = load_scene(task.uri)
-    context = prepare_scene(
-        scene, config.agent, config.navmap, config.entrances, config.paths, config.render, config.sampling
-    )
-    _CONTEXTS[key] = context
-    while len(_CONTEXTS) > _CONTEXT_CACHE_SIZE:
-        _CONTEXTS.popitem(last=False)
-    return context
+    def prepare() -> SceneContext:
+        c = config
+        return prepare_scene(load_scene(task.uri), c.agent, c.navmap, c.entrances, c.paths, c.render, c.sampling)
+
+    return _CONTEXTS.get_or_make(task.uri.text, prepare)
 
 
 def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> ShardResult:
@@ -478,9 +473,33 @@ def _summarise(config, scene_rows, results, seconds, log) -> int:
         log(f"  episodes per scene: min {min(per_scene)}, max {max(per_scene)}")
     if rejections:
         tried = made + sum(rejections.values())
-        log("  rejections: " + ", ".join(f"{k} {v} ({100 * v / tried:.0f}%)" for k, v in rejections.most_common()))
+        log("  rejections (`a2data build --help` explains each): "
+            + ", ".join(f"{k} {v} ({100 * v / tried:.0f}%)" for k, v in rejections.most_common()))
     for row in skipped:
         log(f"  skipped {row['scene_id']}: {row['error']}")
     for row in failed:
         log(f"  FAILED {row['scene_id']}: {row['error']}")
+    if ok:
+        _next_steps(config, ok[0]["scene_id"], episodes, log)
     return 1 if failed else 0
+
+
+def _next_steps(config: BuildConfig, scene_id: str, episodes: int, log) -> None:
+    """The dataset's size on disk and the commands that look at it and prepare training."""
+    import shlex
+
+    from .humanize import format_bytes
+
+    root = Path(config.out)
+    size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+    out = shlex.quote(str(config.out))
+    log(f"  {out}: {format_bytes(size)} on disk")
+    steps = [
+        (f"a2data view {out} --scene {scene_id} --action {config.action} --limit 5",
+         "look at episodes in Rerun (no display: --save ep.rrd)"),
+        (f"a2data stats {out} --out stats/", "figures and a summary"),
+        (f"a2data embed {out}", f"CLIP goal embeddings for a2train ({episodes} images; prints its estimate)"),
+    ]
+    width = max(len(command) for command, _ in steps)
+    for i, (command, what) in enumerate(steps):
+        log(f"  {'next:' if i == 0 else '     '} {command:<{width}}  # {what}")
