@@ -157,20 +157,29 @@ def largest_procthor(folder: Path) -> Path | None:
     return best
 
 
+_LAUNCHER = (
+    "import os, subprocess, sys\n"
+    "process = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL)\n"
+    "_, status, usage = os.wait4(process.pid, 0)\n"
+    "print(status, usage.ru_maxrss)\n"
+)
+"""Runs a command and prints its exit status and peak RSS (KiB). A child's peak RSS counts
+the pages of the process it was forked from, so the build is started from this small
+launcher rather than from the benchmark, which holds prepared scenes by then."""
+
+
 def peak_rss(uri: str, episodes: int) -> float:
     """Peak RSS (MiB) of a one-worker ``a2data build`` (goPast) of one scene, in a fresh process."""
     with tempfile.TemporaryDirectory() as tmp:
         manifest = Path(tmp) / "m.txt"
         manifest.write_text(uri + "\n")
-        process = subprocess.Popen(
-            [sys.executable, "-m", "a2data.cli", "build", "--action", "goPast", "--scenes", str(manifest),
-             "--out", str(Path(tmp) / "ds"), "--episodes-per-scene", str(episodes), "--workers", "1", "--no-progress"],
-            stdout=subprocess.DEVNULL,
-        )
-        _, status, usage = os.wait4(process.pid, 0)
+        command = [sys.executable, "-m", "a2data.cli", "build", "--action", "goPast", "--scenes", str(manifest),
+                   "--out", str(Path(tmp) / "ds"), "--episodes-per-scene", str(episodes), "--workers", "1", "--no-progress"]
+        output = subprocess.run([sys.executable, "-c", _LAUNCHER, *command], capture_output=True, text=True, check=True)
+        status, kib = map(int, output.stdout.split())
         if status != 0:
             raise RuntimeError(f"build of {uri} failed (status {status})")
-    return usage.ru_maxrss / 1024
+    return kib / 1024
 
 
 def memory(episodes: int, procthor: Path) -> None:
