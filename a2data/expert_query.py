@@ -3,9 +3,9 @@
 At every state a learner visits, the expert re-plans from the agent's pose to the
 episode's goal and takes the follower's next action. Re-running the follower
 (:func:`a2data.expert.follow_path` on a fresh :meth:`~a2data.paths.PathFinder.shortest_path`)
-costs about 20 ms a query on a generated house (``benchmarks/dagger_speed.py``), more than
-rendering the frame. So per goal (per episode) this module caches what makes a query a
-handful of vectorised look-ups (≈ 0.1 ms):
+costs ≈ 2.7 ms of CPU a query on generated houses (``benchmarks/dagger_speed.py``), more
+than rendering the frame. So per goal (per episode) this module caches what makes a query
+a handful of vectorised look-ups (≈ 0.15 ms; the field ≈ 11 ms once per episode):
 
 * :class:`GoalField` — the geodesic distance (m) to the goal on every navigable cell:
   a Dijkstra over the cells with 16 neighbours (the 8 of a king and 8 knight moves, each

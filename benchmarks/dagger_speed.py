@@ -6,8 +6,13 @@ Prints
     re-run of the follower costs (:meth:`PathFinder.shortest_path` + :func:`follow_path`
     from the same poses);
   * ``a2train finetune --algo bc`` and ``--algo dagger`` (small preset, pixel goals, one
-    process, environments in this process, torch on one thread) in frames per second
-    (the ``steps_per_s`` of the last metrics row), so per core.
+    process, environments in this process, torch on one thread) in frames per CPU-second
+    of the process (one core), and per second of wall time (``steps_per_s`` of metrics.csv).
+
+All times are CPU time of this one-threaded process, so the figures are per core even on
+a shared, loaded machine. BC's frames are rendered once and re-used by later epochs
+(``--bc-cache-frames``); DAgger renders every frame it plays, queries the expert and, with
+the defaults, trains on each frame about ``updates × batch / episodes`` = 4 times.
 
     OMP_NUM_THREADS=1 python benchmarks/dagger_speed.py [--data DIR] [--frames 3000] [--poses 200]
 
@@ -20,6 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -48,9 +54,9 @@ def expert_costs(data: Path, poses: int) -> None:
         keys = [k for k in sorted(dataset.keys()) if k[0] == scene_id]
         level = dataset.record(*keys[0]).level
         navmap = navmaps[level]
-        started = time.perf_counter()
+        started = time.process_time()
         graph = CellGraph(navmap)
-        graph_s += time.perf_counter() - started
+        graph_s += time.process_time() - started
         finder = PathFinder(navmap, config_from_json(PathConfig, settings.get("paths", {})))
         for key in keys:
             record = dataset.record(*key)
@@ -58,24 +64,24 @@ def expert_costs(data: Path, poses: int) -> None:
                 continue
             goal = np.asarray(record.goal_position, np.float64)[[0, 2]]
             goal_yaw = float(quaternion_to_yaw(record.goal_rotation))
-            started = time.perf_counter()
+            started = time.process_time()
             query = ExpertQuery.build(graph, goal, goal_yaw, dataset.agent, expert_config)
-            field_s += time.perf_counter() - started
+            field_s += time.process_time() - started
             episodes += 1
             cells = np.argwhere(navmap.islands == navmap.island_of(goal[None])[0])
             points = navmap.cells_to_xz(cells[rng.integers(len(cells), size=max(poses // len(keys), 1))])
             yaws = rng.uniform(-math.pi, math.pi, len(points))
-            started = time.perf_counter()
+            started = time.process_time()
             for p, yaw in zip(points, yaws):
                 query.action(p, yaw)
-            query_s += time.perf_counter() - started
+            query_s += time.process_time() - started
             queries += len(points)
-            started = time.perf_counter()
+            started = time.process_time()
             for p, yaw in zip(points[:5], yaws[:5]):
                 path = finder.shortest_path(p, goal)
                 if path is not None:
                     follow_path(navmap, finder, path, yaw, goal_yaw, dataset.agent, expert_config)
-            replan_s += time.perf_counter() - started
+            replan_s += time.process_time() - started
             replans += len(points[:5])
     print(f"expert query: {1e3 * query_s / queries:.3f} ms per pose ({queries} poses); distance field "
           f"{1e3 * field_s / episodes:.1f} ms per episode ({episodes}); cell graph {1e3 * graph_s:.0f} ms per map; "
@@ -95,6 +101,11 @@ def training_rate(data: Path, out: Path, algo: str, frames: int) -> float:
     return float(rows[-1]["steps_per_s"])
 
 
+def cpu_seconds() -> float:
+    now = os.times()
+    return now.user + now.system
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, default=None)
@@ -111,9 +122,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         data = args.data or build_dataset(Path(tmp), args.scenes)
         expert_costs(data, args.poses)
-        rates = {algo: training_rate(data, Path(tmp), algo, args.frames) for algo in ("bc", "dagger")}
-        print(f"training, small preset, 64 px, one process: bc {rates['bc']:.0f} frames/s, "
-              f"dagger {rates['dagger']:.0f} frames/s (roll-outs, expert labels and updates)")
+        for algo in ("bc", "dagger"):
+            started = cpu_seconds()
+            wall_rate = training_rate(data, Path(tmp), algo, args.frames)
+            cpu = cpu_seconds() - started
+            print(f"{algo}: {args.frames / cpu:.0f} frames per CPU-second (one core; {wall_rate:.0f} frames/s of wall "
+                  f"time on this machine), small preset, 64 px, one process, start-up included")
 
 
 if __name__ == "__main__":
