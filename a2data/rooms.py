@@ -62,9 +62,10 @@ class RoomConfig:
     jamb_height: float = 1.8
     """Height (m) above the floor of the cross-section that shows full-height structure
     (walls, jambs) and not furniture."""
-    jamb_distance: float = 0.3
+    jamb_distance: float = 0.22
     """Both ends of a doorway without a header must lie within this distance (m) of
-    full-height structure."""
+    full-height structure: the agent radius and obstacle margin (0.14 m) plus a little,
+    so the end touches the jamb itself, not furniture standing in front of a wall."""
     level_step: float = 0.05
     """Clearance step (m) of the watershed's immersion."""
     min_room_area: float = 1.0
@@ -140,13 +141,16 @@ def full_height_cells(navmap: NavMap, mesh, config: RoomConfig) -> np.ndarray:
 def _spread(shifted: np.ndarray, todo: np.ndarray, steps: int) -> None:
     """In place: labels + 1 (uint16, 0 = unlabelled) spread by 4-neighbour steps over the
     ``todo`` cells (also updated in place); the larger label wins a tie."""
+    spread = np.empty_like(shifted)
+    grow = np.empty_like(todo)
     for _ in range(steps):
-        spread = cv2.dilate(shifted, _CROSS_KERNEL)
-        grow = todo & (spread > 0)
+        cv2.dilate(shifted, _CROSS_KERNEL, dst=spread)
+        np.greater(spread, 0, out=grow)
+        grow &= todo
         if not grow.any():
             break
-        shifted[grow] = spread[grow]
-        todo &= ~grow
+        np.copyto(shifted, spread, where=grow)
+        todo ^= grow
 
 
 def _grow_labels(labels: np.ndarray, allowed: np.ndarray, steps: int) -> np.ndarray:
@@ -250,7 +254,9 @@ def segment_level(navmap: NavMap, overhead: np.ndarray | None, full_height: np.n
     res = navmap.resolution
     headers = header_cells(navmap, overhead, config) if (config.use_headers and overhead is not None) else np.zeros_like(nav)
     pieces = nav & ~headers
-    clearance = cv2.distanceTransform(nav.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * res
+    # Clearance within the pieces: a header is a room's edge, so a doorway does not
+    # widen the room it opens from (a hallway with doors is one wide basin, not many).
+    clearance = cv2.distanceTransform(pieces.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * res
     if config.use_passages:
         basins = _watershed_basins(pieces, clearance, config)
     else:
@@ -467,9 +473,6 @@ def room_viewpoints(scene: Scene, navmaps: tuple[NavMap, ...]) -> dict[int, np.n
     from .entrances import region_mask
 
     by_level = {m.level: m for m in navmaps}
-    clearances = {
-        m.level: cv2.distanceTransform(m.navigable.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) for m in navmaps
-    }
     points = {}
     for region in scene.regions:
         navmap = by_level.get(region.level)
@@ -478,7 +481,7 @@ def room_viewpoints(scene: Scene, navmaps: tuple[NavMap, ...]) -> dict[int, np.n
         mask = region_mask(region, navmap, True) & navmap.navigable
         if not mask.any():
             continue
-        clearance = clearances[region.level]
+        clearance = navmap.clearance
         cell = np.unravel_index(int(np.argmax(np.where(mask, clearance, -1))), mask.shape)
         xz = navmap.cells_to_xz(np.array([cell]))
         points[region.id] = np.array([xz[0, 0], navmap.height_at(xz)[0], xz[0, 1]])
