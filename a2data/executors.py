@@ -131,8 +131,11 @@ class _Pool:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
+        # forkserver: workers fork from a clean server that imported a2data once (fast
+        # start, no threads inherited from this process). trimesh and scipy.ndimage are
+        # imported on a worker's first scene otherwise: once in the server, not per worker.
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["a2data.build"])
+        ctx.set_forkserver_preload(["a2data.build", "trimesh", "scipy.ndimage"])
         self.queue = ctx.Queue()
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                             initargs=(self.queue, os.getpid()))
