@@ -262,9 +262,9 @@ def test_worker_killed_on_every_try_fails_its_scene_and_the_build_ends(tmp_path)
 def test_ctrl_c_stops_quickly_keeps_shards_and_resume_finishes(tmp_path):
     uris = ("procedural:21", "procedural:22", "procedural:23")
     reference = tmp_path / "reference"
-    assert build(tmp_path, reference, "--workers", "1", uris=uris, episodes=6, shard=1) == 0
+    assert build(tmp_path, reference, "--workers", "1", uris=uris, episodes=12, shard=1) == 0
     out = tmp_path / "out"
-    proc = subprocess.Popen(_build_cmd(tmp_path, out, uris, 6, 1), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(_build_cmd(tmp_path, out, uris, 12, 1), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: len(list(out.glob("data/goTo/*/shard-*.parquet"))) >= 2)
     proc.send_signal(signal.SIGINT)
     sent = time.monotonic()
@@ -275,8 +275,8 @@ def test_ctrl_c_stops_quickly_keeps_shards_and_resume_finishes(tmp_path):
     print(f"Ctrl-C to exit: {waited:.1f} s")
     assert (out / "meta" / "scenes.parquet").exists()
     kept = len(read_shards_table(DatasetLayout(out)))
-    assert 1 <= kept < 18 and kept <= len(list(out.glob("data/goTo/*/shard-*.parquet")))
-    assert build(tmp_path, out, "--workers", "2", "--resume", uris=uris, episodes=6, shard=1) == 0
+    assert 1 <= kept < 36 and kept <= len(list(out.glob("data/goTo/*/shard-*.parquet")))
+    assert build(tmp_path, out, "--workers", "2", "--resume", uris=uris, episodes=12, shard=1) == 0
     assert shard_bytes(out) == shard_bytes(reference)
 
 
