@@ -35,7 +35,7 @@ from typing import Any
 import torch
 
 from a2data.errors import InputError
-from a2train.policy import PolicyConfig, ZSONPolicy
+from a2train.policy import PolicyConfig, ZSONPolicy, goal_mismatch
 
 #: Prefix habitat puts on every policy key (the PPO agent's attribute name).
 POLICY_PREFIX = "actor_critic."
@@ -238,18 +238,20 @@ def load_into(policy: ZSONPolicy, state_dict: dict[str, torch.Tensor], source: s
 
 def load_policy(path: str | os.PathLike, cfg: PolicyConfig | None = None, strict: bool = True,
                 map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | None = None,
-                goal_dim: int | None = None) -> tuple[ZSONPolicy, Checkpoint]:
+                goal_dim: int | None = None, goal_image: bool = False) -> tuple[ZSONPolicy, Checkpoint]:
     """Build the policy a checkpoint describes and load its weights.
 
     ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
-    ZSON) uses ``default_cfg``, else :meth:`PolicyConfig.zson`. With ``goal_dim``, a
-    policy taking goals of another width is an :class:`~a2data.errors.InputError`.
+    ZSON) uses ``default_cfg``, else :meth:`PolicyConfig.zson`. With ``goal_dim`` (goal
+    embeddings of that width) or ``goal_image`` (goal images), a policy that cannot take
+    those goals is an :class:`~a2data.errors.InputError`.
     """
     ckpt = read_checkpoint(path, map_location)
     cfg = cfg or ckpt.model_args or default_cfg or PolicyConfig.zson()
-    if goal_dim is not None and cfg.goal_dim != goal_dim:
-        raise InputError(f"{path}: the policy takes {cfg.goal_dim}-d goals, the dataset's are {goal_dim}-d "
-                         f"(embed with the CLIP model the policy was trained with)")
+    if goal_dim is not None or goal_image:
+        problem = goal_mismatch(cfg, None if goal_image else goal_dim)
+        if problem:
+            raise InputError(f"{path}: {problem}")
     policy = ZSONPolicy(cfg)
     load_into(policy, ckpt.state_dict, source=str(path), strict=strict)
     return policy, ckpt

@@ -17,9 +17,11 @@ from a2data.errors import InputError
 from a2train.env import GOAL_SOURCES
 
 
-def _add_goal_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--goal-source", choices=GOAL_SOURCES, default="clip",
-                        help="clip: embeddings from `a2data embed` (default); pixels: random projection of the goal image (tests/dev)")
+def _add_goal_arguments(parser: argparse.ArgumentParser, default: str | None = "clip") -> None:
+    default_help = "default" if default else "default: what the checkpoint was trained with"
+    parser.add_argument("--goal-source", choices=GOAL_SOURCES, default=default,
+                        help=f"clip: embeddings from `a2data embed` ({default_help}); learned: the goal image, encoded "
+                             "by the policy and trained with it; pixels: random projection of the goal image (tests/dev)")
     parser.add_argument("--clip-model", default=None, help="CLIP model of the stored embeddings (default: the only one)")
     parser.add_argument("--pixel-goal-dim", type=int, default=32, help="goal width with --goal-source pixels")
 
@@ -49,6 +51,9 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--device", default=d.device, help="auto, cpu or cuda (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--goal-encoder", choices=("siamese", "separate"), default=d.goal_encoder,
+                        help="goal encoder of a new policy with --goal-source learned: the observation's visual encoder "
+                             "(siamese, default) or one of its own")
     parser.add_argument("--debug-rank-hashes", action="store_true", help="each rank writes a hash of its final weights")
     _add_goal_arguments(parser)
 
@@ -62,7 +67,7 @@ def _run_finetune(args: argparse.Namespace) -> int:
         data=args.data, action=args.action, out=args.out, algo=args.algo, init=args.init, preset=args.preset,
         total_steps=args.total_steps, num_envs=args.num_envs, env_processes=not args.in_process_envs,
         split=args.split, goal_source=args.goal_source, clip_model=args.clip_model, pixel_goal_dim=args.pixel_goal_dim,
-        seed=args.seed, device=args.device, ppo=ppo, bc_batch_episodes=args.bc_batch_episodes,
+        goal_encoder=args.goal_encoder, seed=args.seed, device=args.device, ppo=ppo, bc_batch_episodes=args.bc_batch_episodes,
         bc_inflection_weighting=not args.no_inflection_weighting, checkpoint_interval=args.checkpoint_interval,
         resume=args.resume, progress=not args.no_progress, debug_rank_hashes=args.debug_rank_hashes,
     )
@@ -79,39 +84,66 @@ def _run_finetune(args: argparse.Namespace) -> int:
 def _eval_parser(parser: argparse.ArgumentParser) -> None:
     from a2train.evaluate import POLICIES
 
-    parser.add_argument("--checkpoint", type=Path, metavar="FILE", help="navigator checkpoint")
+    parser.add_argument("--checkpoint", action="append", default=[], metavar="[NAME=]PATH",
+                        help="navigator checkpoint or run directory (its newest checkpoint); repeat, or name it "
+                             "(goTo=runs/goTo), for the cross-action matrix with random and expert rows")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
     parser.add_argument("--split", default=None, help="only this split, e.g. val (default: all)")
     parser.add_argument("--action", action="append", default=[], help="action to evaluate (repeatable; default all)")
     parser.add_argument("--episodes", type=int, default=100, metavar="N", help="episodes per action (default %(default)s)")
     parser.add_argument("--policy", choices=[p for p in POLICIES if p != "checkpoint"], default=None,
                         help="a reference policy instead of --checkpoint")
+    parser.add_argument("--no-references", action="store_true", help="matrix without the random and expert rows")
     parser.add_argument("--num-envs", type=int, default=1, help="parallel environments (default %(default)s)")
     parser.add_argument("--env-processes", action="store_true", help="environments in worker processes")
     parser.add_argument("--deterministic", action="store_true", help="arg-max actions instead of sampling")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--json-out", type=Path, metavar="FILE", help="write the report as JSON")
-    _add_goal_arguments(parser)
+    parser.add_argument("--json", "--json-out", dest="json", type=Path, metavar="FILE", help="write the report as JSON")
+    parser.add_argument("--csv", type=Path, metavar="FILE", help="write one row per (navigator, action) as CSV")
+    _add_goal_arguments(parser, default=None)
 
 
 def _run_eval(args: argparse.Namespace) -> int:
-    from a2train.evaluate import EvalConfig, evaluate, format_table
+    import csv
 
+    from a2train.evaluate import EvalConfig, evaluate, format_table
+    from a2train.matrix import (CSV_COLUMNS, REFERENCE_GOAL_SOURCE, evaluate_matrix, format_matrix, matrix_rows,
+                                parse_navigators)
+
+    if args.policy and args.checkpoint:
+        raise InputError("give --checkpoint or --policy, not both")
+    matrix_mode = len(args.checkpoint) > 1 or any("=" in c for c in args.checkpoint)
+    navigators = parse_navigators(args.checkpoint, args.goal_source)
+    first = navigators[0] if navigators else None  # the matrix replaces it row by row
+    goal_source = args.goal_source or (first.goal_source if first else REFERENCE_GOAL_SOURCE)
     config = EvalConfig(
-        data=args.data, checkpoint=args.checkpoint, policy=args.policy or "checkpoint", split=args.split,
-        actions=tuple(args.action), episodes=args.episodes, num_envs=args.num_envs, env_processes=args.env_processes,
-        deterministic=args.deterministic, goal_source=args.goal_source, clip_model=args.clip_model,
-        pixel_goal_dim=args.pixel_goal_dim, seed=args.seed, device=args.device,
+        data=args.data, checkpoint=first.checkpoint if first else None, policy=args.policy or "checkpoint",
+        split=args.split, actions=tuple(args.action), episodes=args.episodes, num_envs=args.num_envs,
+        env_processes=args.env_processes, deterministic=args.deterministic, goal_source=goal_source,
+        clip_model=args.clip_model, pixel_goal_dim=args.pixel_goal_dim, seed=args.seed, device=args.device,
     )
-    report = evaluate(config)
-    print(format_table(report))
-    summary = {k: v for k, v in report.items() if k != "actions"}
-    summary["actions"] = {a: {k: v for k, v in m.items() if k != "per_episode"} for a, m in report["actions"].items()}
-    print(json.dumps(summary["actions"]))
-    if args.json_out:
-        args.json_out.parent.mkdir(parents=True, exist_ok=True)
-        args.json_out.write_text(json.dumps(report, indent=1) + "\n")
+    if matrix_mode:
+        report = evaluate_matrix(config, navigators, references=not args.no_references, progress=True)
+        print(format_matrix(report))
+        rows = matrix_rows(report)
+    else:
+        report = evaluate(config)
+        print(format_table(report))
+        summary = {a: {k: v for k, v in m.items() if k != "per_episode"} for a, m in report["actions"].items()}
+        print(json.dumps(summary))
+        name = report["policy"] if report["policy"] != "checkpoint" else str(config.checkpoint)
+        rows = [{"navigator": name, "action": a, "checkpoint": report["checkpoint"] or "", "goal_source": goal_source,
+                 **{k: m[k] for k in CSV_COLUMNS if k in m}} for a, m in summary.items()]
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+    if args.csv:
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        with open(args.csv, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
     return 0
 
 

@@ -17,6 +17,9 @@ Goals (``EnvConfig.goal_source``)
     on the dataset first. ``"pixels"`` (tests and development only, no CLIP at all):
     the goal image shrunk to 8×8, centred and multiplied by a fixed Gaussian random
     projection to ``pixel_goal_dim`` values (:func:`pixel_goal_embedding`).
+    ``"learned"`` (no CLIP weights needed): the goal image itself, ``(H, W, 3)`` uint8
+    at the size of the RGB view (:func:`goal_image_observation`), for a policy that
+    learns its own goal encoder (``PolicyConfig.goal_encoder``).
 
 Episode order: deterministic given the seed (:func:`episode_order`). Environment
 ``g`` of ``G`` (over all DD-PPO ranks) plays its own share of scenes when there are
@@ -49,7 +52,7 @@ from a2data.scenes import load_scene
 from a2data.sim import Simulator, replay_actions
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
 
-GOAL_SOURCES = ("clip", "pixels")
+GOAL_SOURCES = ("clip", "pixels", "learned")
 #: Side of the thumbnail the ``"pixels"`` goal embedding projects.
 PIXEL_GOAL_THUMBNAIL = 8
 #: Seed of the fixed random projection of the ``"pixels"`` goal embedding.
@@ -70,7 +73,8 @@ class EnvConfig:
     split: str | None = None
     """Only this split (manifest stem, e.g. ``train``); None: whatever the dataset holds."""
     goal_source: str = "clip"
-    """``"clip"``: stored CLIP embeddings; ``"pixels"``: random projection of the goal image (tests/dev)."""
+    """``"clip"``: stored CLIP embeddings; ``"pixels"``: random projection of the goal image (tests/dev);
+    ``"learned"``: the goal image, for a policy with its own goal encoder."""
     clip_model: str | None = None
     """CLIP model of the stored embeddings; None: the only one the dataset has."""
     pixel_goal_dim: int = 32
@@ -110,6 +114,17 @@ def pixel_goal_embedding(images: np.ndarray, dim: int, seed: int = PIXEL_GOAL_SE
     flat = thumbs.reshape(len(images), -1).astype(np.float64) / 255.0 - 0.5
     projection = np.random.default_rng(seed).standard_normal((flat.shape[1], dim)) / np.sqrt(flat.shape[1])
     return (flat @ projection).astype(np.float32)
+
+
+def goal_image_observation(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(h, w, 3) uint8 goal image → (H, W, 3) uint8 at the view's ``shape`` (area-averaged;
+    the goal camera and the agent's share the field of view)."""
+    import cv2
+
+    height, width = shape
+    if image.shape[:2] == (height, width):
+        return np.ascontiguousarray(image)
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
 
 
 def episode_order(keys: Sequence[EpisodeKey], seed: int, env_index: int, num_envs: int) -> Iterator[EpisodeKey]:
@@ -165,7 +180,7 @@ class EpisodeSpec:
     expert_actions: np.ndarray
     """(m,) int8."""
     goal: np.ndarray
-    """(D,) float32 goal embedding."""
+    """(D,) float32 goal embedding, or (H, W, 3) uint8 goal image (``"learned"``)."""
 
 
 @dataclass
@@ -181,8 +196,10 @@ def dataset_selection(config: EnvConfig) -> Dataset:
     return dataset.filter(action=config.action, split=config.split)
 
 
-def goal_dim(config: EnvConfig) -> int:
-    """Width of the goal observation of these environments."""
+def goal_dim(config: EnvConfig) -> int | None:
+    """Width of the goal embedding of these environments; None when the goal is an image (``"learned"``)."""
+    if config.goal_source == "learned":
+        return None
     if config.goal_source == "pixels":
         return config.pixel_goal_dim
     from a2data.embed import embedding_info
@@ -230,9 +247,11 @@ class NavEnv:
         self.sim: Simulator | None = None  # the current episode's agent on its level
         self.dtg = self.atg = 0.0
         h, w, _ = image_shape(config, self.dataset)
+        self._view_shape = (h, w)
         width = goal_dim(config)
         # an exhausted environment shows a black view and a unit goal (a zero goal has no direction)
-        self._blank = {"rgb": np.zeros((h, w, 3), np.uint8), "goal": np.full(width, width ** -0.5, np.float32)}
+        blank_goal = np.zeros((h, w, 3), np.uint8) if width is None else np.full(width, width ** -0.5, np.float32)
+        self._blank = {"rgb": np.zeros((h, w, 3), np.uint8), "goal": blank_goal}
 
     # -- scenes and episodes ------------------------------------------------------------
     def _scene(self, scene_id: str) -> _SceneSim:
@@ -261,12 +280,14 @@ class NavEnv:
         sim = self._scene(scene_id)
         if sim.embeddings is not None:
             goal = sim.embeddings[episode_id]
+        elif self.config.goal_source == "learned":
+            goal = goal_image_observation(decode_png(record.goal_image), self._view_shape)
         else:
             goal = pixel_goal_embedding(decode_png(record.goal_image)[None], self.config.pixel_goal_dim)[0]
         return EpisodeSpec(key, record.level, np.asarray(record.start_position, np.float64),
                            float(quaternion_to_yaw(record.start_rotation)), np.asarray(record.goal_position)[[0, 2]],
                            float(quaternion_to_yaw(record.goal_rotation)), float(record.geodesic_distance),
-                           np.asarray(record.expert_actions), np.asarray(goal, np.float32))
+                           np.asarray(record.expert_actions), goal if goal.dtype == np.uint8 else np.asarray(goal, np.float32))
 
     # -- the task -----------------------------------------------------------------------
     @property

@@ -53,7 +53,7 @@ class EvalConfig:
     deterministic: bool = False
     """Take the most likely action instead of sampling."""
     goal_source: str = "clip"
-    """``clip`` or ``pixels`` (must be what the policy was trained with)."""
+    """``clip``, ``learned`` or ``pixels`` (must be what the policy was trained with)."""
     clip_model: str | None = None
     """CLIP model of the stored embeddings; None: the only one there."""
     pixel_goal_dim: int = 32
@@ -78,7 +78,19 @@ def select_episodes(keys: list[tuple[str, str, int]], count: int) -> list[tuple[
     return sorted(keys, key=lambda k: (k[2], k[0]))[:count]
 
 
-def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int):
+def split_by_scene(keys: list[tuple[str, str, int]], parts: int) -> list[list[tuple[str, str, int]]]:
+    """``keys`` sorted by scene, cut into ``parts`` contiguous runs of near-equal length,
+    so that each environment loads each of its few scenes once.
+
+    >>> split_by_scene([("b", "goTo", 0), ("a", "goTo", 1), ("a", "goTo", 0)], 2)
+    [[('a', 'goTo', 0), ('a', 'goTo', 1)], [('b', 'goTo', 0)]]
+    """
+    ordered = sorted(keys)
+    bounds = np.linspace(0, len(ordered), parts + 1).round().astype(int)
+    return [ordered[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int | None):
     """→ (image size, act(observations, dones, episodes) -> actions (n,))."""
     if config.policy == "random":
         rng = np.random.default_rng(config.seed)
@@ -94,7 +106,7 @@ def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int):
     from a2train.checkpoint import load_policy
     from a2train.policy import to_torch
 
-    policy, _ = load_policy(config.checkpoint, map_location=config.device, goal_dim=goal_width)
+    policy, _ = load_policy(config.checkpoint, map_location=config.device, goal_dim=goal_width, goal_image=goal_width is None)
     policy.to(config.device).eval()
     device = torch.device(config.device)
     generator = torch.Generator(device=device).manual_seed(config.seed)
@@ -117,7 +129,7 @@ def evaluate_action(config: EvalConfig, action: str) -> dict:
     probe = EnvConfig(config.data, action, config.split, config.goal_source, config.clip_model, config.pixel_goal_dim)
     image_size, act = _policy_actor(config, num_envs, goal_dim(probe))
     env_config = replace(probe, image_size=image_size)
-    envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=[keys[i::num_envs] for i in range(num_envs)])
+    envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=split_by_scene(keys, num_envs))
     finished: list[dict] = []
     try:
         obs = envs.reset()

@@ -48,7 +48,7 @@ from a2data.errors import InputError
 from a2train.augment import AugmentConfig, ImageAugment
 from a2train.checkpoint import load_policy, save_checkpoint
 from a2train.env import EnvConfig, NavEnv, dataset_selection, goal_dim, make_vec_env
-from a2train.policy import PRESETS, ZSONPolicy, to_torch
+from a2train.policy import GOAL_ENCODERS, PRESETS, ZSONPolicy, goal_overrides, to_torch
 from a2train.ppo import PPO, PPOConfig, RolloutStorage, all_reduce_gradients, bootstrap_value, is_distributed
 
 ALGOS = ("ppo", "bc")
@@ -87,7 +87,11 @@ class FinetuneConfig:
     split: str | None = None
     """Dataset split to train on (manifest stem, e.g. ``train``); None: all episodes of the action."""
     goal_source: str = "clip"
-    """``clip`` (stored embeddings) or ``pixels`` (random projection; tests/dev only)."""
+    """``clip`` (stored embeddings), ``learned`` (goal images, encoded by the policy and
+    trained with it) or ``pixels`` (random projection; tests/dev only)."""
+    goal_encoder: str = "siamese"
+    """Goal encoder of a new policy with ``goal_source="learned"``: ``siamese`` (the
+    observation's visual encoder) or ``separate`` (one of its own)."""
     clip_model: str | None = None
     """CLIP model of the stored embeddings; None: the only one there."""
     pixel_goal_dim: int = 32
@@ -126,6 +130,8 @@ class FinetuneConfig:
         problems = []
         if self.algo not in ALGOS:
             problems.append(f"--algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.goal_encoder not in GOAL_ENCODERS[1:]:
+            problems.append(f"--goal-encoder must be one of {GOAL_ENCODERS[1:]}, got {self.goal_encoder!r}")
         if self.preset not in PRESETS:
             problems.append(f"--preset must be one of {tuple(PRESETS)}, got {self.preset!r}")
         for name in ("total_steps", "num_envs", "bc_batch_episodes", "checkpoint_interval", "log_interval"):
@@ -182,18 +188,18 @@ def latest_checkpoint(out: Path) -> Path | None:
     return max(found)[1] if found else None
 
 
-def build_policy(config: FinetuneConfig, env_goal_dim: int, device: torch.device):
+def build_policy(config: FinetuneConfig, env_goal_dim: int | None, device: torch.device):
     """Policy from scratch, from ``init``, or from the newest checkpoint when resuming.
 
     Returns (policy, checkpoint or None, step, update)."""
     resume_from = latest_checkpoint(config.out) if config.resume else None
     source = resume_from or (None if config.init == SCRATCH else Path(config.init))
     torch.manual_seed(config.seed)
+    default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder))
     if source is None:
-        policy_cfg = PRESETS[config.preset](goal_dim=env_goal_dim)
-        return ZSONPolicy(policy_cfg).to(device), None, 0, 0
+        return ZSONPolicy(default_cfg).to(device), None, 0, 0
     # strict: actor, critic and normaliser all come from the checkpoint
-    policy, ckpt = load_policy(source, default_cfg=PRESETS[config.preset](goal_dim=env_goal_dim), goal_dim=env_goal_dim)
+    policy, ckpt = load_policy(source, default_cfg=default_cfg, goal_dim=env_goal_dim, goal_image=env_goal_dim is None)
     if resume_from is None:
         return policy.to(device), None, 0, 0
     return policy.to(device), ckpt, ckpt.step, ckpt.update
@@ -272,13 +278,13 @@ def inflection_coefficient(action_lists: list[np.ndarray]) -> float:
 
 
 def bc_batch(episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], coef: float | None, device: torch.device):
-    """B episodes (rgb (m, H, W, 3), goal (D,), actions (m,)) → time-major T·B tensors padded to T = max m.
+    """B episodes (rgb (m, H, W, 3), goal (D,) or (H, W, 3), actions (m,)) → time-major T·B tensors padded to T = max m.
 
     Returns (observations, prev_actions, masks, targets, weights); padded rows weigh 0."""
     b, t_max = len(episodes), max(len(e[2]) for e in episodes)
     h, w, _ = episodes[0][0].shape[1:]
     rgb = np.zeros((t_max, b, h, w, 3), np.uint8)
-    goal = np.zeros((t_max, b, len(episodes[0][1])), np.float32)
+    goal = np.zeros((t_max, b, *episodes[0][1].shape), episodes[0][1].dtype)
     actions = np.zeros((t_max, b), np.int64)
     weights = np.zeros((t_max, b), np.float32)
     for i, (frames, g, acts) in enumerate(episodes):
@@ -408,6 +414,15 @@ def _finetune(config: FinetuneConfig, ranks: Ranks, device: torch.device) -> Pat
             cache: dict = {}
             cached_frames = 0
             epoch = update  # a resumed run re-seeds its shuffle from the update count
+            # render the first epoch's episodes scene by scene into the cache: in shuffled
+            # order nearly every episode would load its scene anew (a worker keeps two)
+            first = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
+            for key in sorted(keys[i] for i in first[ranks.rank * per_rank:(ranks.rank + 1) * per_rank]):
+                length = len(simulator.dataset.record(*key).expert_actions)
+                if cached_frames + length > config.bc_cache_frames:
+                    break
+                cache[key] = simulator.expert_frames(key)
+                cached_frames += length
             policy.train()
             while step < config.total_steps:
                 order = np.random.default_rng([config.seed, epoch]).permutation(len(keys))

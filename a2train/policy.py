@@ -43,6 +43,9 @@ RGB_KEY, GOAL_KEY = "rgb", "goal"
 
 BLOCKS = ("bottleneck", "basic")
 RNN_TYPES = ("LSTM", "GRU")
+#: How the goal observation becomes the goal feature: a given embedding (CLIP), or a goal
+#: image through the observation's own visual tower (siamese) or a tower of its own.
+GOAL_ENCODERS = ("embedding", "siamese", "separate")
 #: Output stride of the backbone: stem conv 2, max-pool 2, stages 2-4 each 2.
 BACKBONE_STRIDE = 32
 #: Floor on the running variance before dividing by its square root (habitat's value).
@@ -72,7 +75,12 @@ class PolicyConfig:
     hidden_size: int = 512
     """Visual feature width and recurrent state width."""
     goal_dim: int = 1024
-    """Goal embedding width (CLIP RN50 image embedding: 1024)."""
+    """Goal embedding width (CLIP RN50 image embedding: 1024); read only with ``goal_encoder="embedding"``."""
+    goal_encoder: str = "embedding"
+    """``"embedding"``: the goal observation is a (goal_dim,) embedding (CLIP), L2-normalised;
+    ``"siamese"``: it is a goal image (H, W, 3) uint8 encoded by the observation's visual
+    encoder and MLP (shared weights, the ImageNav baseline); ``"separate"``: a goal image
+    through a visual encoder and MLP of its own. Learned goals are ``hidden_size`` wide."""
     action_embedding_dim: int = 32
     """Width of the previous-action embedding."""
     num_actions: int = 4
@@ -88,6 +96,8 @@ class PolicyConfig:
         problems = []
         if self.block not in BLOCKS:
             problems.append(f"block must be one of {BLOCKS}, got {self.block!r}")
+        if self.goal_encoder not in GOAL_ENCODERS:
+            problems.append(f"goal_encoder must be one of {GOAL_ENCODERS}, got {self.goal_encoder!r}")
         if self.rnn_type not in RNN_TYPES:
             problems.append(f"rnn_type must be one of {RNN_TYPES}, got {self.rnn_type!r}")
         if len(self.layers) != 4 or min(self.layers) < 1:
@@ -127,9 +137,19 @@ class PolicyConfig:
         return self.rnn_layers * (2 if self.rnn_type == "LSTM" else 1)
 
     @property
+    def goal_image(self) -> bool:
+        """True when the goal observation is an image the policy encodes itself."""
+        return self.goal_encoder != "embedding"
+
+    @property
+    def goal_feature_size(self) -> int:
+        """Width of the goal feature fed to the recurrent encoder."""
+        return self.hidden_size if self.goal_image else self.goal_dim
+
+    @property
     def rnn_input_size(self) -> int:
         """Width of the [visual, goal, previous action] concat (ZSON: 512+1024+32 = 1568)."""
-        return self.hidden_size + self.goal_dim + self.action_embedding_dim
+        return self.hidden_size + self.goal_feature_size + self.action_embedding_dim
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -147,6 +167,28 @@ class PolicyConfig:
 
 
 PRESETS: dict[str, Callable[..., PolicyConfig]] = {"zson": PolicyConfig.zson, "small": PolicyConfig.small}
+
+
+def goal_overrides(goal_width: int | None, goal_encoder: str = "siamese") -> dict:
+    """:class:`PolicyConfig` fields for the environments' goals: ``goal_width`` D for
+    (D,) embeddings, None for goal images (encoded by ``goal_encoder``)."""
+    if goal_width is None:
+        return {"goal_encoder": goal_encoder}
+    return {"goal_dim": goal_width, "goal_encoder": "embedding"}
+
+
+def goal_mismatch(cfg: PolicyConfig, goal_width: int | None) -> str | None:
+    """Why a policy cannot take the environments' goals (``goal_width`` as in
+    :func:`goal_overrides`), or None when it can."""
+    if goal_width is None and not cfg.goal_image:
+        return f"the policy takes {cfg.goal_dim}-d goal embeddings, the environments give goal images (--goal-source learned)"
+    if goal_width is not None and cfg.goal_image:
+        return (f"the policy encodes goal images itself ({cfg.goal_encoder}), the environments give "
+                f"{goal_width}-d embeddings: evaluate it with --goal-source learned")
+    if goal_width is not None and cfg.goal_dim != goal_width:
+        return (f"the policy takes {cfg.goal_dim}-d goals, the dataset's are {goal_width}-d "
+                f"(embed with the CLIP model the policy was trained with)")
+    return None
 
 
 # --------------------------------------------------------------------------- normaliser
@@ -378,18 +420,44 @@ def preprocess_rgb(rgb: torch.Tensor, size: int) -> torch.Tensor:
     return x
 
 
+def visual_mlp(cfg: PolicyConfig) -> nn.Sequential:
+    """Compressed visual features → hidden_size (ZSON's ``policy_mlp``)."""
+    return nn.Sequential(nn.Linear(cfg.compressed_size, cfg.mlp_hidden), nn.ReLU(True),
+                         nn.Linear(cfg.mlp_hidden, cfg.hidden_size))
+
+
+def episode_first_rows(goal: torch.Tensor, n: int) -> torch.Tensor:
+    """goal (T·N, ...) time-major → (T·N,) long: for each row, the row at or before it
+    (same environment) where this goal first appeared in an unbroken run.
+
+    Rows of one environment keep the same goal image through an episode, so a learned
+    goal encoder needs to run only on the rows where it changes.
+    """
+    t = goal.size(0) // n
+    flat = goal.reshape(t, n, -1)
+    new = torch.ones(t, n, dtype=torch.bool, device=goal.device)
+    if t > 1:
+        new[1:] = (flat[1:] != flat[:-1]).any(dim=-1)
+    rows = torch.arange(t * n, device=goal.device).view(t, n)
+    return torch.where(new, rows, torch.zeros_like(rows)).cummax(dim=0).values.reshape(-1)
+
+
 class ZSONNet(nn.Module):
-    """Observation + previous action + recurrent state → features (N·T, hidden)."""
+    """Observation + previous action + recurrent state → features (N·T, hidden).
+
+    With a learned goal encoder (``cfg.goal_encoder`` ``siamese`` / ``separate``) the
+    goal image of each row goes through a visual tower (the observation's, or
+    ``goal_visual_encoder`` + ``goal_mlp``), once per run of equal goal rows.
+    """
 
     def __init__(self, cfg: PolicyConfig):
         super().__init__()
         self.cfg = cfg
         self.visual_encoder = VisualEncoder(cfg)
-        self.policy_mlp = nn.Sequential(
-            nn.Linear(cfg.compressed_size, cfg.mlp_hidden),
-            nn.ReLU(True),
-            nn.Linear(cfg.mlp_hidden, cfg.hidden_size),
-        )
+        self.policy_mlp = visual_mlp(cfg)
+        if cfg.goal_encoder == "separate":
+            self.goal_visual_encoder = VisualEncoder(cfg)
+            self.goal_mlp = visual_mlp(cfg)
         self.prev_action_embedding = nn.Embedding(cfg.num_actions + 1, cfg.action_embedding_dim)
         self.state_encoder = RNNStateEncoder(cfg.rnn_input_size, cfg.hidden_size, cfg.rnn_layers, cfg.rnn_type)
 
@@ -399,12 +467,27 @@ class ZSONNet(nn.Module):
         if augment is not None:
             rgb = augment(rgb, hidden.size(0))
         visual = self.policy_mlp(self.visual_encoder(rgb))
-        goal = observations[GOAL_KEY].float()
-        goal = goal / goal.norm(dim=-1, keepdim=True)
+        goal = self.encode_goal(observations[GOAL_KEY], hidden.size(0))
         # token 0 marks an episode start; action a is token a + 1
         tokens = torch.where(masks.view(-1).bool(), prev_actions.view(-1).long() + 1, torch.zeros_like(prev_actions.view(-1).long()))
         x = torch.cat([visual, goal, self.prev_action_embedding(tokens)], dim=1)
         return self.state_encoder(x, hidden, masks.view(-1))
+
+    def encode_goal(self, goal: torch.Tensor, n: int) -> torch.Tensor:
+        """Goal observations (T·N, D) float or (T·N, H, W, 3) uint8 → (T·N, goal_feature_size)."""
+        if not self.cfg.goal_image:
+            goal = goal.float()
+            return goal / goal.norm(dim=-1, keepdim=True)
+        if goal.dim() != 4:
+            raise ValueError(f"a {self.cfg.goal_encoder} goal encoder takes (B, H, W, 3) goal images, got {tuple(goal.shape)}")
+        source = episode_first_rows(goal, n)
+        unique, slot = torch.unique(source, return_inverse=True)
+        image = preprocess_rgb(goal[unique], self.cfg.image_size)
+        if self.cfg.goal_encoder == "siamese":
+            features = self.policy_mlp(self.visual_encoder(image))
+        else:
+            features = self.goal_mlp(self.goal_visual_encoder(image))
+        return features[slot]
 
 
 class CategoricalNet(nn.Module):

@@ -152,7 +152,8 @@ class RolloutStorage:
                    device: torch.device | str = "cpu") -> "RolloutStorage":
         """Storage shaped for a :class:`ZSONPolicy` reading ``rgb`` (h, w, 3) uint8 and ``goal``."""
         cfg = policy.cfg
-        spec = {"rgb": (tuple(image_shape), torch.uint8), "goal": ((cfg.goal_dim,), torch.float32)}
+        goal = (tuple(image_shape), torch.uint8) if cfg.goal_image else ((cfg.goal_dim,), torch.float32)
+        spec = {"rgb": (tuple(image_shape), torch.uint8), "goal": goal}
         return cls(num_steps, num_envs, spec, cfg.num_recurrent_layers, cfg.hidden_size, device)
 
     def _write_observations(self, index: int, observations: dict[str, torch.Tensor]) -> None:

@@ -260,3 +260,58 @@ def test_habitat_config_object_without_habitat_installed(small_cfg, tmp_path, mo
     loaded, ckpt = load_policy(path, cfg=small_cfg)
     assert ckpt.config["RL"]["POLICY"]["name"] == "ZSONPolicy"
     assert all(torch.equal(loaded.state_dict()[k], v) for k, v in policy.state_dict().items())
+
+
+@pytest.mark.parametrize("encoder", ["siamese", "separate"])
+def test_learned_goal_encoder_rollout_matches_stepwise_and_trains_end_to_end(encoder):
+    """Goal images encoded once per run of equal rows give the step-by-step result, and
+    the loss reaches the goal tower (shared with the observation's when siamese)."""
+    cfg = PolicyConfig.small(image_size=32, goal_encoder=encoder)
+    assert cfg.goal_image and cfg.rnn_input_size == 2 * cfg.hidden_size + cfg.action_embedding_dim
+    torch.manual_seed(0)
+    policy = ZSONPolicy(cfg).eval()
+    names = set(policy.state_dict())
+    assert any(k.startswith("net.goal_visual_encoder.") for k in names) == (encoder == "separate")
+    g = torch.Generator().manual_seed(1)
+    t, n = 5, 2
+    rgb = torch.randint(0, 256, (t, n, 32, 32, 3), dtype=torch.uint8, generator=g)
+    goals = torch.randint(0, 256, (3, 32, 32, 3), dtype=torch.uint8, generator=g)
+    # env 0 keeps goal 0; env 1 switches from goal 1 to goal 2 at t = 2 (a new episode)
+    goal = torch.stack([goals[[0, 1]], goals[[0, 1]], goals[[0, 2]], goals[[0, 2]], goals[[0, 2]]])
+    masks = torch.ones(t, n, dtype=torch.bool)
+    masks[0] = False
+    masks[2, 1] = False
+    prev = torch.randint(0, 4, (t, n), generator=g)
+    hidden, step_logits = policy.initial_hidden(n), []
+    with torch.no_grad():
+        for i in range(t):
+            dist, _, hidden = policy({"rgb": rgb[i], "goal": goal[i]}, hidden, prev[i], masks[i])
+            step_logits.append(dist.logits)
+        flat = {"rgb": rgb.flatten(0, 1), "goal": goal.flatten(0, 1)}
+        dist, _, _ = policy(flat, policy.initial_hidden(n), prev.flatten(), masks.flatten())
+    torch.testing.assert_close(dist.logits, torch.cat(step_logits), rtol=1e-5, atol=1e-5)
+    # different goal images give different goal features
+    features = policy.net.encode_goal(goals, 3)
+    assert features.shape == (3, cfg.hidden_size) and not torch.allclose(features[0], features[1])
+
+    policy.train()
+    dist, _, _ = policy(flat, policy.initial_hidden(n), prev.flatten(), masks.flatten())
+    dist.log_prob(prev.flatten()).sum().backward()
+    tower = policy.net.goal_visual_encoder if encoder == "separate" else policy.net.visual_encoder
+    assert tower.backbone.conv1.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="goal images"):
+        policy.net.encode_goal(torch.randn(2, 16), 2)
+
+
+def test_goal_mismatch_messages():
+    from a2train.policy import goal_mismatch, goal_overrides
+
+    learned = PolicyConfig.small(**goal_overrides(None, "siamese"))
+    clip = PolicyConfig.small(**goal_overrides(512))
+    assert clip.goal_dim == 512 and not clip.goal_image and learned.goal_image
+    assert goal_mismatch(learned, None) is None and goal_mismatch(clip, 512) is None
+    assert "--goal-source learned" in goal_mismatch(learned, 512)
+    assert "goal images" in goal_mismatch(clip, None)
+    assert "384-d" in goal_mismatch(clip, 384)
+    with pytest.raises(ValueError, match="goal_encoder"):
+        PolicyConfig.small(goal_encoder="clip")

@@ -1,0 +1,187 @@
+"""The cross-action matrix: every navigator on every action's episodes.
+
+``a2train eval --checkpoint goTo=runs/goTo --checkpoint exit=runs/exit ... --data DIR
+--split val`` evaluates each named navigator (a checkpoint file, or a run directory
+for its newest checkpoint) on the same episodes of every action in the selection —
+the first ``episodes`` of each action, as :func:`a2train.evaluate.select_episodes`
+picks them — and adds the ``random`` and ``expert`` reference rows. A navigator is
+evaluated with the goal source it was trained with (read from its run config)
+unless one is given.
+
+Rows are navigators, columns actions; each cell holds the success rate with its 95 %
+Wilson score interval, SPL and angle success. :func:`matrix_rows` flattens it for
+CSV, :func:`format_matrix` prints it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from a2data.errors import InputError
+from a2data.sampling import ACTIONS
+from a2train.evaluate import EvalConfig, evaluate
+
+#: z of a two-sided 95 % normal interval.
+Z95 = 1.959963984540054
+#: Names the reference rows take; a navigator may not use them.
+REFERENCE_ROWS = ("random", "expert")
+#: Goal source of the reference rows (they ignore the goal; this one needs no embeddings).
+REFERENCE_GOAL_SOURCE = "learned"
+#: Columns of :func:`matrix_rows`.
+CSV_COLUMNS = ("navigator", "action", "episodes", "successes", "success", "success_low", "success_high", "spl",
+               "angle_success", "soft_spl", "distance_to_goal", "num_steps", "checkpoint", "goal_source")
+
+
+def action_order(action: str) -> tuple[int, str]:
+    """Sort key: the paper's order (goTo, goPast, goInto, goThrough, exit), then others by name."""
+    return (ACTIONS.index(action) if action in ACTIONS else len(ACTIONS), action)
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion; (0, 1) when ``n`` is 0.
+
+    >>> [round(v, 3) for v in wilson_interval(8, 20)]
+    [0.219, 0.613]
+    """
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    denominator = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denominator
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class Navigator:
+    """One row of the matrix."""
+
+    name: str
+    """Row label (e.g. the action it was trained on)."""
+    checkpoint: Path | None
+    """Checkpoint file; None for a reference row."""
+    goal_source: str
+    """Goal source it is evaluated with."""
+
+
+def resolve_checkpoint(path: Path) -> Path:
+    """A checkpoint file, or a run directory's newest checkpoint."""
+    from a2train.finetune import latest_checkpoint
+
+    path = Path(path)
+    if path.is_dir():
+        found = latest_checkpoint(path)
+        if found is None:
+            raise InputError(f"{path}: a directory with no checkpoints/ckpt-*.pt (not a finetune run?)")
+        return found
+    if not path.is_file():
+        raise InputError(f"{path}: no such checkpoint file or run directory")
+    return path
+
+
+def trained_goal_source(checkpoint: Path) -> str | None:
+    """The goal source a checkpoint's run was trained with, None if its config does not say."""
+    from a2train.checkpoint import read_checkpoint
+
+    config = read_checkpoint(checkpoint).config
+    if not isinstance(config, dict):
+        return None
+    goal = config.get("goal")
+    if isinstance(goal, dict) and isinstance(goal.get("source"), str):
+        return goal["source"]
+    source = config.get("goal_source")
+    return source if isinstance(source, str) else None
+
+
+def parse_navigators(specs: list[str], goal_source: str | None) -> list[Navigator]:
+    """``NAME=PATH`` (or plain ``PATH``, named by its file or folder) → navigators.
+
+    ``goal_source`` None: each one's training goal source (``clip`` when unknown)."""
+    navigators, seen = [], set()
+    for spec in specs:
+        name, sep, path = spec.partition("=")
+        if not sep:
+            name, path = Path(spec).stem if Path(spec).is_file() else Path(spec).name, spec
+        if not name or not path:
+            raise InputError(f"--checkpoint {spec!r}: expected NAME=PATH")
+        if name in REFERENCE_ROWS:
+            raise InputError(f"--checkpoint {spec!r}: {name!r} is the name of a reference row; pick another")
+        if name in seen:
+            raise InputError(f"--checkpoint {spec!r}: navigator name {name!r} given twice")
+        seen.add(name)
+        checkpoint = resolve_checkpoint(Path(path))
+        navigators.append(Navigator(name, checkpoint, goal_source or trained_goal_source(checkpoint) or "clip"))
+    return navigators
+
+
+def evaluate_matrix(config: EvalConfig, navigators: list[Navigator], references: bool = True,
+                    progress: bool = False) -> dict:
+    """Each navigator (then random and expert) on each action of ``config``'s selection.
+
+    Returns ``{"data", "split", "episodes", "actions", "navigators": {name: {"checkpoint",
+    "goal_source", "actions": {action: metrics}}}}``; metrics as :func:`a2train.evaluate.evaluate`
+    gives them plus ``successes``, ``success_low`` and ``success_high`` (95 % Wilson).
+    """
+    if not navigators and not references:
+        raise InputError("nothing to evaluate: no navigator and no reference rows")
+    rows = list(navigators)
+    if references:
+        rows += [Navigator(name, None, REFERENCE_GOAL_SOURCE) for name in REFERENCE_ROWS]
+    matrix = {"data": str(config.data), "split": config.split, "episodes": config.episodes, "actions": [],
+              "navigators": {}}
+    for i, row in enumerate(rows):
+        if progress:
+            print(f"a2train eval: [{i + 1}/{len(rows)}] {row.name}", flush=True)
+        row_config = replace(config, policy="checkpoint" if row.checkpoint else row.name, checkpoint=row.checkpoint,
+                             goal_source=row.goal_source)
+        report = evaluate(row_config)
+        cells = {}
+        for action, metrics in sorted(report["actions"].items(), key=lambda item: action_order(item[0])):
+            successes = int(round(sum(e["success"] for e in metrics["per_episode"])))
+            low, high = wilson_interval(successes, metrics["episodes"])
+            cells[action] = {**metrics, "successes": successes, "success_low": low, "success_high": high}
+            if action not in matrix["actions"]:
+                matrix["actions"].append(action)
+        matrix["navigators"][row.name] = {"checkpoint": str(row.checkpoint) if row.checkpoint else None,
+                                          "goal_source": row.goal_source, "actions": cells}
+    matrix["actions"].sort(key=action_order)
+    return matrix
+
+
+def matrix_rows(matrix: dict) -> list[dict]:
+    """One flat dict per (navigator, action), keys :data:`CSV_COLUMNS`."""
+    out = []
+    for name, row in matrix["navigators"].items():
+        for action, m in row["actions"].items():
+            out.append({"navigator": name, "action": action, "checkpoint": row["checkpoint"] or "",
+                        "goal_source": row["goal_source"], **{k: m[k] for k in CSV_COLUMNS if k in m}})
+    return out
+
+
+def format_matrix(matrix: dict) -> str:
+    """Plain-text table: a row per navigator, a column per action; cells
+    ``SR [95 % interval] SPL angleSR``."""
+    actions = matrix["actions"]
+    width = 27
+    names = list(matrix["navigators"])
+    first = max([len("navigator"), *map(len, names)])
+    header = f"{'navigator':<{first}} " + " ".join(f"{a:^{width}}" for a in actions)
+    sub = f"{'':<{first}} " + " ".join(f"{'SR [95% CI]':<15} {'SPL':>5} {'aSR':>5}".ljust(width) for _ in actions)
+    lines = [header, sub]
+    for name in names:
+        cells = []
+        for action in actions:
+            m = matrix["navigators"][name]["actions"].get(action)
+            if m is None:
+                cells.append(f"{'-':^{width}}")
+                continue
+            sr = f"{m['success']:.2f} [{m['success_low']:.2f},{m['success_high']:.2f}]"
+            cells.append(f"{sr:<15} {m['spl']:>5.2f} {m['angle_success']:>5.2f}".ljust(width))
+        lines.append(f"{name:<{first}} " + " ".join(cells))
+    counts = sorted({m["episodes"] for row in matrix["navigators"].values() for m in row["actions"].values()})
+    split = f", split {matrix['split']}" if matrix["split"] else ""
+    lines.append(f"({'/'.join(map(str, counts))} episodes per action{split}; SR with its 95 % Wilson interval, "
+                 f"SPL, angle SR)")
+    return "\n".join(lines)

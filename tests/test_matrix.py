@@ -1,0 +1,103 @@
+"""`--goal-source learned` navigators through finetune and eval, and the cross-action
+matrix of `a2train eval` (a row per navigator plus random and expert, a column per
+action, Wilson intervals, JSON and CSV), on a tiny generated dataset of two actions."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from a2train.checkpoint import read_checkpoint
+from a2train.cli import main
+from a2train.finetune import latest_checkpoint
+from a2train.matrix import wilson_interval
+from dataset_fixtures import build_dataset
+
+ACTIONS = ("goTo", "exit")
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return build_dataset(tmp_path_factory.mktemp("matrix"), ["procedural:7"], ACTIONS, episodes=3,
+                         manifest_name="val.txt")
+
+
+@pytest.fixture(scope="module")
+def runs(dataset, tmp_path_factory) -> dict[str, Path]:
+    """One learned-goal BC navigator per action (the exit one started from goTo's)."""
+    tmp = tmp_path_factory.mktemp("runs")
+    out = {}
+    for action in ACTIONS:
+        out[action] = tmp / action
+        init = ["--init", str(latest_checkpoint(out["goTo"]))] if action != "goTo" else []
+        assert main(["finetune", "--data", str(dataset), "--action", action, "--algo", "bc", "--goal-source", "learned",
+                     "--total-steps", "60", "--bc-batch-episodes", "2", "--no-augment", "--no-progress",
+                     "--out", str(out[action]), *init]) == 0
+    return out
+
+
+def test_learned_goal_checkpoint_round_trips_through_eval(dataset, runs, tmp_path, capsys):
+    ckpt = read_checkpoint(latest_checkpoint(runs["goTo"]))
+    assert ckpt.model_args.goal_encoder == "siamese" and ckpt.config["goal_source"] == "learned"
+    # the goal source comes from the checkpoint's run config; a run directory names its newest checkpoint
+    report = tmp_path / "eval.json"
+    assert main(["eval", "--data", str(dataset), "--checkpoint", str(runs["goTo"]), "--action", "goTo",
+                 "--episodes", "3", "--json", str(report)]) == 0
+    metrics = json.loads(report.read_text())["actions"]["goTo"]
+    assert metrics["episodes"] == 3 and 0 <= metrics["success"] <= 1 and metrics["num_steps"] >= 1
+    # a learned-goal policy given CLIP-style embeddings is refused with a clear message
+    assert main(["eval", "--data", str(dataset), "--checkpoint", str(runs["goTo"]), "--goal-source", "pixels"]) == 2
+    assert "--goal-source learned" in capsys.readouterr().err
+    # and a separate goal encoder trains too
+    separate = tmp_path / "separate"
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--goal-source", "learned",
+                 "--goal-encoder", "separate", "--total-steps", "30", "--bc-batch-episodes", "2", "--no-augment",
+                 "--no-progress", "--out", str(separate)]) == 0
+    assert any(k.startswith("net.goal_visual_encoder.") for k in read_checkpoint(latest_checkpoint(separate)).state_dict)
+
+
+def test_matrix_prints_a_row_per_navigator_and_a_column_per_action(dataset, runs, tmp_path, capsys):
+    out_json, out_csv = tmp_path / "m.json", tmp_path / "m.csv"
+    assert main(["eval", "--data", str(dataset), "--split", "val", "--episodes", "2", "--num-envs", "2",
+                 *[a for action, run in runs.items() for a in ("--checkpoint", f"{action}={run}")],
+                 "--json", str(out_json), "--csv", str(out_csv)]) == 0
+    text = capsys.readouterr().out
+    lines = text.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("navigator"))
+    assert lines[header].split()[1:] == list(ACTIONS)
+    body = [line.split()[0] for line in lines[header + 2:header + 6]]
+    assert body == ["goTo", "exit", "random", "expert"]
+    matrix = json.loads(out_json.read_text())
+    assert list(matrix["navigators"]) == body and matrix["actions"] == list(ACTIONS)
+    for name, row in matrix["navigators"].items():
+        for action in ACTIONS:
+            cell = row["actions"][action]
+            assert cell["episodes"] == 2
+            assert cell["success_low"] <= cell["success"] <= cell["success_high"]
+            assert (cell["success_low"], cell["success_high"]) == pytest.approx(wilson_interval(cell["successes"], 2))
+    expert = matrix["navigators"]["expert"]["actions"]
+    assert all(expert[a]["success"] == 1.0 for a in ACTIONS)
+    assert "1.00 [0.34,1.00]" in text  # the expert's 2/2 with its interval
+    rows = list(csv.DictReader(open(out_csv)))
+    assert [(r["navigator"], r["action"]) for r in rows] == [(n, a) for n in body for a in ACTIONS]
+    assert float(rows[-1]["success"]) == 1.0
+
+
+def test_matrix_bad_inputs_exit_2(dataset, runs, tmp_path, capsys):
+    assert main(["eval", "--data", str(dataset), "--checkpoint", f"random={runs['goTo']}"]) == 2
+    assert "reference row" in capsys.readouterr().err
+    assert main(["eval", "--data", str(dataset), "--checkpoint", f"a={tmp_path}"]) == 2
+    assert "no checkpoints" in capsys.readouterr().err
+    assert main(["eval", "--data", str(dataset), "--checkpoint", f"a={runs['goTo']}",
+                 "--checkpoint", f"a={runs['exit']}"]) == 2
+    assert "twice" in capsys.readouterr().err
+
+
+def test_wilson_interval():
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    low, high = wilson_interval(70, 200)
+    assert low == pytest.approx(0.2874, abs=1e-3) and high == pytest.approx(0.4181, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
