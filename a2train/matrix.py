@@ -135,7 +135,7 @@ def evaluate_matrix(config: EvalConfig, navigators: list[Navigator], references:
         if progress:
             print(f"a2train eval: [{i + 1}/{len(rows)}] {row.name}", flush=True)
         row_config = replace(config, policy="checkpoint" if row.checkpoint else row.name, checkpoint=row.checkpoint,
-                             goal_source=row.goal_source)
+                             goal=replace(config.goal, source=row.goal_source))
         report = evaluate(row_config)
         cells = {}
         for action, metrics in sorted(report["actions"].items(), key=lambda item: action_order(item[0])):

@@ -46,6 +46,8 @@ RNN_TYPES = ("LSTM", "GRU")
 #: How the goal observation becomes the goal feature: a given embedding (CLIP), or a goal
 #: image through the observation's own visual tower (siamese) or a tower of its own.
 GOAL_ENCODERS = ("embedding", "siamese", "separate")
+#: The encoders that learn from goal images.
+LEARNED_GOAL_ENCODERS = GOAL_ENCODERS[1:]
 #: Output stride of the backbone: stem conv 2, max-pool 2, stages 2-4 each 2.
 BACKBONE_STRIDE = 32
 #: Floor on the running variance before dividing by its square root (habitat's value).
