@@ -67,7 +67,8 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--goal-encoder", choices=LEARNED_GOAL_ENCODERS, default=d.goal_encoder,
                         help="goal encoder of a new policy with --goal-source learned: the observation's visual encoder "
-                             "(siamese) or one of its own (default %(default)s)")
+                             "(siamese), one of its own (separate), or the goal stacked with the observation as input "
+                             "channels (early_fusion) (default %(default)s)")
     parser.add_argument("--debug-rank-hashes", action="store_true", help="each rank writes a hash of its final weights")
     _add_goal_arguments(parser, d.goal)
 

@@ -70,7 +70,8 @@ class FinetuneConfig:
     """The goal observation (CLIP embeddings, the goal image for a learned encoder, or the pixels stand-in)."""
     goal_encoder: str = "siamese"
     """Goal encoder of a new policy with ``goal.source="learned"``: ``siamese`` (the
-    observation's visual encoder) or ``separate`` (one of its own)."""
+    observation's visual encoder), ``separate`` (one of its own) or ``early_fusion``
+    (goal and observation stacked as input channels); see :class:`~a2train.policy.PolicyConfig`."""
     seed: int = 0
     """Seed of weights, episode order, sampling and augmentation."""
     device: str = "auto"

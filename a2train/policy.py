@@ -43,9 +43,10 @@ RGB_KEY, GOAL_KEY = "rgb", "goal"
 
 BLOCKS = ("bottleneck", "basic")
 RNN_TYPES = ("LSTM", "GRU")
-#: How the goal observation becomes the goal feature: a given embedding (CLIP), or a goal
-#: image through the observation's own visual tower (siamese) or a tower of its own.
-GOAL_ENCODERS = ("embedding", "siamese", "separate")
+#: How the goal observation becomes the goal feature: a given embedding (CLIP), a goal
+#: image through the observation's own visual tower (siamese) or a tower of its own, or
+#: the goal image stacked with the observation as extra input channels (early fusion).
+GOAL_ENCODERS = ("embedding", "siamese", "separate", "early_fusion")
 #: The encoders that learn from goal images.
 LEARNED_GOAL_ENCODERS = GOAL_ENCODERS[1:]
 #: Output stride of the backbone: stem conv 2, max-pool 2, stages 2-4 each 2.
@@ -82,7 +83,10 @@ class PolicyConfig:
     """``"embedding"``: the goal observation is a (goal_dim,) embedding (CLIP), L2-normalised;
     ``"siamese"``: it is a goal image (H, W, 3) uint8 encoded by the observation's visual
     encoder and MLP (shared weights, the ImageNav baseline); ``"separate"``: a goal image
-    through a visual encoder and MLP of its own. Learned goals are ``hidden_size`` wide."""
+    through a visual encoder and MLP of its own (both give ``hidden_size``-wide goal features);
+    ``"early_fusion"``: the goal image is stacked with the observation as three more input
+    channels of the visual encoder (FGPrompt's early fusion), so the two are compared from
+    the first layer on and there is no separate goal feature."""
     action_embedding_dim: int = 32
     """Width of the previous-action embedding."""
     num_actions: int = 4
@@ -146,6 +150,8 @@ class PolicyConfig:
     @property
     def goal_feature_size(self) -> int:
         """Width of the goal feature fed to the recurrent encoder."""
+        if self.goal_encoder == "early_fusion":
+            return 0
         return self.hidden_size if self.goal_image else self.goal_dim
 
     @property
@@ -449,13 +455,14 @@ class ZSONNet(nn.Module):
 
     With a learned goal encoder (``cfg.goal_encoder`` ``siamese`` / ``separate``) the
     goal image of each row goes through a visual tower (the observation's, or
-    ``goal_visual_encoder`` + ``goal_mlp``), once per run of equal goal rows.
+    ``goal_visual_encoder`` + ``goal_mlp``), once per run of equal goal rows; with
+    ``early_fusion`` it is concatenated to the observation's channels.
     """
 
     def __init__(self, cfg: PolicyConfig):
         super().__init__()
         self.cfg = cfg
-        self.visual_encoder = VisualEncoder(cfg)
+        self.visual_encoder = VisualEncoder(cfg, in_channels=6 if cfg.goal_encoder == "early_fusion" else 3)
         self.policy_mlp = visual_mlp(cfg)
         if cfg.goal_encoder == "separate":
             self.goal_visual_encoder = VisualEncoder(cfg)
@@ -468,11 +475,17 @@ class ZSONNet(nn.Module):
         rgb = preprocess_rgb(observations[RGB_KEY], self.cfg.image_size)
         if augment is not None:
             rgb = augment(rgb, hidden.size(0))
-        visual = self.policy_mlp(self.visual_encoder(rgb))
-        goal = self.encode_goal(observations[GOAL_KEY], hidden.size(0))
+        if self.cfg.goal_encoder == "early_fusion":
+            goal_image = observations[GOAL_KEY]
+            if goal_image.dim() != 4:
+                raise ValueError(f"an early_fusion policy takes (B, H, W, 3) goal images, got {tuple(goal_image.shape)}")
+            rgb = torch.cat([rgb, preprocess_rgb(goal_image, self.cfg.image_size)], dim=1)
+            features = [self.policy_mlp(self.visual_encoder(rgb))]
+        else:
+            features = [self.policy_mlp(self.visual_encoder(rgb)), self.encode_goal(observations[GOAL_KEY], hidden.size(0))]
         # token 0 marks an episode start; action a is token a + 1
         tokens = torch.where(masks.view(-1).bool(), prev_actions.view(-1).long() + 1, torch.zeros_like(prev_actions.view(-1).long()))
-        x = torch.cat([visual, goal, self.prev_action_embedding(tokens)], dim=1)
+        x = torch.cat([*features, self.prev_action_embedding(tokens)], dim=1)
         return self.state_encoder(x, hidden, masks.view(-1))
 
     def encode_goal(self, goal: torch.Tensor, n: int) -> torch.Tensor:
@@ -480,6 +493,8 @@ class ZSONNet(nn.Module):
         if not self.cfg.goal_image:
             goal = goal.float()
             return goal / goal.norm(dim=-1, keepdim=True)
+        if self.cfg.goal_encoder == "early_fusion":
+            raise ValueError("an early_fusion policy has no goal feature of its own: the goal joins the observation")
         if goal.dim() != 4:
             raise ValueError(f"a {self.cfg.goal_encoder} goal encoder takes (B, H, W, 3) goal images, got {tuple(goal.shape)}")
         source = episode_first_rows(goal, n)

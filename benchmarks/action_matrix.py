@@ -171,6 +171,8 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "action_matrix")
     parser.add_argument("--tune", action="store_true", help="evaluate on dev houses (seeds 200-219), not manifests/val.txt")
     parser.add_argument("--train-episodes", type=int, default=40, help="episodes per training house and action")
+    parser.add_argument("--goto-train-episodes", type=int, default=None, help="goTo episodes per training house "
+                        "(default: --train-episodes)")
     parser.add_argument("--val-episodes", type=int, default=25, help="episodes per validation house and action")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
     parser.add_argument("--goto-frames", type=int, default=300_000, help="expert frames of the goTo navigator")
@@ -178,12 +180,14 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=1e-3, help="BC learning rate of the goTo navigator")
     parser.add_argument("--finetune-lr", type=float, default=5e-4, help="BC learning rate of the fine-tunes")
     parser.add_argument("--batch-episodes", type=int, default=8)
-    parser.add_argument("--goal-encoder", default="siamese", choices=("siamese", "separate"))
+    parser.add_argument("--goal-encoder", default="early_fusion", choices=("siamese", "separate", "early_fusion"))
     parser.add_argument("--eval-episodes", type=int, default=200, help="validation episodes per action")
     parser.add_argument("--eval-envs", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0, help="dataset and training seed")
     parser.add_argument("--jobs", type=int, default=2, help="child processes at once (builds, fine-tunes, eval)")
     parser.add_argument("--houses", type=int, default=None, help="only the first N houses of each manifest (smoke runs)")
+    parser.add_argument("--until", choices=("datasets", "goTo", "finetunes"), default=None,
+                        help="stop after this stage (a later run re-uses what is done)")
     args = parser.parse_args()
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -219,13 +223,16 @@ def main() -> None:
     with ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn")) as pool:
         # one dataset directory is written by one build at a time: train and eval alternate
         for train_action, eval_action in zip(ACTIONS, ACTIONS):
+            per_house = args.goto_train_episodes if train_action == "goTo" and args.goto_train_episodes else args.train_episodes
             jobs = [pool.submit(build_one, train_action, str(train_manifest), str(train_dir),
-                                args.train_episodes, args.max_geodesic, args.seed),
+                                per_house, args.max_geodesic, args.seed),
                     pool.submit(build_one, eval_action, str(eval_manifest), str(eval_dir), args.val_episodes,
                                 args.max_geodesic, args.seed + 1)]
             for job in jobs:
                 print("  " + job.result().splitlines()[0], flush=True)
     mark = stage("datasets", mark)
+    if args.until == "datasets":
+        return
 
     # -- 2-3. navigators ----------------------------------------------------------------------
     from a2train.finetune import latest_checkpoint
@@ -240,11 +247,15 @@ def main() -> None:
                                     "--total-steps", str(args.goto_frames), "--lr", str(args.lr), *common])])
     goto_checkpoint = latest_checkpoint(runs["goTo"])
     mark = stage("goTo navigator", mark)
+    if args.until == "goTo":
+        return
     runner.run([(f"train-{a}", ["finetune", "--data", str(train_dir), "--action", a, "--out", str(runs[a]),
                                 "--init", str(goto_checkpoint), "--total-steps", str(args.finetune_frames),
                                 "--lr", str(args.finetune_lr), *common])
                 for a in ACTIONS[1:] if latest_checkpoint(runs[a]) is None])
     mark = stage("fine-tunes from goTo", mark)
+    if args.until == "finetunes":
+        return
 
     # -- 4. the matrix ------------------------------------------------------------------------
     navigators = [a for name in ACTIONS for a in ("--checkpoint", f"{name}={runs[name]}")]
@@ -306,7 +317,7 @@ Against the targets:
 - Houses: training `manifests/train.txt` (procedural seeds 0–39), evaluation
   `{eval_manifest.name}`; hyper-parameters were chosen on development houses (procedural
   seeds 200–219, `--tune`), not on these.
-- Episodes: {args.train_episodes} per training house and action, {args.val_episodes} per evaluation house and
+- Episodes: {args.train_episodes} per training house and action (goTo: {args.goto_train_episodes or args.train_episodes}), {args.val_episodes} per evaluation house and
   action, start–goal geodesic 1–{args.max_geodesic:g} m for every action; dataset seeds {args.seed} (train) and
   {args.seed + 1} (evaluation).
 - Navigators: `small` preset (64 px), goal images encoded by a {args.goal_encoder} goal encoder trained

@@ -262,12 +262,14 @@ def test_habitat_config_object_without_habitat_installed(small_cfg, tmp_path, mo
     assert all(torch.equal(loaded.state_dict()[k], v) for k, v in policy.state_dict().items())
 
 
-@pytest.mark.parametrize("encoder", ["siamese", "separate"])
+@pytest.mark.parametrize("encoder", ["siamese", "separate", "early_fusion"])
 def test_learned_goal_encoder_rollout_matches_stepwise_and_trains_end_to_end(encoder):
     """Goal images encoded once per run of equal rows give the step-by-step result, and
-    the loss reaches the goal tower (shared with the observation's when siamese)."""
+    the loss reaches the goal tower (shared with the observation's when siamese; the
+    observation's first layer, which sees the goal channels, with early fusion)."""
     cfg = PolicyConfig.small(image_size=32, goal_encoder=encoder)
-    assert cfg.goal_image and cfg.rnn_input_size == 2 * cfg.hidden_size + cfg.action_embedding_dim
+    goal_width = 0 if encoder == "early_fusion" else cfg.hidden_size
+    assert cfg.goal_image and cfg.rnn_input_size == cfg.hidden_size + goal_width + cfg.action_embedding_dim
     torch.manual_seed(0)
     policy = ZSONPolicy(cfg).eval()
     names = set(policy.state_dict())
@@ -290,16 +292,23 @@ def test_learned_goal_encoder_rollout_matches_stepwise_and_trains_end_to_end(enc
         flat = {"rgb": rgb.flatten(0, 1), "goal": goal.flatten(0, 1)}
         dist, _, _ = policy(flat, policy.initial_hidden(n), prev.flatten(), masks.flatten())
     torch.testing.assert_close(dist.logits, torch.cat(step_logits), rtol=1e-5, atol=1e-5)
-    # different goal images give different goal features
-    features = policy.net.encode_goal(goals, 3)
-    assert features.shape == (3, cfg.hidden_size) and not torch.allclose(features[0], features[1])
+    # different goal images give different goal features (or, fused, different actions)
+    if encoder == "early_fusion":
+        assert policy.net.visual_encoder.backbone.conv1.weight.shape[1] == 6
+        with torch.no_grad():
+            swapped = policy({"rgb": rgb[0], "goal": goal[0].flip(0)}, policy.initial_hidden(n), prev[0], masks[0])[0]
+        assert not torch.allclose(swapped.logits, step_logits[0])
+    else:
+        features = policy.net.encode_goal(goals, 3)
+        assert features.shape == (3, cfg.hidden_size) and not torch.allclose(features[0], features[1])
 
     policy.train()
     dist, _, _ = policy(flat, policy.initial_hidden(n), prev.flatten(), masks.flatten())
     dist.log_prob(prev.flatten()).sum().backward()
     tower = policy.net.goal_visual_encoder if encoder == "separate" else policy.net.visual_encoder
-    assert tower.backbone.conv1.weight.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="goal images"):
+    grad = tower.backbone.conv1.weight.grad
+    assert (grad[:, 3:] if encoder == "early_fusion" else grad).abs().sum() > 0
+    with pytest.raises(ValueError, match="goal"):
         policy.net.encode_goal(torch.randn(2, 16), 2)
 
 
