@@ -32,6 +32,7 @@ from functools import lru_cache
 import numpy as np
 
 from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle, yaw_from_direction
+from .errors import InputError
 from .navmap import NavMap
 from .paths import PathFinder, Polyline
 from .sim import LEFT, RIGHT, forward_xz, turn
@@ -66,12 +67,12 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         for name in ("goal_tolerance", "heading_tolerance_deg", "lookahead", "projection_window", "min_progress"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"ExpertConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise InputError(f"ExpertConfig.{name} must be > 0, got {getattr(self, name)}")
         for name in ("lookahead_samples", "stall_steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"ExpertConfig.{name} must be >= 1, got {getattr(self, name)}")
+                raise InputError(f"ExpertConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.detour_turns < 0 or self.max_replans < 0:
-            raise ValueError("ExpertConfig.detour_turns and max_replans must be >= 0")
+            raise InputError("ExpertConfig.detour_turns and max_replans must be >= 0")
 
 
 @dataclass(frozen=True)
