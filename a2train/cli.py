@@ -149,12 +149,12 @@ def _run_eval(args: argparse.Namespace) -> int:
     import csv
 
     from a2train.evaluate import EvalConfig, evaluate, format_table
-    from a2train.matrix import (CSV_COLUMNS, REFERENCE_GOAL_SOURCE, evaluate_matrix, format_matrix, matrix_rows,
-                                parse_navigators)
+    from a2train.matrix import (CSV_COLUMNS, REFERENCE_GOAL_SOURCE, evaluate_matrix, format_matrix, is_named,
+                                matrix_rows, parse_navigators)
 
     if args.policy and args.checkpoint:
         raise InputError("give --checkpoint or --policy, not both")
-    matrix_mode = len(args.checkpoint) > 1 or any("=" in c for c in args.checkpoint)
+    matrix_mode = len(args.checkpoint) > 1 or any(is_named(c) for c in args.checkpoint)
     navigators = parse_navigators(args.checkpoint, args.goal_source)
     first = navigators[0] if navigators else None  # the matrix replaces it row by row
     goal_source = args.goal_source or (first.goal_source if first else REFERENCE_GOAL_SOURCE)

@@ -95,14 +95,19 @@ def trained_goal_source(checkpoint: Path) -> str | None:
     return source if isinstance(source, str) else None
 
 
+def is_named(spec: str) -> bool:
+    """Whether a ``--checkpoint`` value is ``NAME=PATH`` (a path that exists is never split at "=")."""
+    return "=" in spec and not Path(spec).exists()
+
+
 def parse_navigators(specs: list[str], goal_source: str | None) -> list[Navigator]:
     """``NAME=PATH`` (or plain ``PATH``, named by its file or folder) → navigators.
 
     ``goal_source`` None: each one's training goal source (``clip`` when unknown)."""
     navigators, seen = [], set()
     for spec in specs:
-        name, sep, path = spec.partition("=")
-        if not sep:
+        name, _, path = spec.partition("=")
+        if not is_named(spec):
             name, path = Path(spec).stem if Path(spec).is_file() else Path(spec).name, spec
         if not name or not path:
             raise InputError(f"--checkpoint {spec!r}: expected NAME=PATH")

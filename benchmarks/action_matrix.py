@@ -173,7 +173,7 @@ def main() -> None:
     parser.add_argument("--train-episodes", type=int, default=40, help="episodes per training house and action")
     parser.add_argument("--goto-train-episodes", type=int, default=None, help="goTo episodes per training house "
                         "(default: --train-episodes)")
-    parser.add_argument("--val-episodes", type=int, default=25, help="episodes per validation house and action")
+    parser.add_argument("--val-episodes", type=int, default=30, help="episodes per validation house and action")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
     parser.add_argument("--goto-frames", type=int, default=300_000, help="expert frames of the goTo navigator")
     parser.add_argument("--finetune-frames", type=int, default=60_000, help="expert frames of each fine-tune from goTo")

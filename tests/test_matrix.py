@@ -41,7 +41,7 @@ def runs(dataset, tmp_path_factory) -> dict[str, Path]:
 
 def test_learned_goal_checkpoint_round_trips_through_eval(dataset, runs, tmp_path, capsys):
     ckpt = read_checkpoint(latest_checkpoint(runs["goTo"]))
-    assert ckpt.model_args.goal_encoder == "siamese" and ckpt.config["goal_source"] == "learned"
+    assert ckpt.model_args.goal_encoder == "siamese" and ckpt.config["goal"]["source"] == "learned"
     # the goal source comes from the checkpoint's run config; a run directory names its newest checkpoint
     report = tmp_path / "eval.json"
     assert main(["eval", "--data", str(dataset), "--checkpoint", str(runs["goTo"]), "--action", "goTo",
@@ -51,12 +51,18 @@ def test_learned_goal_checkpoint_round_trips_through_eval(dataset, runs, tmp_pat
     # a learned-goal policy given CLIP-style embeddings is refused with a clear message
     assert main(["eval", "--data", str(dataset), "--checkpoint", str(runs["goTo"]), "--goal-source", "pixels"]) == 2
     assert "--goal-source learned" in capsys.readouterr().err
-    # and a separate goal encoder trains too
-    separate = tmp_path / "separate"
-    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--goal-source", "learned",
-                 "--goal-encoder", "separate", "--total-steps", "30", "--bc-batch-episodes", "2", "--no-augment",
-                 "--no-progress", "--out", str(separate)]) == 0
-    assert any(k.startswith("net.goal_visual_encoder.") for k in read_checkpoint(latest_checkpoint(separate)).state_dict)
+    # the other two learned encoders train and evaluate too
+    for encoder in ("separate", "early_fusion"):
+        run = tmp_path / encoder
+        assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--goal-source", "learned",
+                     "--goal-encoder", encoder, "--total-steps", "30", "--bc-batch-episodes", "2", "--no-augment",
+                     "--no-progress", "--out", str(run)]) == 0
+        state = read_checkpoint(latest_checkpoint(run)).state_dict
+        assert any(k.startswith("net.goal_visual_encoder.") for k in state) == (encoder == "separate")
+        assert state["net.visual_encoder.backbone.conv1.weight"].shape[1] == (6 if encoder == "early_fusion" else 3)
+    assert main(["eval", "--data", str(dataset), "--checkpoint", str(tmp_path / "early_fusion"), "--action", "goTo",
+                 "--episodes", "2", "--json", str(report)]) == 0
+    assert json.loads(report.read_text())["actions"]["goTo"]["episodes"] == 2
 
 
 def test_matrix_prints_a_row_per_navigator_and_a_column_per_action(dataset, runs, tmp_path, capsys):
