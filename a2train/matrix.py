@@ -21,6 +21,7 @@ from pathlib import Path
 
 from a2data.errors import InputError
 from a2data.sampling import ACTIONS
+from a2train.checkpoint import checkpoint_file, read_checkpoint
 from a2train.evaluate import EvalConfig, evaluate
 
 #: z of a two-sided 95 % normal interval.
@@ -66,24 +67,8 @@ class Navigator:
     """Goal source it is evaluated with."""
 
 
-def resolve_checkpoint(path: Path) -> Path:
-    """A checkpoint file, or a run directory's newest checkpoint."""
-    from a2train.finetune import latest_checkpoint
-
-    path = Path(path)
-    if path.is_dir():
-        found = latest_checkpoint(path)
-        if found is None:
-            raise InputError(f"{path}: a directory with no checkpoints/ckpt-*.pt (not a finetune run?)")
-        return found
-    if not path.is_file():
-        raise InputError(f"{path}: no such checkpoint file or run directory")
-    return path
-
-
 def trained_goal_source(checkpoint: Path) -> str | None:
     """The goal source a checkpoint's run was trained with, None if its config does not say."""
-    from a2train.checkpoint import read_checkpoint
 
     config = read_checkpoint(checkpoint).config
     if not isinstance(config, dict):
@@ -116,7 +101,7 @@ def parse_navigators(specs: list[str], goal_source: str | None) -> list[Navigato
         if name in seen:
             raise InputError(f"--checkpoint {spec!r}: navigator name {name!r} given twice")
         seen.add(name)
-        checkpoint = resolve_checkpoint(Path(path))
+        checkpoint = checkpoint_file(path)
         navigators.append(Navigator(name, checkpoint, goal_source or trained_goal_source(checkpoint) or "clip"))
     return navigators
 

@@ -34,6 +34,7 @@ import json
 import os
 import resource
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -239,6 +240,9 @@ def main() -> None:
 
     runner = Runner(args.jobs, out / "logs")
     runs = {a: out / "runs" / a for a in ACTIONS}
+    for run in runs.values():  # a stage killed before its first checkpoint starts again
+        if run.exists() and latest_checkpoint(run) is None:
+            shutil.rmtree(run)
     common = ["--algo", "bc", "--goal-source", "learned", "--goal-encoder", args.goal_encoder, "--preset", "small",
               "--split", "train", "--bc-batch-episodes", str(args.batch_episodes), "--no-augment", "--no-progress",
               "--checkpoint-interval", "100000", "--seed", str(args.seed)]

@@ -96,7 +96,7 @@ def test_matrix_bad_inputs_exit_2(dataset, runs, tmp_path, capsys):
     assert main(["eval", "--data", str(dataset), "--checkpoint", f"random={runs['goTo']}"]) == 2
     assert "reference row" in capsys.readouterr().err
     assert main(["eval", "--data", str(dataset), "--checkpoint", f"a={tmp_path}"]) == 2
-    assert "no checkpoints" in capsys.readouterr().err
+    assert "not a finetune run folder" in capsys.readouterr().err
     assert main(["eval", "--data", str(dataset), "--checkpoint", f"a={runs['goTo']}",
                  "--checkpoint", f"a={runs['exit']}"]) == 2
     assert "twice" in capsys.readouterr().err
