@@ -86,14 +86,14 @@ class ImitationBatch(NamedTuple):
 
 def bc_batch(episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], coef: float | None, device: torch.device,
              prev_actions: list[np.ndarray] | None = None):
-    """B episodes (rgb (m, H, W, 3), goal (D,), actions (m,)) → time-major T·B tensors padded to T = max m.
+    """B episodes (rgb (m, H, W, 3), goal (D,) or (H, W, 3), actions (m,)) → time-major T·B tensors padded to T = max m.
 
     ``prev_actions`` (m,) per episode: the action taken before each step (DAgger: the
     learner's); None: the target actions shifted by one (teacher forcing). Padded rows weigh 0."""
     b, t_max = len(episodes), max(len(e[2]) for e in episodes)
     h, w, _ = episodes[0][0].shape[1:]
     rgb = np.zeros((t_max, b, h, w, 3), np.uint8)
-    goal = np.zeros((t_max, b, len(episodes[0][1])), np.float32)
+    goal = np.zeros((t_max, b, *episodes[0][1].shape), episodes[0][1].dtype)
     actions = np.zeros((t_max, b), np.int64)
     weights = np.zeros((t_max, b), np.float32)
     prev = np.zeros_like(actions)
@@ -158,6 +158,15 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
     cache: dict = {}
     cached_frames = 0
     epoch = run.update  # a resumed run re-seeds its shuffle from the update count
+    # render the first epoch's episodes scene by scene into the cache: in shuffled order
+    # nearly every episode would load its scene anew (an environment keeps two)
+    first = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
+    for key in sorted(keys[i] for i in first[run.ranks.rank * per_rank:(run.ranks.rank + 1) * per_rank]):
+        length = len(simulator.dataset.record(*key).expert_actions)
+        if cached_frames + length > cfg.cache_frames:
+            break
+        cache[key] = simulator.expert_frames(key)
+        cached_frames += length
     run.policy.train()
     while not run.done:
         order = np.random.default_rng([config.seed, epoch]).permutation(len(keys))

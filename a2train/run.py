@@ -35,7 +35,7 @@ from a2data.errors import InputError
 from a2train.augment import ImageAugment
 from a2train.checkpoint import CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, save_checkpoint
 from a2train.env import EnvConfig, dataset_selection, goal_dim
-from a2train.policy import PRESETS, ZSONPolicy
+from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
 from a2train.ppo import is_distributed
 
 if TYPE_CHECKING:
@@ -154,19 +154,20 @@ def format_duration(seconds: float) -> str:
     return f"{seconds / 86400:.1f} days"
 
 
-def build_policy(config: "FinetuneConfig", env_goal_dim: int, device: torch.device
+def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: torch.device
                  ) -> tuple[ZSONPolicy, Checkpoint | None, int, int]:
     """Policy from scratch, from ``init``, or from the newest checkpoint when resuming.
 
+    ``env_goal_dim``: width of the environments' goal embeddings, None for goal images.
     Returns (policy, the resumed checkpoint or None, step, update)."""
     resume_from = latest_checkpoint(config.out) if config.resume else None
     source = resume_from or (None if config.init == SCRATCH else Path(config.init))
     torch.manual_seed(config.seed)
+    default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder))
     if source is None:
-        policy_cfg = PRESETS[config.preset](goal_dim=env_goal_dim)
-        return ZSONPolicy(policy_cfg).to(device), None, 0, 0
+        return ZSONPolicy(default_cfg).to(device), None, 0, 0
     # strict: actor, critic and normaliser all come from the checkpoint
-    policy, ckpt = load_policy(source, default_cfg=PRESETS[config.preset](goal_dim=env_goal_dim), goal_dim=env_goal_dim)
+    policy, ckpt = load_policy(source, default_cfg=default_cfg, goal_dim=env_goal_dim, goal_image=env_goal_dim is None)
     if resume_from is None:
         return policy.to(device), None, 0, 0
     return policy.to(device), ckpt, ckpt.step, ckpt.update
