@@ -35,6 +35,8 @@ import pyarrow.parquet as pq
 
 from a2data.atomic import atomic_write, sha256_file
 from a2data.errors import DatasetError
+from a2data.jsontypes import to_json
+from a2data.names import UnsafeNameError, check_path_name
 # EpisodeRecord is also reachable here, its documented name (a2data.shards.EpisodeRecord).
 from a2data.records import PATH_COMPONENT, EpisodeRecord
 
@@ -208,8 +210,9 @@ def _write_parquet(table: pa.Table, path: Path, fmt: ParquetFormat) -> None:
 
 
 def _check_component(kind: str, value: str) -> None:
-    if not isinstance(value, str) or not PATH_COMPONENT.fullmatch(value):
-        raise ValueError(f"{kind} {value!r} is not a folder name (letters, digits, '-', '_', '.', not leading '.')")
+    check_path_name(value, kind)
+    if not PATH_COMPONENT.fullmatch(value):
+        raise UnsafeNameError(f"{kind} {value!r} is not a folder name (letters, digits, '-', '_', '.', not leading '.')")
 
 
 @dataclass(frozen=True)
@@ -421,7 +424,7 @@ def _read_table(path: Path, expected: pa.Schema, table: str) -> pa.Table:
         raise DatasetError(f"{path}: no such file")
     try:
         data = pq.read_table(path)
-    except (pa.ArrowException, OSError) as e:
+    except (pa.ArrowException, OSError, UnicodeDecodeError, ValueError) as e:
         raise DatasetError(f"{path}: not a readable Parquet file ({e})") from None
     problems = _schema_problems(data.schema, expected, table)
     if problems:
@@ -477,16 +480,6 @@ def code_version() -> str:
     return a2data.__version__
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return value.as_posix()
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
-
-
 def write_info(layout: DatasetLayout, info: Mapping[str, Any]) -> dict:
     """Write ``meta/info.json`` atomically; stamps ``schema_version`` and (unless given) ``code_version``.
 
@@ -496,7 +489,7 @@ def write_info(layout: DatasetLayout, info: Mapping[str, Any]) -> dict:
     if info.setdefault("schema_version", SCHEMA_VERSION) != SCHEMA_VERSION:
         raise ValueError(f"info schema_version {info['schema_version']} != {SCHEMA_VERSION}")
     info.setdefault("code_version", code_version())
-    text = json.dumps(info, indent=2, sort_keys=True, default=_json_default) + "\n"
+    text = json.dumps(to_json(info), indent=2, sort_keys=True) + "\n"
     atomic_write(layout.info_path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return info
 
@@ -562,7 +555,10 @@ def _read_rows(path: Path, schema: pa.Schema, table: str, missing_ok: bool) -> l
     for name in ADDED_COLUMNS.get(table, ()):
         if data.schema.get_field_index(name) < 0:
             data = data.append_column(schema.field(name), pa.nulls(len(data), schema.field(name).type))
-    return data.select(schema.names).to_pylist()
+    try:
+        return data.select(schema.names).to_pylist()
+    except (pa.ArrowException, UnicodeDecodeError, ValueError, OverflowError) as e:
+        raise DatasetError(f"{path}: unreadable values ({type(e).__name__}: {str(e)[:120]})") from None
 
 
 def read_scenes_table(layout: DatasetLayout, missing_ok: bool = False) -> list[dict]:

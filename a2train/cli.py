@@ -17,22 +17,23 @@ from a2data.errors import InputError
 from a2train.env import GOAL_SOURCES, GoalConfig
 
 
-def _add_goal_arguments(parser: argparse.ArgumentParser, d: GoalConfig) -> None:
-    parser.add_argument("--goal-source", choices=GOAL_SOURCES, default=d.source,
-                        help="clip: embeddings from `a2data embed`; pixels: random projection of the goal image "
-                             "(tests/dev) (default %(default)s)")
+def _add_goal_arguments(parser: argparse.ArgumentParser, d: GoalConfig, from_checkpoint: bool = False) -> None:
+    default = "default: what the checkpoint was trained with" if from_checkpoint else "default %(default)s"
+    parser.add_argument("--goal-source", choices=GOAL_SOURCES, default=None if from_checkpoint else d.source,
+                        help="clip: embeddings from `a2data embed`; learned: the goal image, encoded by the policy and "
+                             f"trained with it; pixels: random projection of the goal image (tests/dev) ({default})")
     parser.add_argument("--clip-model", default=d.clip_model, help="CLIP model of the stored embeddings (default: the only one)")
     parser.add_argument("--pixel-goal-dim", type=int, default=d.pixel_dim, metavar="D",
                         help="goal width with --goal-source pixels (default %(default)s)")
 
 
-def _goal_config(args: argparse.Namespace) -> GoalConfig:
-    return GoalConfig(source=args.goal_source, clip_model=args.clip_model, pixel_dim=args.pixel_goal_dim)
+def _goal_config(args: argparse.Namespace, source: str | None = None) -> GoalConfig:
+    return GoalConfig(source=source or args.goal_source, clip_model=args.clip_model, pixel_dim=args.pixel_goal_dim)
 
 
 def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     from a2train.finetune import ALGOS, FinetuneConfig
-    from a2train.policy import PRESETS
+    from a2train.policy import LEARNED_GOAL_ENCODERS, PRESETS
 
     d = FinetuneConfig(data=Path("."), action="goTo")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
@@ -84,6 +85,10 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=d.seed, help="seed of weights, episodes and sampling (default %(default)s)")
     parser.add_argument("--device", default=d.device, help="auto, cpu or cuda (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--goal-encoder", choices=LEARNED_GOAL_ENCODERS, default=d.goal_encoder,
+                        help="goal encoder of a new policy with --goal-source learned: the observation's visual encoder "
+                             "(siamese), one of its own (separate), or the goal stacked with the observation as input "
+                             "channels (early_fusion) (default %(default)s)")
     parser.add_argument("--debug-rank-hashes", action="store_true", help="each rank writes a hash of its final weights")
     _add_goal_arguments(parser, d.goal)
 
@@ -99,7 +104,7 @@ def _run_finetune(args: argparse.Namespace) -> int:
     config = FinetuneConfig(
         data=args.data, action=args.action, out=args.out, algo=args.algo, init=args.init, preset=args.preset,
         total_steps=args.total_steps, num_envs=args.num_envs, env_processes=not args.in_process_envs,
-        split=args.split, goal=_goal_config(args), seed=args.seed, device=args.device,
+        split=args.split, goal=_goal_config(args), goal_encoder=args.goal_encoder, seed=args.seed, device=args.device,
         ppo=PPOConfig(num_steps=args.num_steps, **(lr if args.algo == "ppo" else {})),
         critic_warmup=args.critic_warmup,
         bc=BCConfig(cache_frames=args.bc_cache_frames, inflection_weighting=not args.no_inflection_weighting,
@@ -123,8 +128,9 @@ def _eval_parser(parser: argparse.ArgumentParser) -> None:
     from a2train.evaluate import POLICIES, EvalConfig
 
     d = EvalConfig(data=Path("."), policy="random")
-    parser.add_argument("--checkpoint", type=Path, default=d.checkpoint, metavar="FILE|RUN",
-                        help="navigator checkpoint, or a finetune run folder (its newest checkpoint)")
+    parser.add_argument("--checkpoint", action="append", default=[], metavar="[NAME=]PATH",
+                        help="navigator checkpoint or run directory (its newest checkpoint); repeat, or name it "
+                             "(goTo=runs/goTo), for the cross-action matrix with random and expert rows")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
     parser.add_argument("--split", default=d.split, help="only this split, e.g. val (default: all)")
     parser.add_argument("--action", action="append", default=list(d.actions), metavar="A",
@@ -132,31 +138,57 @@ def _eval_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=d.episodes, metavar="N", help="episodes per action (default %(default)s)")
     parser.add_argument("--policy", choices=[p for p in POLICIES if p != "checkpoint"], default=None,
                         help="a reference policy instead of --checkpoint")
+    parser.add_argument("--no-references", action="store_true", help="matrix without the random and expert rows")
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="parallel environments (default %(default)s)")
     parser.add_argument("--env-processes", action="store_true", help="environments in worker processes")
     parser.add_argument("--deterministic", action="store_true", help="arg-max actions instead of sampling")
     parser.add_argument("--seed", type=int, default=d.seed, help="seed of the sampled actions (default %(default)s)")
     parser.add_argument("--device", default=d.device, help="torch device of the policy (default %(default)s)")
-    parser.add_argument("--json-out", type=Path, metavar="FILE", help="write the report as JSON")
-    _add_goal_arguments(parser, d.goal)
+    parser.add_argument("--json", "--json-out", dest="json", type=Path, metavar="FILE", help="write the report as JSON")
+    parser.add_argument("--csv", type=Path, metavar="FILE", help="write one row per (navigator, action) as CSV")
+    _add_goal_arguments(parser, d.goal, from_checkpoint=True)
 
 
 def _run_eval(args: argparse.Namespace) -> int:
-    from a2train.evaluate import EvalConfig, evaluate, format_table
+    import csv
 
+    from a2train.evaluate import EvalConfig, evaluate, format_table
+    from a2train.matrix import (CSV_COLUMNS, REFERENCE_GOAL_SOURCE, evaluate_matrix, format_matrix, is_named,
+                                matrix_rows, parse_navigators)
+
+    if args.policy and args.checkpoint:
+        raise InputError("give --checkpoint or --policy, not both")
+    matrix_mode = len(args.checkpoint) > 1 or any(is_named(c) for c in args.checkpoint)
+    navigators = parse_navigators(args.checkpoint, args.goal_source)
+    first = navigators[0] if navigators else None  # the matrix replaces it row by row
+    goal_source = args.goal_source or (first.goal_source if first else REFERENCE_GOAL_SOURCE)
     config = EvalConfig(
-        data=args.data, checkpoint=args.checkpoint, policy=args.policy or "checkpoint", split=args.split,
-        actions=tuple(args.action), episodes=args.episodes, num_envs=args.num_envs, env_processes=args.env_processes,
-        deterministic=args.deterministic, goal=_goal_config(args), seed=args.seed, device=args.device,
+        data=args.data, checkpoint=first.checkpoint if first else None, policy=args.policy or "checkpoint",
+        split=args.split, actions=tuple(args.action), episodes=args.episodes, num_envs=args.num_envs,
+        env_processes=args.env_processes, deterministic=args.deterministic, goal=_goal_config(args, goal_source),
+        seed=args.seed, device=args.device,
     )
-    report = evaluate(config)
-    print(format_table(report))
-    summary = {k: v for k, v in report.items() if k != "actions"}
-    summary["actions"] = {a: {k: v for k, v in m.items() if k != "per_episode"} for a, m in report["actions"].items()}
-    print(json.dumps(summary["actions"]))
-    if args.json_out:
-        args.json_out.parent.mkdir(parents=True, exist_ok=True)
-        args.json_out.write_text(json.dumps(report, indent=1) + "\n")
+    if matrix_mode:
+        report = evaluate_matrix(config, navigators, references=not args.no_references, progress=True)
+        print(format_matrix(report))
+        rows = matrix_rows(report)
+    else:
+        report = evaluate(config)
+        print(format_table(report))
+        summary = {a: {k: v for k, v in m.items() if k != "per_episode"} for a, m in report["actions"].items()}
+        print(json.dumps(summary))
+        name = report["policy"] if report["policy"] != "checkpoint" else str(config.checkpoint)
+        rows = [{"navigator": name, "action": a, "checkpoint": report["checkpoint"] or "", "goal_source": goal_source,
+                 **{k: m[k] for k in CSV_COLUMNS if k in m}} for a, m in summary.items()]
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+    if args.csv:
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        with open(args.csv, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
     return 0
 
 

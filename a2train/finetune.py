@@ -40,7 +40,7 @@ from a2train.augment import AugmentConfig
 from a2train.bc import BC_STATS, BCConfig, train_bc
 from a2train.dagger import DAGGER_STATS, DAggerConfig, train_dagger
 from a2train.env import EnvConfig, GoalConfig, make_vec_env
-from a2train.policy import PRESETS, to_torch
+from a2train.policy import LEARNED_GOAL_ENCODERS, PRESETS, to_torch
 from a2train.ppo import PPO, PPOConfig, RolloutStorage, bootstrap_value, is_distributed
 from a2train.run import SCRATCH, EpisodeStats, Run, init_distributed, latest_checkpoint
 
@@ -76,7 +76,11 @@ class FinetuneConfig:
     split: str | None = None
     """Dataset split to train on (manifest stem, e.g. ``train``); None: all episodes of the action."""
     goal: GoalConfig = field(default_factory=GoalConfig)
-    """The goal observation (CLIP embeddings or the pixels stand-in)."""
+    """The goal observation (CLIP embeddings, the goal image for a learned encoder, or the pixels stand-in)."""
+    goal_encoder: str = "siamese"
+    """Goal encoder of a new policy with ``goal.source="learned"``: ``siamese`` (the
+    observation's visual encoder), ``separate`` (one of its own) or ``early_fusion``
+    (goal and observation stacked as input channels); see :class:`~a2train.policy.PolicyConfig`."""
     seed: int = 0
     """Seed of weights, episode order, sampling and augmentation."""
     device: str = "auto"
@@ -108,6 +112,8 @@ class FinetuneConfig:
         problems = []
         if self.algo not in ALGOS:
             problems.append(f"--algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.goal_encoder not in LEARNED_GOAL_ENCODERS:
+            problems.append(f"--goal-encoder must be one of {LEARNED_GOAL_ENCODERS}, got {self.goal_encoder!r}")
         if self.preset not in PRESETS:
             problems.append(f"--preset must be one of {tuple(PRESETS)}, got {self.preset!r}")
         for name in ("total_steps", "num_envs", "checkpoint_interval", "log_interval"):

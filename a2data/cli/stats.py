@@ -6,8 +6,13 @@ import argparse
 from pathlib import Path
 
 from ..errors import InputError
+from . import report_problems
 from ..reader import open_dataset
 from ..stats import StatsConfig, write_report
+
+
+MAX_BINS = 10_000
+"""Most histogram bins drawn (a figure is a few hundred pixels wide)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.bins < 1:
-        raise InputError(f"--bins must be >= 1, got {args.bins}")
+    if not 1 <= args.bins <= MAX_BINS:
+        raise InputError(f"--bins must be in 1..{MAX_BINS}, got {args.bins}")
     if args.paths_per_scene < 0:
         raise InputError(f"--paths-per-scene must be >= 0, got {args.paths_per_scene}")
     if args.max_topdown < 0:
@@ -36,8 +41,12 @@ def run(args: argparse.Namespace) -> int:
     dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
     if len(dataset) == 0:
         raise InputError(f"{args.path}: no episodes match the selection")
-    written = write_report(dataset, args.out, StatsConfig(
-        bins=args.bins, paths_per_scene=args.paths_per_scene, max_topdown_scenes=args.max_topdown, seed=args.seed,
-        progress=not args.no_progress))
-    print(f"a2data stats: {len(dataset)} episodes → {len(written) - 1} figures and {written['README']}")
-    return 0
+    damaged = dataset.damaged()
+    problems = list(damaged.values())
+    dataset = dataset.without(damaged)
+    if len(dataset):
+        config = StatsConfig(bins=args.bins, paths_per_scene=args.paths_per_scene, max_topdown_scenes=args.max_topdown,
+                             seed=args.seed, progress=not args.no_progress)
+        written = write_report(dataset, args.out, config, problems)
+        print(f"a2data stats: {len(dataset)} episodes → {len(written) - 1} figures and {written['README']}")
+    return report_problems("stats", problems)
