@@ -36,7 +36,8 @@ from ..errors import DatasetError, InputError
 from ..export import JSON_GZ, _manifest_folder, check_output_options, _scene_path_text, _split_name, _write_atomic, \
     json_gz_bytes, scene_file
 from ..scenes.uri import parse_uri
-from ..shards import DatasetLayout, read_info, read_scenes_table, read_shards_table, verify_shard_against
+from ..metadata import read_meta
+from ..shards import DatasetLayout, verify_shard_against
 from ..sim import replay_actions
 from .chain import VLN_ACTION
 from .record import VLNRecord, read_vln_shard
@@ -148,10 +149,11 @@ def export_vlnce(config: VLNCEExportConfig, log: Callable[[str], None] = print) 
     from ..reader import open_dataset
 
     layout = DatasetLayout(Path(config.dataset))
-    info = read_info(layout)
-    if VLN_ACTION not in info.get("actions", {}):
+    meta = read_meta(layout, scenes_missing_ok=False)
+    info = meta.info
+    if VLN_ACTION not in info.actions:
         raise InputError(f"dataset at {layout.root} has no vln episodes (build them with "
-                         f"`a2data build --action vln`); it holds {', '.join(sorted(info.get('actions', {}))) or 'none'}")
+                         f"`a2data build --action vln`); it holds {', '.join(sorted(info.actions)) or 'none'}")
     split = _split_name(config, info, [VLN_ACTION])
     split_dir = Path(config.out) / split
     if split_dir.exists() and any(split_dir.iterdir()):
@@ -159,8 +161,8 @@ def export_vlnce(config: VLNCEExportConfig, log: Callable[[str], None] = print) 
             raise InputError(f"{split_dir} exists; pass --overwrite to replace it or choose another --split / --out")
         shutil.rmtree(split_dir)
     base = Path(config.data_root) if config.data_root is not None else _manifest_folder(info, [VLN_ACTION])
-    ok = {r["scene_id"]: r["uri"] for r in read_scenes_table(layout) if r["action"] == VLN_ACTION and r["status"] == "ok"}
-    rows = sorted((r for r in read_shards_table(layout) if r["action"] == VLN_ACTION and r["scene_id"] in ok),
+    ok = {r["scene_id"]: r["uri"] for r in meta.scenes if r["action"] == VLN_ACTION and r["status"] == "ok"}
+    rows = sorted((r for r in meta.shards if r["action"] == VLN_ACTION and r["scene_id"] in ok),
                   key=lambda r: (r["scene_id"], r["shard_index"]))
     records: list[VLNRecord] = []
     for row in rows:
