@@ -63,8 +63,8 @@ def main(argv: list[str] | None = None) -> int:
         report = vln_eval(config)
         table = format_table(report)
         print(f"\n--subtasks {subtasks} ({time.perf_counter() - t:.0f} s)\n{table}")
-        flags = " ".join(f"--navigator {a}={p}" for a, p in navigators)
-        eval_command = (f"a2train vln-eval --episodes {args.data} {flags} --goal {args.goal} --subtasks {subtasks} "
+        flags = "".join(f" --navigator {a}={p}" for a, p in navigators)
+        eval_command = (f"a2train vln-eval --episodes {args.data}{flags} --goal {args.goal} --subtasks {subtasks} "
                         f"--m-s {args.m_s} --m-e {args.m_e} --rows {' '.join(rows)}"
                         + (f" --limit {args.limit}" if args.limit else ""))
         sections.append(f"### Sub-tasks: {subtasks}\n\n```\n{eval_command}\n```\n\n```\n{table}\n```\n")
