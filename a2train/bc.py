@@ -10,7 +10,7 @@ the expert actions. Episodes are split over ranks; gradients are averaged over t
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -47,8 +47,6 @@ class BCConfig:
             raise InputError(f"--bc-batch-episodes must be >= 1 and cache_frames >= 0, got "
                              f"{self.batch_episodes} and {self.cache_frames}")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def inflection_weights(actions: np.ndarray, coef: float) -> np.ndarray:

@@ -28,7 +28,6 @@ Run folders (``a2train finetune --out``) keep ``checkpoints/ckpt-NNNNNN.pt``;
 from __future__ import annotations
 
 import _compat_pickle
-import dataclasses
 import os
 import pickle
 import re
@@ -41,6 +40,7 @@ from typing import Any
 import torch
 
 from a2data.atomic import atomic_write
+from a2data.jsontypes import to_json
 from a2data.errors import InputError
 from a2train.policy import PolicyConfig, ZSONPolicy, goal_mismatch
 
@@ -95,14 +95,6 @@ class Checkpoint:
     """The file it came from."""
 
 
-def _plain(value: Any) -> Any:
-    """Dataclasses (configs) to dicts so a file loads without our classes."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return value.to_dict() if hasattr(value, "to_dict") else dataclasses.asdict(value)
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    return value
-
 
 def save_checkpoint(path: str | os.PathLike, policy: ZSONPolicy, config: Any = None,
                     optimizer: torch.optim.Optimizer | None = None, step: int = 0, update: int = 0) -> Path:
@@ -112,7 +104,7 @@ def save_checkpoint(path: str | os.PathLike, policy: ZSONPolicy, config: Any = N
     payload = {
         "format_version": FORMAT_VERSION,
         "state_dict": {POLICY_PREFIX + k: v.detach().cpu() for k, v in policy.state_dict().items()},
-        "config": _plain(config) if config is not None else {},
+        "config": to_json(config) if config is not None else {},
         "model_args": policy.cfg.to_dict(),
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "step": int(step),

@@ -24,7 +24,7 @@ from the saved update count.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -82,8 +82,6 @@ class DAggerConfig:
         """β of iteration ``iteration`` (0-based)."""
         return max(self.beta_min, self.beta_start * self.beta_decay ** iteration)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass(frozen=True)

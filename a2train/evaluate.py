@@ -13,13 +13,13 @@ generator or taking the arg-max with ``deterministic``), and two references —
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from a2data.errors import InputError
+from a2data.jsontypes import to_json
 from a2data.reader import open_dataset
 from a2train.env import EnvConfig, GoalConfig, goal_dim, make_vec_env
 
@@ -163,7 +163,7 @@ def evaluate(config: EvalConfig) -> dict:
         raise InputError(f"dataset at {config.data} has no {', '.join(unknown)} episodes"
                          + (f" in split {config.split!r}" if config.split else ""))
     report = {"policy": config.policy, "checkpoint": str(config.checkpoint) if config.checkpoint else None,
-              "split": config.split, "config": json.loads(json.dumps(asdict(config), default=str)), "actions": {}}
+              "split": config.split, "config": to_json(config), "actions": {}}
     for action in actions:
         report["actions"][action] = evaluate_action(config, action)
     return report

@@ -28,14 +28,14 @@ identical to an uninterrupted one.
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 from torch import distributed as distrib
 
 from a2data.errors import InputError
+from a2data.jsontypes import to_json
 from a2train.augment import AugmentConfig
 from a2train.bc import BC_STATS, BCConfig, train_bc
 from a2train.dagger import DAGGER_STATS, DAggerConfig, train_dagger
@@ -131,8 +131,8 @@ class FinetuneConfig:
             raise InputError("; ".join(problems))
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        return json.loads(json.dumps(d, default=str))
+        """The config as plain JSON types (:func:`a2data.jsontypes.to_json`)."""
+        return to_json(self)
 
     def env_config(self, **overrides) -> EnvConfig:
         """The environments of this run (``overrides``: other :class:`EnvConfig` fields)."""

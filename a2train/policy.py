@@ -29,7 +29,7 @@ episode, which zeroes the recurrent state and feeds the start action token.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -37,6 +37,8 @@ import torch
 import torch.nn.functional as F
 from torch import distributed as distrib
 from torch import nn
+
+from a2data.jsontypes import config_from_json, to_json
 
 #: Observation keys the policy reads.
 RGB_KEY, GOAL_KEY = "rgb", "goal"
@@ -160,18 +162,12 @@ class PolicyConfig:
         return self.hidden_size + self.goal_feature_size + self.action_embedding_dim
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["layers"] = list(self.layers)
-        return d
+        return to_json(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
         """Inverse of :meth:`to_dict`; unknown keys (from newer versions) are ignored."""
-        known = {f.name for f in fields(cls)}
-        kwargs = {k: v for k, v in d.items() if k in known}
-        if "layers" in kwargs:
-            kwargs["layers"] = tuple(kwargs["layers"])
-        return cls(**kwargs)
+        return config_from_json(cls, d)
 
 
 PRESETS: dict[str, Callable[..., PolicyConfig]] = {"zson": PolicyConfig.zson, "small": PolicyConfig.small}

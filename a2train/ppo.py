@@ -20,7 +20,7 @@ which is what ``DistributedDataParallel`` does. Otherwise it is a plain process.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Iterator, NamedTuple
 
 import torch
@@ -76,8 +76,6 @@ class PPOConfig:
         if problems:  # user values (--num-steps, --lr): exit 2 from the CLI
             raise InputError("; ".join(problems))
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 # --------------------------------------------------------------------------- GAE

@@ -14,7 +14,7 @@ without ``USE_ATG_FIX``). An episode ends on STOP, which is a success when
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,8 +58,6 @@ class RewardConfig:
         return cls(success_distance=agent.success_distance, angle_success_deg=agent.angle_success_deg,
                    max_steps=agent.max_steps, **overrides)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 # --------------------------------------------------------------------------- pure functions
