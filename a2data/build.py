@@ -55,6 +55,8 @@ from .shards import (
     verify_shard_against,
     write_shard,
 )
+from .vln import VLN_ACTION, VLNConfig, sample_vln_episodes, write_vln_shard
+from .vln.chain import eligibility_problem as vln_eligibility_problem
 
 EXECUTORS = ("local", "ray")
 MAX_EPISODES_PER_SCENE = 10_000_000
@@ -80,7 +82,7 @@ class BuildConfig:
     """Everything ``a2data build`` does; the CLI parses into this."""
 
     action: str
-    """One of goTo, goPast, goInto, goThrough, exit."""
+    """One of goTo, goPast, goInto, goThrough, exit, or vln (chains of them with instructions)."""
     scenes: Path
     """Manifest of scene URIs (one per line)."""
     out: Path = Path("a2nav-dataset")
@@ -114,9 +116,12 @@ class BuildConfig:
     render: RenderConfig = field(default_factory=RenderConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
+    vln: VLNConfig = field(default_factory=VLNConfig)
+    """Chains and instructions of ``--action vln`` (recorded in the settings of vln only)."""
 
     def __post_init__(self) -> None:
-        check_action(self.action)
+        if self.action != VLN_ACTION:
+            check_action(self.action)
         if not 1 <= self.episodes_per_scene <= MAX_EPISODES_PER_SCENE:
             raise InputError(f"--episodes-per-scene must be in 1..{MAX_EPISODES_PER_SCENE:,}, got {self.episodes_per_scene}")
         if not 1 <= self.shard_size <= MAX_SHARD_SIZE:
@@ -146,6 +151,7 @@ class BuildConfig:
             "render": self.render,
             "sampling": self.sampling,
             "expert": self.expert,
+            **({"vln": self.vln} if self.action == VLN_ACTION else {}),
         })
 
 
@@ -216,15 +222,21 @@ def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> 
             "num_entrances": len(context.entrances),
             "regions_inferred": bool(context.scene.metadata.get("regions_inferred", False)),
         }
-        problem = eligibility_problem(context, task.action)
+        vln = task.action == VLN_ACTION
+        problem = vln_eligibility_problem(context, config.vln) if vln else eligibility_problem(context, task.action)
         if problem is not None:
             return ShardResult(task, "skipped", problem, scene=scene_info, seconds=time.perf_counter() - started)
-        records, rejections = sample_episodes(
-            context, task.action, task.count, task.first_episode_id, task.seed, config.sampling, config.expert, progress
-        )
+        if vln:
+            records, rejections = sample_vln_episodes(context, task.count, task.first_episode_id, task.seed,
+                                                      config.sampling, config.vln, config.expert, progress)
+        else:
+            records, rejections = sample_episodes(
+                context, task.action, task.count, task.first_episode_id, task.seed, config.sampling, config.expert,
+                progress)
         layout = DatasetLayout(out)
         try:
-            info = write_shard(layout.shard_path(task.action, task.scene_id, task.shard_index), records)
+            write = write_vln_shard if vln else write_shard
+            info = write(layout.shard_path(task.action, task.scene_id, task.shard_index), records)
         except OSError as error:
             if error.errno not in OUTPUT_ERRNOS:
                 raise
