@@ -154,3 +154,43 @@ def test_vln_eval_text_and_clip_image_goals_with_random_clip_weights(tmp_path, c
                      "--m-e", "8", "--no-progress", "--json"]) == 0
         report = json.loads(capsys.readouterr().out)
         assert report["config"]["goal"] == goal and report["rows"]["a2nav"]["steps"] <= 8
+
+
+def test_vln_eval_runs_learned_goal_navigators_on_goal_images(tmp_path, capsys):
+    """A navigator that encodes goal images itself gets each sub-task's goal image (uint8,
+    at its view size); text goals are refused for it."""
+    import torch
+
+    from dataset_fixtures import build_dataset
+
+    from a2train.checkpoint import save_checkpoint
+    from a2train.cli import main
+    from a2train.policy import PolicyConfig, ZSONPolicy, goal_overrides
+
+    data = build_dataset(tmp_path, ["procedural:3"], ["vln"], 2, shard_size=2)
+    torch.manual_seed(0)
+    seen = []
+    ckpts = {}
+    for encoder in ("siamese", "early_fusion"):
+        policy = ZSONPolicy(PolicyConfig.small(image_size=32, **goal_overrides(None, encoder)))
+        ckpts[encoder] = save_checkpoint(tmp_path / f"{encoder}.pt", policy, config={"goal": {"source": "learned"}})
+    original = ZSONPolicy.act
+
+    def spy(self, observations, *args, **kwargs):
+        seen.append((observations["goal"].dtype, tuple(observations["goal"].shape)))
+        return original(self, observations, *args, **kwargs)
+
+    ZSONPolicy.act = spy
+    try:
+        capsys.readouterr()
+        argv = ["vln-eval", "--episodes", str(data), "--navigator", f"goTo={ckpts['siamese']}",
+                "--navigator", f"exit={ckpts['early_fusion']}", "--rows", "goto", "a2nav",
+                "--m-s", "4", "--m-e", "10", "--no-progress", "--json"]
+        assert main(argv) == 0
+    finally:
+        ZSONPolicy.act = original
+    report = json.loads(capsys.readouterr().out)
+    assert set(report["rows"]) == {"goto", "a2nav"} and report["rows"]["a2nav"]["episodes"] == 2
+    assert seen and all(dtype == torch.uint8 and shape == (1, 32, 32, 3) for dtype, shape in seen)
+    assert main(argv[:-1] + ["--goal", "text", "--clip-pretrained", "none"]) == 2
+    assert "use --goal image" in capsys.readouterr().err

@@ -216,9 +216,12 @@ class VLNEvaluator:
             policy.to(self.config.device).eval()
             goal = (ckpt.config or {}).get("goal", {}) if isinstance(ckpt.config, dict) else {}
             source = self.config.goal_source or goal.get("source", "clip")
-            if source not in ("clip", "pixels"):
-                raise InputError(f"--navigator {action}={path}: goal source {source!r} cannot take image goals here "
-                                 f"(clip or pixels)")
+            if source not in ("clip", "pixels", "learned"):
+                raise InputError(f"--navigator {action}={path}: unknown goal source {source!r} "
+                                 f"(clip, pixels or learned)")
+            if source == "learned" and self.config.goal == "text":
+                raise InputError(f"--navigator {action}={path}: the navigator encodes goal images itself "
+                                 f"(--goal-source learned), so it cannot take CLIP text goals: use --goal image")
             out[action] = (policy, {"source": source, "pixel_dim": int(goal.get("pixel_dim", self.config.pixel_dim))})
         return out
 
@@ -231,7 +234,9 @@ class VLNEvaluator:
         return self._clip
 
     def goal_vector(self, action_source: dict, subtask, gold_subtask) -> np.ndarray:
-        """The goal observation of one sub-task for a navigator trained with ``action_source``."""
+        """The goal observation of one sub-task for a navigator trained with ``action_source``:
+        an L2-normalised (D,) embedding, or the (H, W, 3) uint8 goal image for a navigator
+        that encodes goal images itself (``learned``)."""
         if self.config.goal == "text":
             if self._text is None:
                 from .actionmap import ClipTextEmbedder
@@ -239,6 +244,11 @@ class VLNEvaluator:
                 self._text = ClipTextEmbedder(self.config.clip_model, self.config.clip_weights,
                                               self.config.clip_pretrained)
             vector = self._text.embed([subtask.landmark])[0]
+        elif action_source["source"] == "learned":  # the goal image itself, at the view's size
+            from a2data.images import decode_png
+            from a2train.env import goal_image_observation
+
+            return goal_image_observation(decode_png(gold_subtask.goal_image), (self.image_size, self.image_size))
         elif action_source["source"] == "pixels":
             from a2data.images import decode_png
             from a2train.env import pixel_goal_embedding

@@ -139,7 +139,9 @@ class PolicyNavigator:
 
         from a2train.policy import to_torch
 
-        observations = to_torch({"rgb": rgb[None], "goal": np.asarray(goal, np.float32)[None]}, self.device)
+        goal = np.asarray(goal)
+        goal = goal if goal.dtype == np.uint8 else goal.astype(np.float32)  # goal images stay uint8
+        observations = to_torch({"rgb": rgb[None], "goal": goal[None]}, self.device)
         masks = torch.tensor([not self.first], device=self.device)
         with torch.no_grad():
             result = self.policy.act(observations, self.hidden, self.prev, masks, self.deterministic, self.generator)
