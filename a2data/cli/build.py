@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..build import EXECUTORS, BuildConfig, build
 from ..sampling import ACTIONS, REJECTION_REASONS
+from ..vln.chain import VLN_REJECTION_REASONS
 
 _DEFAULTS = BuildConfig(action="goTo", scenes=Path("."))
 EPILOG_COLUMNS = 100
@@ -17,9 +18,10 @@ def rejections_epilog() -> str:
     """``--help``'s explanation of the rejection reasons the summary counts."""
     import textwrap
 
-    width = max(map(len, REJECTION_REASONS))
+    reasons = {**REJECTION_REASONS, **VLN_REJECTION_REASONS}
+    width = max(map(len, reasons))
     lines = [textwrap.fill(text, EPILOG_COLUMNS, initial_indent=f"  {reason:<{width}}  ", subsequent_indent=" " * (width + 4))
-             for reason, text in REJECTION_REASONS.items()]
+             for reason, text in reasons.items()]
     return "rejection reasons (proposals dropped, counted in the summary and meta/shards.parquet):\n" + "\n".join(lines)
 
 
@@ -27,7 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = _DEFAULTS
     parser.epilog = rejections_epilog()
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.add_argument("--action", required=True, metavar="ACTION", help=f"one of {', '.join(ACTIONS)}")
+    parser.add_argument("--action", required=True, metavar="ACTION",
+                        help=f"one of {', '.join(ACTIONS)}, or vln (instructions over chains of them)")
     parser.add_argument("--scenes", required=True, type=Path, metavar="MANIFEST", help="text file of scene URIs")
     parser.add_argument("--out", type=Path, default=d.out, help="dataset directory (default %(default)s)")
     parser.add_argument("--episodes-per-scene", type=int, default=d.episodes_per_scene, metavar="N",
@@ -39,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace this action's episodes in --out")
     parser.add_argument("--executor", choices=EXECUTORS, default=d.executor, help="local process pool or Ray (default %(default)s)")
     parser.add_argument("--ray-address", default=None, help="Ray cluster address, e.g. auto (default: start a local Ray)")
+    parser.add_argument("--ray-timeout", type=float, default=d.ray_timeout_s, metavar="S",
+                        help="seconds Ray gets to start or answer (default %(default)s)")
     parser.add_argument("--data-root", type=Path, default=None, help="resolve relative manifest entries against this folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -56,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         executor=args.executor,
         ray_address=args.ray_address,
+        ray_timeout_s=args.ray_timeout,
         data_root=args.data_root,
         progress=not args.no_progress,
     )

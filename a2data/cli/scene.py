@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from ..entrances import MODES, EntranceConfig, find_entrances
@@ -73,8 +74,8 @@ def run(args: argparse.Namespace) -> int:
     from ..scenes.mesh import export_scene
     from ..topdown import save_topdown
 
-    if args.resolution <= 0:
-        raise InputError(f"--resolution must be > 0 m, got {args.resolution}")
+    if not (math.isfinite(args.resolution) and args.resolution > 0):
+        raise InputError(f"--resolution must be a finite number > 0 m, got {args.resolution}")
     scene = load_scene(args.uri, base=args.data_root)
     navmaps = build_navmaps(scene, config=NavMapConfig(resolution=args.resolution))
     if args.room_labels == "clip":
