@@ -226,15 +226,29 @@ def _wait_for(condition, seconds: float = 120.0) -> None:
     raise AssertionError("timed out")
 
 
+def _kill_one_worker(proc: subprocess.Popen) -> bool:
+    """SIGKILL one pool worker of the running build ``proc``; False if the build ended first."""
+    while proc.poll() is None:
+        for pid in sorted(_workers(proc.pid)):
+            try:
+                os.kill(pid, signal.SIGKILL)
+                return True
+            except ProcessLookupError:
+                continue
+        time.sleep(0.01)
+    return False
+
+
 def test_killed_worker_is_retried_and_the_build_is_unchanged(tmp_path):
     uris = ("procedural:21", "procedural:22")
+    episodes, shard = 40, 2  # 40 tasks: the build is still running when the first shard lands
     reference = tmp_path / "reference"
-    assert build(tmp_path, reference, "--workers", "1", uris=uris, episodes=4, shard=2) == 0
+    assert build(tmp_path, reference, "--workers", "1", uris=uris, episodes=episodes, shard=shard) == 0
     out = tmp_path / "out"
-    proc = subprocess.Popen(_build_cmd(tmp_path, out, uris, 4, 2), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for(lambda: len(_workers(proc.pid)) >= 1)
-    time.sleep(1.0)
-    os.kill(sorted(_workers(proc.pid))[0], signal.SIGKILL)
+    proc = subprocess.Popen(_build_cmd(tmp_path, out, uris, episodes, shard), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: proc.poll() is not None or len(list(out.glob("data/goTo/*/shard-*.parquet"))) >= 1)
+    assert _kill_one_worker(proc), "the build ended before a worker could be killed"
     stdout, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
     assert "Traceback" not in stderr and "done in" in stdout
@@ -281,9 +295,10 @@ def test_ctrl_c_stops_quickly_keeps_shards_and_resume_finishes(tmp_path):
 
 
 def test_workers_exit_when_the_build_is_sigkilled(tmp_path):
-    proc = subprocess.Popen(_build_cmd(tmp_path, tmp_path / "out", ("procedural:21", "procedural:22"), 8, 1),
+    proc = subprocess.Popen(_build_cmd(tmp_path, tmp_path / "out", ("procedural:21", "procedural:22"), 40, 1),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for(lambda: len(_workers(proc.pid)) >= 2)
+    _wait_for(lambda: proc.poll() is not None or len(_workers(proc.pid)) >= 2)
+    assert proc.poll() is None, "the build ended before its workers were seen"
     workers = _workers(proc.pid) | _descendants(proc.pid)
     proc.kill()
     proc.wait()
