@@ -361,8 +361,12 @@ def find_floor_levels(scene: Scene, config: NavMapConfig = NavMapConfig()) -> tu
     return tuple(Level(i, y) for i, y in enumerate(sorted(chosen)))
 
 
-def _rasterise_sections(mesh, heights: list[float], shape, x0: float, z0: float, res: float) -> np.ndarray:
-    """Cells crossed by the mesh's horizontal cross-sections at ``heights`` → (H, W) bool."""
+def rasterise_sections(mesh, heights: list[float], shape, x0: float, z0: float, res: float) -> np.ndarray:
+    """Cells crossed by the mesh's horizontal cross-sections at ``heights`` → (H, W) bool.
+
+    The grid is (H, W) = ``shape`` with cell (row, col) centred at
+    ``(x0 + (col + ½)·res, z0 + (row + ½)·res)``; the map builder uses it for zero-thickness
+    walls, room inference for full-height structure beside a passage."""
     import trimesh
 
     blocked = np.zeros(shape, dtype=np.uint8)
@@ -448,7 +452,7 @@ def build_navmap(
 
     free = (floor_ok & clear).reshape(height, width)
     # 3. Cross-sections: thin walls that vertical rays slip past.
-    sections = _rasterise_sections(mesh, [level.floor_y + h for h in config.slice_heights], (height, width), x0, z0, res)
+    sections = rasterise_sections(mesh, [level.floor_y + h for h in config.slice_heights], (height, width), x0, z0, res)
     free &= ~sections
 
     # 4. Agent radius: keep cells whose centre is farther than radius + margin from

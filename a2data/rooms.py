@@ -35,7 +35,7 @@ from scipy import ndimage
 
 from .agent import AgentConfig
 from .errors import InputError
-from .navmap import NavMap, NavMapConfig, _rasterise_sections, build_navmaps
+from .navmap import NavMap, NavMapConfig, rasterise_sections, build_navmaps
 from .raycast import RayCaster
 from .scenes.model import Region, Scene
 from .scenes.uri import REGION_MODES
@@ -130,7 +130,7 @@ def header_cells(navmap: NavMap, overhead: np.ndarray, config: RoomConfig) -> np
 
 def full_height_cells(navmap: NavMap, mesh, config: RoomConfig) -> np.ndarray:
     """(H, W) bool: cells crossed by the mesh's cross-section ``jamb_height`` above the floor."""
-    return _rasterise_sections(mesh, [navmap.floor_y + config.jamb_height], navmap.shape, navmap.x0, navmap.z0, navmap.resolution)
+    return rasterise_sections(mesh, [navmap.floor_y + config.jamb_height], navmap.shape, navmap.x0, navmap.z0, navmap.resolution)
 
 
 # --------------------------------------------------------------------------------------
