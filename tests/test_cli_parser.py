@@ -49,3 +49,12 @@ def test_valid_arguments_still_parse():
 
     args = build_parser().parse_args(["build", "--action", "goInto", "--scenes", "m.txt", "--episodes-per-scene=3"])
     assert args.episodes_per_scene == 3
+
+
+def test_a_mistyped_command_or_choice_gets_the_closest_one(capsys):
+    err = usage_error(a2data_main, ["biuld", "--action", "goInto"], capsys)
+    assert "invalid choice: 'biuld'" in err and err.rstrip().endswith("(did you mean build?)")
+    err = usage_error(a2train_main, ["fintune"], capsys)
+    assert err.rstrip().endswith("(did you mean finetune?)")
+    err = usage_error(a2data_main, ["zzzz"], capsys)
+    assert "invalid choice" in err and "did you mean" not in err

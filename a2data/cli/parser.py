@@ -10,6 +10,10 @@ Two changes from :class:`argparse.ArgumentParser`:
       usage: a2data build [-h] --action ACTION --scenes MANIFEST ...
       a2data build: error: unrecognized arguments: --episode-per-scene 3 (did you mean --episodes-per-scene?)
 
+- a value outside an argument's choices (a mistyped command, too) gets the closest choice::
+
+      a2data: error: argument COMMAND: invalid choice: 'biuld' (choose from ...) (did you mean build?)
+
 Sub-parsers made with ``add_subparsers().add_parser`` are of the same class.
 """
 
@@ -17,10 +21,13 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import re
 import sys
 
 SUGGESTION_CUTOFF = 0.6
-"""Least :func:`difflib.get_close_matches` similarity of a suggested flag (0–1)."""
+"""Least :func:`difflib.get_close_matches` similarity of a suggested flag or choice (0–1)."""
+
+_INVALID_CHOICE = re.compile(r"^argument (?P<name>.+?): invalid choice: '(?P<value>[^']*)'")
 
 
 def suggest_flag(unknown: str, known: list[str]) -> str | None:
@@ -57,7 +64,20 @@ class CommandParser(argparse.ArgumentParser):
         unknown = self._unknown_flags()
         if unknown and not message.startswith("unrecognized"):
             message += f"; unrecognized arguments: {' '.join(unknown)}"
-        super().error(message + did_you_mean(unknown, [s for s in self._option_string_actions if s.startswith("--")]))
+        hint = did_you_mean(unknown, [s for s in self._option_string_actions if s.startswith("--")])
+        super().error(message + (hint or self._closest_choice(message)))
+
+    def _closest_choice(self, message: str) -> str:
+        """`` (did you mean X?)`` for an ``invalid choice`` error whose value is close to a choice."""
+        match = _INVALID_CHOICE.match(message)
+        if match is None:
+            return ""
+        for action in self._actions:
+            if action.choices is not None and argparse._get_action_name(action) == match["name"]:
+                close = difflib.get_close_matches(match["value"], [str(c) for c in action.choices], n=1,
+                                                  cutoff=SUGGESTION_CUTOFF)
+                return f" (did you mean {close[0]}?)" if close else ""
+        return ""
 
     def _unknown_flags(self) -> list[str]:
         """The ``--flags`` this parser was given and does not know (a parser with
