@@ -382,12 +382,22 @@ def write_shard(path: Path | str, records: Sequence[EpisodeRecord], fmt: Parquet
         values = sorted({getattr(r, name) for r in records})
         if len(values) > 1:
             raise ValueError(f"shard {path}: records mix {name} values {values[:5]}")
-    ids = np.array([r.episode_id for r in records], dtype=np.int64)
+    return write_episode_table(path, records_to_table(records), [r.episode_id for r in records], fmt)
+
+
+def write_episode_table(path: Path | str, table: pa.Table, episode_ids: Sequence[int],
+                        fmt: ParquetFormat = PARQUET_FORMAT) -> ShardInfo:
+    """Write one shard's episode ``table`` (rows in ``episode_ids`` order) atomically to
+    ``path``: the one writer of every shard kind (episodes, VLN episodes).
+
+    The same table gives byte-identical files. Episode ids must increase.
+    """
+    path = Path(path)
+    ids = np.asarray(episode_ids, dtype=np.int64)
     if np.any(np.diff(ids) <= 0):
         raise ValueError(f"shard {path}: episode ids must be strictly increasing")
-    table = records_to_table(records)
     digest = atomic_write(path, lambda tmp: _write_parquet(table, tmp, fmt))
-    return ShardInfo(path=path, rows=len(records), sha256=digest)
+    return ShardInfo(path=path, rows=table.num_rows, sha256=digest)
 
 
 ADDED_COLUMNS = {"scenes": ("regions_inferred",)}
@@ -418,7 +428,9 @@ def _schema_problems(schema: pa.Schema, expected: pa.Schema, table: str) -> list
     return problems
 
 
-def _read_table(path: Path, expected: pa.Schema, table: str) -> pa.Table:
+def read_table(path: Path, expected: pa.Schema, table: str) -> pa.Table:
+    """A Parquet file checked against ``expected`` (schema version, table kind, columns);
+    :class:`DatasetError` naming the file."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: no such file")
@@ -434,7 +446,7 @@ def _read_table(path: Path, expected: pa.Schema, table: str) -> pa.Table:
 
 def read_shard(path: Path | str) -> pa.Table:
     """Read a shard, checking schema version and columns; raise :class:`DatasetError` naming the file."""
-    return _read_table(Path(path), EPISODE_SCHEMA, "episodes")
+    return read_table(Path(path), EPISODE_SCHEMA, "episodes")
 
 
 def read_shard_records(path: Path | str) -> list[EpisodeRecord]:
@@ -551,7 +563,7 @@ def write_shards_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: Parq
 def _read_rows(path: Path, schema: pa.Schema, table: str, missing_ok: bool) -> list[dict]:
     if missing_ok and not path.exists():
         return []
-    data = _read_table(path, schema, table)
+    data = read_table(path, schema, table)
     for name in ADDED_COLUMNS.get(table, ()):
         if data.schema.get_field_index(name) < 0:
             data = data.append_column(schema.field(name), pa.nulls(len(data), schema.field(name).type))

@@ -349,4 +349,4 @@ def test_shards_table_and_verify(layout, records):
     assert verify_shard_against(back, layout) == [f"{back['path']}: missing"]
 
     with pytest.raises(DatasetError, match=r"holds a 'shards' table, expected 'scenes'"):
-        shards._read_table(layout.shards_path, shards.SCENES_SCHEMA, "scenes")
+        shards.read_table(layout.shards_path, shards.SCENES_SCHEMA, "scenes")

@@ -20,20 +20,18 @@ from typing import Sequence
 import numpy as np
 import pyarrow as pa
 
-from ..atomic import atomic_write
 from ..errors import DatasetError
 from ..shards import (
     EPISODE_SCHEMA,
     HF_METADATA_KEY,
-    PARQUET_FORMAT,
     POSITION,
     ROTATION,
     EpisodeRecord,
     ShardInfo,
-    _read_table,
-    _write_parquet,
     iter_records,
+    read_table,
     records_to_table,
+    write_episode_table,
 )
 
 KINDS = ("object", "region")
@@ -195,13 +193,7 @@ def vln_table(records: Sequence[VLNRecord]) -> pa.Table:
 
 def write_vln_shard(path: Path | str, records: Sequence[VLNRecord]) -> ShardInfo:
     """Write VLN ``records`` atomically (same records → same bytes)."""
-    path = Path(path)
-    ids = np.array([r.episode.episode_id for r in records], dtype=np.int64)
-    if np.any(np.diff(ids) <= 0):
-        raise ValueError(f"shard {path}: episode ids must be strictly increasing")
-    table = vln_table(records)
-    digest = atomic_write(path, lambda tmp: _write_parquet(table, tmp, PARQUET_FORMAT))
-    return ShardInfo(path=path, rows=len(records), sha256=digest)
+    return write_episode_table(path, vln_table(records), [r.episode.episode_id for r in records])
 
 
 def records_from_table(table: pa.Table) -> list[VLNRecord]:
@@ -230,7 +222,7 @@ def records_from_table(table: pa.Table) -> list[VLNRecord]:
 def read_vln_shard(path: Path | str) -> list[VLNRecord]:
     """All VLN records of one shard; :class:`DatasetError` naming the file on a bad one."""
     path = Path(path)
-    table = _read_table(path, VLN_SCHEMA, "episodes")
+    table = read_table(path, VLN_SCHEMA, "episodes")
     try:
         return records_from_table(table)
     except (ValueError, TypeError, IndexError) as e:
