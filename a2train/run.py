@@ -32,6 +32,7 @@ import torch
 from torch import distributed as distrib
 
 from a2data.errors import InputError
+from a2data.humanize import format_duration
 from a2train.augment import ImageAugment
 from a2train.checkpoint import CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, save_checkpoint
 from a2train.env import EnvConfig, dataset_selection, goal_dim
@@ -141,17 +142,6 @@ def check_run_folder(config: "FinetuneConfig", columns: list[str]) -> None:
         if header != columns:
             raise InputError(f"--resume: {out / METRICS_FILE} has the columns {header}, this run writes {columns}; "
                              f"give another --out")
-
-
-def format_duration(seconds: float) -> str:
-    """``42 s``, ``12 min``, ``3.4 hours``, ``2.1 days``."""
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    if seconds < 172800:
-        return f"{seconds / 3600:.1f} hours"
-    return f"{seconds / 86400:.1f} days"
 
 
 def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: torch.device
