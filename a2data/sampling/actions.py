@@ -36,14 +36,14 @@ from .core import (
 )
 
 
-def _pick_level(context: SceneContext, rng: np.random.Generator):
+def pick_level(context: SceneContext, rng: np.random.Generator):
     """A level chosen with probability proportional to its navigable area."""
     p = context.level_probabilities
     return context.levels[int(rng.choice(len(p), p=p))]
 
 
 def propose_goto(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
-    level = _pick_level(context, rng)
+    level = pick_level(context, rng)
     start = random_point(level.navmap, level.cells, rng)
     goal = random_point(level.navmap, island_cells(level, start), rng)
     path = plan(level, start, goal, config, config.min_geodesic)
@@ -51,7 +51,7 @@ def propose_goto(context: SceneContext, config: SamplingConfig, rng: np.random.G
 
 
 def propose_gopast(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
-    level = _pick_level(context, rng)
+    level = pick_level(context, rng)
     start = random_point(level.navmap, level.cells, rng)
     end = random_point(level.navmap, island_cells(level, start), rng)
     path = plan(level, start, end, config, config.gopast_min_geodesic)
@@ -67,7 +67,8 @@ def _pick_region(context: SceneContext, rng: np.random.Generator, min_entrances:
     return eligible[int(rng.integers(len(eligible)))]
 
 
-def _inside(region_ctx, level, xz: np.ndarray) -> np.ndarray:
+def inside_region(region_ctx, level, xz: np.ndarray) -> np.ndarray:
+    """(n,) bool: which x-z points (n, 2) of ``level`` lie in the region's cells."""
     return level.navmap.lookup(region_ctx.mask, np.atleast_2d(xz), False)
 
 
@@ -105,7 +106,7 @@ def crosses_region(region_ctx, level, path, entrance_a, entrance_b, config: Samp
     samples = np.concatenate(
         [points[i] + seg[i] * np.linspace(0, 1, s, endpoint=False)[:, None] for i, s in enumerate(steps)] + [points[-1:]]
     )
-    inside = _inside(region_ctx, level, samples)
+    inside = inside_region(region_ctx, level, samples)
     if not inside.any():
         return False
     first, last = samples[np.argmax(inside)], samples[len(inside) - 1 - np.argmax(inside[::-1])]

@@ -28,10 +28,11 @@ from functools import cached_property
 import numpy as np
 
 from ..agent import yaw_to_quaternion
+from ..cache import LRUCache
 from ..errors import SamplingError
 from ..expert import ExpertConfig, follow_path
 from ..paths import Polyline, polyline_length
-from ..sampling.actions import crosses_region
+from ..sampling.actions import crosses_region, inside_region, pick_level
 from ..sampling.core import (
     LevelContext,
     Rejected,
@@ -187,7 +188,7 @@ class ChainSampler:
 
     def region_at(self, level: LevelContext, xz: np.ndarray) -> RegionContext | None:
         for region in self.context.regions:
-            if region.level == level.navmap.level and level.navmap.lookup(region.mask, xz[None], False)[0]:
+            if region.level == level.navmap.level and inside_region(region, level, xz)[0]:
                 return region
         return None
 
@@ -277,8 +278,7 @@ class ChainSampler:
 
     def chain(self, rng: np.random.Generator, stats: Counter) -> tuple[LevelContext, list[Step]]:
         """One chain of sub-tasks; raises :class:`Rejected` when it gets stuck."""
-        p = self.context.level_probabilities
-        level = self.context.levels[int(rng.choice(len(p), p=p))]
+        level = pick_level(self.context, rng)
         position = random_point(level.navmap, level.cells, rng)
         count = int(rng.integers(self.config.min_subtasks, self.config.max_subtasks + 1))
         steps: list[Step] = []
@@ -426,12 +426,18 @@ def eligibility_problem(context: SceneContext, config: VLNConfig = VLNConfig()) 
     return None
 
 
+_SAMPLERS: LRUCache[tuple, ChainSampler] = LRUCache(2)
+"""Chain samplers of the scenes a worker prepared last (its tasks come scene by scene)."""
+
+
 def sample_vln_episodes(context: SceneContext, count: int, first_episode_id: int, seed: int,
                         sampling: SamplingConfig = SamplingConfig(), config: VLNConfig = VLNConfig(),
                         expert_config: ExpertConfig = ExpertConfig(), progress=None) -> tuple[list, Counter]:
     """``count`` VLN episodes with ids from ``first_episode_id``, all randomness from
     ``seed``. Returns (records, rejection counts); :class:`SamplingError` past the budget."""
-    sampler = ChainSampler(context, sampling, config)
+    # the per-scene tables (objects by level, reach cells) once per scene, not once per shard;
+    # an entry holds its context, so the context's id cannot be reused while the entry lives
+    sampler = _SAMPLERS.get_or_make((id(context), sampling, config), lambda: ChainSampler(context, sampling, config))
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     stats: Counter = Counter()
     records: list[VLNRecord] = []
