@@ -365,10 +365,13 @@ class VLNEvaluator:
         total = len(self.records) * len(self.config.rows)
         bar = tqdm(total=total, desc="vln-eval", unit="ep", disable=not self.config.progress)
         per_row = {}
+        # played scene by scene (one renderer and path finders per scene and row), reported in
+        # record order; each episode's seed follows its record, so the order changes nothing else
+        play_order = sorted(range(len(self.records)), key=lambda i: self.records[i].episode.scene_id)
         for row in self.config.rows:
-            episodes = []
-            for i, record in enumerate(self.records):
-                episodes.append(self.run_episode(record, row, self.config.seed + i))
+            episodes: list = [None] * len(self.records)
+            for i in play_order:
+                episodes[i] = self.run_episode(self.records[i], row, self.config.seed + i)
                 bar.update(1)
             per_row[row] = episodes
             rows[row] = summarise(episodes)
