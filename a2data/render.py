@@ -291,6 +291,12 @@ class Renderer:
             poses[i] = agent_world_from_camera(position, float(yaw), self.agent.camera_height)
         return self.render(poses)
 
+    def trace_agent(self, position: np.ndarray, yaw: float) -> PoseTrace:
+        """The camera rays of one agent pose (feet at ``position`` (3,), heading ``yaw``
+        rad), to be traced row by row and shaded by the returned :class:`PoseTrace`."""
+        pose = agent_world_from_camera(np.asarray(position, np.float64).reshape(3), float(yaw), self.agent.camera_height)
+        return PoseTrace(self, pose[None])
+
     def render(self, world_from_camera: np.ndarray) -> RenderOutput:
         """Images of camera poses ``world_from_camera`` (n, 4, 4) or (4, 4) (rigid,
         OpenGL convention); a single pose still gives a batch of one."""
@@ -317,11 +323,7 @@ class Renderer:
 
     def _render_chunk(self, poses, rgb, depth, ids, hit) -> None:
         """Fill the (c, H·W, …) output views of poses (c, 4, 4) from one Embree call."""
-        pixels = self.directions_in_camera.shape[0]
-        rotations = poses[:, :3, :3].astype(np.float32)
-        # (c·H·W, 3): d_world = R · d_camera, batched as d_camera @ Rᵀ.
-        directions = np.matmul(self.directions_in_camera, rotations.transpose(0, 2, 1)).reshape(-1, 3)
-        origins = np.repeat(poses[:, :3, 3].astype(np.float32), pixels, axis=0)
+        origins, directions = self._rays(poses)
         hits = self.caster.intersect(origins, directions)
         prim_ids = hits.prim_ids
         hit_flat = hit.reshape(-1)
@@ -332,3 +334,65 @@ class Renderer:
         np.copyto(depth_flat, hits.distance, where=hit_flat)
         np.take(self._shader.object_ids, prim_ids, out=ids.reshape(-1))
         self._shader.shade(prim_ids, hits.u, hits.v, directions, out=rgb.reshape(-1, 3))
+
+    def _rays(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World ray origins and directions (c·H·W, 3) float32 of poses (c, 4, 4), pose-major."""
+        pixels = self.directions_in_camera.shape[0]
+        rotations = poses[:, :3, :3].astype(np.float32)
+        # (c·H·W, 3): d_world = R · d_camera, batched as d_camera @ Rᵀ.
+        directions = np.matmul(self.directions_in_camera, rotations.transpose(0, 2, 1)).reshape(-1, 3)
+        origins = np.repeat(poses[:, :3, 3].astype(np.float32), pixels, axis=0)
+        return origins, directions
+
+
+class PoseTrace:
+    """The camera rays of one pose, traced some image rows at a time (:meth:`trace_rows`)
+    and shaded once every row is traced (:meth:`rgb`): a caller that judges the view by its
+    hits alone (a goal view showing a wall) can stop part-way and never shade it.
+
+    Every ray is traced on its own (one Embree query per ray), so the rows traced and their
+    order change nothing: the image equals :meth:`Renderer.render`'s of the same pose.
+    """
+
+    def __init__(self, renderer: Renderer, poses: np.ndarray) -> None:
+        self._renderer = renderer
+        self.height, self.width = renderer.image_shape
+        origins, directions = renderer._rays(poses)
+        shape = (self.height, self.width)
+        self._origins = origins  # (H·W, 3), one origin repeated: any k rows of it serve k rows
+        self._directions = directions.reshape(*shape, 3)
+        self._prim_ids = np.full(shape, MISS, np.int32)
+        self._distance = np.zeros(shape, np.float32)
+        self._u = np.zeros(shape, np.float32)
+        self._v = np.zeros(shape, np.float32)
+        self._traced = np.zeros(self.height, bool)
+
+    @property
+    def complete(self) -> bool:
+        """Every row is traced."""
+        return bool(self._traced.all())
+
+    def trace_rows(self, rows: slice) -> tuple[np.ndarray, np.ndarray]:
+        """Trace the image rows ``rows`` (a slice; none traced before); returns their pixels'
+        ``hit`` (k·W,) bool and z-depth (k·W,) float32 (m; 0 where nothing was hit)."""
+        if self._traced[rows].any():
+            raise ValueError(f"PoseTrace.trace_rows: rows {rows} are traced already")
+        self._traced[rows] = True
+        directions = self._directions[rows].reshape(-1, 3)
+        hits = self._renderer.caster.intersect(self._origins[: len(directions)], directions)
+        block = (-1, self.width)
+        self._prim_ids[rows] = hits.prim_ids.reshape(block)
+        self._distance[rows] = hits.distance.reshape(block)
+        self._u[rows], self._v[rows] = hits.u.reshape(block), hits.v.reshape(block)
+        hit = hits.prim_ids != MISS
+        # tfar is the z-depth because camera rays have z = −1 (see module docstring).
+        return hit, np.where(hit, hits.distance, np.float32(0))
+
+    def rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8 image, tracing the rows not traced yet first."""
+        for row in np.flatnonzero(~self._traced).tolist():
+            self.trace_rows(slice(row, row + 1))
+        out = np.empty((self.height * self.width, 3), np.uint8)
+        self._renderer._shader.shade(self._prim_ids.reshape(-1), self._u.reshape(-1), self._v.reshape(-1),
+                                     self._directions.reshape(-1, 3), out=out)
+        return out.reshape(self.height, self.width, 3)

@@ -362,3 +362,20 @@ def test_generated_house_is_closed_and_depth_matches_the_metric_ray_casts():
     directions = camera_ray_directions(AGENT) @ pose[:3, :3].T
     distance, _ = renderer.caster.cast(np.tile(pose[:3, 3], (len(directions), 1)), directions)
     np.testing.assert_allclose(out.depth[0].reshape(-1) * np.linalg.norm(directions, axis=1), distance, rtol=1e-5)
+
+
+def test_pose_trace_rows_in_any_order_give_the_render_image():
+    renderer = Renderer(textured_quad_scene(), AGENT)
+    position, yaw = np.array([0.2, 0.0, 0.1]), 0.3
+    whole = renderer.render_agent(position[None], np.array([yaw]))
+    trace = renderer.trace_agent(position, yaw)
+    h = AGENT.image_height
+    hit, depth = trace.trace_rows(slice(1, h, 3))
+    np.testing.assert_array_equal(hit, whole.hit[0, 1::3].reshape(-1))
+    np.testing.assert_array_equal(depth, whole.depth[0, 1::3].reshape(-1))
+    assert not trace.complete
+    with pytest.raises(ValueError, match="traced already"):
+        trace.trace_rows(slice(4, 5))
+    trace.trace_rows(slice(h - 1, 2, -3))  # some rows the other way round; rgb() traces the rest
+    np.testing.assert_array_equal(trace.rgb(), whole.rgb[0])
+    assert trace.complete

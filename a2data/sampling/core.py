@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from ..images import encode_png
 from ..navmap import NavMap, NavMapConfig, build_navmaps
 from ..paths import PathConfig, PathFinder, Polyline
 from ..records import EpisodeRecord
-from ..render import RenderConfig, Renderer
+from ..render import PoseTrace, RenderConfig, Renderer
 from ..scenes.model import Region, Scene
 
 ACTIONS = ("goTo", "goPast", "goInto", "goThrough", "exit")
@@ -298,31 +298,75 @@ def final_heading(path: Polyline) -> float:
     return float(yaw_from_direction(d[0], d[1]))
 
 
-def view_rejection(output, index: int, config: SamplingConfig) -> str | None:
-    """Why a rendered goal view is unusable (mostly a near wall or nothing), or None."""
-    depth = output.depth[index]
-    hit = output.hit[index]
-    if 1.0 - hit.mean() > config.view_max_empty_fraction:
+_LIKELY_PASS = 0.8
+"""A goal view whose first half shows under this share of the rejection fractions is traced
+to the end in one go (it most likely passes) rather than block by block."""
+
+
+def view_rejection(trace: PoseTrace, config: SamplingConfig) -> str | None:
+    """Why a goal view is unusable, or None: over ``view_max_empty_fraction`` of its rays hit
+    nothing ("view_empty"), else over ``view_max_near_fraction`` of its pixels are hits nearer
+    than ``view_near_depth`` ("view_near_wall").
+
+    Every other row is traced first (half the image, spread over all of it); a view that
+    half shows far from rejected has the rest traced at once, any other one block by block
+    (:func:`trace_order`) until the rows traced decide the answer whatever the rest hold. A
+    rejected view (mostly a wall) is thus not traced to the end, and the caller shades only
+    accepted ones. The answer is the one the whole image gives."""
+    total = trace.height * trace.width
+    hits = near = traced = 0
+    first, rest, blocks = trace_order(trace.height)
+    for rows in (first, *blocks):
+        hit, depth = trace.trace_rows(rows)
+        hits += int(np.count_nonzero(hit))
+        near += int(np.count_nonzero(hit & (depth < config.view_near_depth)))
+        traced += len(hit)
+        untraced = total - traced
+        # the whole image's fractions (as its mean() gives them) at the extremes the rest allows
+        if 1.0 - (hits + untraced) / total > config.view_max_empty_fraction:
+            return "view_empty"
+        if 1.0 - hits / total <= config.view_max_empty_fraction and near / total > config.view_max_near_fraction:
+            return "view_near_wall"
+        if untraced == 0:
+            return None
+        if rows is first and max(near / traced, 1.0 - hits / traced) < _LIKELY_PASS * min(
+                config.view_max_near_fraction, config.view_max_empty_fraction):
+            blocks = (rest,)
+            break
+    for rows in blocks:  # reached only after the likely-pass break: the rest at once
+        hit, depth = trace.trace_rows(rows)
+        hits += int(np.count_nonzero(hit))
+        near += int(np.count_nonzero(hit & (depth < config.view_near_depth)))
+    if 1.0 - hits / total > config.view_max_empty_fraction:
         return "view_empty"
-    if (hit & (depth < config.view_near_depth)).mean() > config.view_max_near_fraction:
+    if near / total > config.view_max_near_fraction:
         return "view_near_wall"
     return None
+
+
+@lru_cache(maxsize=8)
+def trace_order(height: int) -> tuple[slice, slice, tuple[slice, ...]]:
+    """Image rows in the order :func:`view_rejection` traces them: every other row first
+    (half the image, spread over all of it), then the rest either at once or in eight
+    interleaved blocks, so that a decision needs little more than the half every one needs."""
+    blocks = tuple(slice(1 + 2 * k, height, 16) for k in (0, 4, 2, 6, 1, 5, 3, 7) if 1 + 2 * k < height)
+    return slice(0, height, 2), slice(1, height, 2), blocks
 
 
 def render_goal_view(
     context: SceneContext, level: LevelContext, xz: np.ndarray, yaws: np.ndarray, config: SamplingConfig, stats: Counter
 ) -> tuple[float, bytes]:
-    """Render candidate headings at ``xz`` one by one (the first usually passes); the
-    first usable one wins. Returns (yaw, PNG bytes); rejected headings are counted
-    in ``stats`` and the last reason is raised when none passes."""
+    """Try candidate headings at ``xz`` one by one (the first usually passes); the first
+    usable one (:func:`view_rejection`) is shaded and wins. Returns (yaw, PNG bytes);
+    rejected headings are counted in ``stats`` and the last reason is raised when none passes."""
     y = float(level.navmap.height_at(xz[None])[0])
-    position = np.array([[xz[0], y, xz[1]]])
+    position = np.array([xz[0], y, xz[1]])
     reason = "view_empty"
     for i, yaw in enumerate(yaws):
-        output = context.renderer.render_agent(position, np.array([yaw]))
-        reason = view_rejection(output, 0, config)
+        trace = context.renderer.trace_agent(position, float(yaw))
+        reason = view_rejection(trace, config)
         if reason is None:
-            return float(yaw), encode_png(output.rgb[0])
+            return float(yaw), encode_png(trace.rgb())
         if i < len(yaws) - 1:
             stats[reason] += 1
     raise Rejected(reason)
