@@ -314,9 +314,26 @@ def _locked(layout: DatasetLayout):
         handle.truncate()
         handle.write(f"a2data build, pid {os.getpid()}\n")
         handle.flush()
+        _HELD_LOCKS.add(handle)
         yield
     finally:
+        _HELD_LOCKS.discard(handle)
         handle.close()
+
+
+_HELD_LOCKS: set = set()
+"""Open lock files of builds running in this process. A forked pool worker closes its copies
+(:func:`_release_locks_in_child`): a worker that outlives a killed build by the moment it takes
+to notice would otherwise keep the dataset locked."""
+
+
+def _release_locks_in_child() -> None:
+    for handle in list(_HELD_LOCKS):
+        handle.close()  # this process's descriptor only: the build's lock stays (no LOCK_UN)
+    _HELD_LOCKS.clear()
+
+
+os.register_at_fork(after_in_child=_release_locks_in_child)
 
 
 @contextmanager

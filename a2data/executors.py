@@ -1,7 +1,7 @@
 """Where ``a2data build`` runs its shard tasks: a local process pool that survives its
 workers, or Ray.
 
-Local pool (``forkserver`` workers, one job = the shards of one scene or one shard):
+Local pool (workers started by :func:`start_method`, one job = the shards of one scene or one shard):
 
 - A worker reports each job's start (its pid) and each finished shard through a queue,
   so the shards a job finished are kept even if its process dies later.
@@ -124,6 +124,17 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
+def start_method() -> str:
+    """How pool workers start: ``fork`` on Linux while this process has made no Embree scene
+    (the ``a2data build`` command: workers start at once, with everything imported), else
+    ``forkserver`` (workers fork from a clean server that imports a2data once, about a
+    CPU-second before the first one runs). Embree's TBB threads do not survive a fork: a
+    child of a process that used them could hang building its own scenes."""
+    from .raycast import embree_started
+
+    return "fork" if sys.platform.startswith("linux") and not embree_started() else "forkserver"
+
+
 class _Pool:
     """One ``ProcessPoolExecutor`` and its queue; started again after a break."""
 
@@ -131,18 +142,25 @@ class _Pool:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        # forkserver: workers fork from a clean server that imported a2data once (fast
-        # start, no threads inherited from this process). trimesh and scipy.ndimage are
-        # imported on a worker's first scene otherwise: once in the server, not per worker.
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["a2data.build", "trimesh", "scipy.ndimage"])
+        ctx = mp.get_context(start_method())
+        if ctx.get_start_method() == "forkserver":
+            # trimesh and scipy.ndimage are imported on a worker's first scene otherwise:
+            # once in the server, not per worker.
+            ctx.set_forkserver_preload(["a2data.build", "trimesh", "scipy.ndimage"])
         self.queue = ctx.Queue()
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                             initargs=(self.queue, os.getpid()))
         self.processes: dict = {}
 
     def submit(self, job_id: int, tasks: list, config, out: Path):
-        future = self.executor.submit(_pool_job, job_id, tasks, config, out)
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            future = self.executor.submit(_pool_job, job_id, tasks, config, out)
+        except BrokenProcessPool as error:  # a worker died already (forked ones start at once)
+            future = Future()
+            future.set_exception(error)
         self.processes.update(getattr(self.executor, "_processes", None) or {})
         return future
 

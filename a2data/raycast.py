@@ -19,6 +19,14 @@ import numpy as np
 #: Embree's primID for a ray that hit nothing.
 MISS = -1
 
+_embree_started = False  # an Embree scene was made in this process (its TBB threads may run)
+
+
+def embree_started() -> bool:
+    """Whether this process has made an Embree scene, and so started Embree's (TBB) threads:
+    a process forked from it must not build Embree scenes of its own."""
+    return _embree_started
+
 
 @dataclass(frozen=True)
 class Hits:
@@ -57,6 +65,8 @@ class RayCaster:
             from embreex import rtcore_scene as rtcs
             from embreex.mesh_construction import TriangleMesh
 
+            global _embree_started
+            _embree_started = True
             self._scene = rtcs.EmbreeScene(robust=robust)
             # A triangle soup (m, 3, 3): primID is then the row of ``faces``.
             TriangleMesh(self._scene, np.ascontiguousarray(vertices[faces]))

@@ -198,8 +198,13 @@ def _descendants(pid: int) -> set[int]:
 
 
 def _workers(pid: int) -> set[int]:
-    """Pool workers below ``pid``: the forkserver's children."""
+    """Pool workers below build ``pid``: its forked children (same command line), or the
+    forkserver's children."""
     out = set()
+    try:
+        own = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return out
     for child in _descendants(pid):
         try:
             cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
@@ -207,6 +212,8 @@ def _workers(pid: int) -> set[int]:
             continue
         if b"forkserver" in cmdline:
             out |= _descendants(child)
+        elif cmdline == own:
+            out.add(child)
     return out
 
 
@@ -410,3 +417,11 @@ def test_view_and_stats_report_a_missing_shard_and_show_the_rest(ds, tmp_path, c
     assert main(["view", str(ds), "--save", str(tmp_path / "v.rrd"), "--no-observations", "--limit", "2"]) == 1
     assert "missing" in capsys.readouterr().err
     assert (tmp_path / "v.rrd").stat().st_size > 0
+
+
+def test_pool_workers_fork_until_this_process_has_used_embree():
+    probe = ("from a2data.executors import start_method; print(start_method()); "
+             "import trimesh; from a2data.raycast import RayCaster; box = trimesh.creation.box(); "
+             "RayCaster(box.vertices, box.faces).cast([[0, 0, 0]], [[1, 0, 0]]); print(start_method())")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["fork", "forkserver"]
