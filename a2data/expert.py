@@ -31,7 +31,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle, yaw_from_direction
+from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle, wrap_angle_float, yaw_from_direction
 from .errors import InputError
 from .navmap import NavMap
 from .paths import PathFinder, Polyline
@@ -167,9 +167,9 @@ class _Follower:
         while len(self.actions) < agent.max_steps:
             if math.hypot(gx - self.x, gz - self.z) <= config.goal_tolerance:
                 if goal_yaw is not None:
-                    error = float(wrap_angle(goal_yaw - self.yaw))
+                    error = wrap_angle_float(goal_yaw - self.yaw)
                     direction = TURN_LEFT if error > 0 else TURN_RIGHT
-                    if abs(error) > heading_tolerance and abs(wrap_angle(error - math.copysign(2 * half_turn, error))) < abs(error):
+                    if abs(error) > heading_tolerance and abs(wrap_angle_float(error - math.copysign(2 * half_turn, error))) < abs(error):
                         self.act(direction)
                         continue
                     if abs(error) > heading_tolerance:
@@ -193,7 +193,7 @@ class _Follower:
                 if not self.replan():
                     return None
                 continue
-            error = float(wrap_angle(desired - self.yaw))
+            error = wrap_angle_float(desired - self.yaw)
             if abs(error) > half_turn:
                 self.act(TURN_LEFT if error > 0 else TURN_RIGHT)
                 continue

@@ -144,8 +144,9 @@ class Polyline:
         and its distance (m); the first segment wins a tie."""
         arc, lengths = self.arc_lengths, self.segment_lengths
         xs, zs = self._coordinates
+        end, last = arc[-1], len(lengths) - 1
         s_to = s_from + window
-        s_to = arc[-1] if s_to > arc[-1] else s_to
+        s_to = end if s_to > end else s_to
         best_s, best_d = s_from, math.inf
         # segments ending before s_from are skipped, and the loop stops past s_to
         first = bisect_left(arc, s_from) - 1
@@ -161,7 +162,13 @@ class Polyline:
             t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
             s = a0 + t * length
             s = s_from if s < s_from else s_to if s > s_to else s
-            px, pz, _ = self.at(s)
+            # px, pz = self.at(s)[:2], inlined (the same arithmetic): the expert's hottest loop
+            q = 0.0 if s < 0.0 else end if s > end else s
+            k = bisect_right(arc, q) - 1
+            k = 0 if k < 0 else last if k > last else k
+            u = (q - arc[k]) / lengths[k] if lengths[k] > 0 else 0.0
+            u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+            px, pz = xs[k] + u * (xs[k + 1] - xs[k]), zs[k] + u * (zs[k + 1] - zs[k])
             d = math.hypot(x - px, z - pz)
             if d < best_d:
                 best_s, best_d = s, d

@@ -114,23 +114,27 @@ def camera_ray_directions(agent: AgentConfig) -> np.ndarray:
 
 
 def _corner_tables(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-face corner attributes (m, 3, d) → ``(a0, a1 − a0, a2 − a0)``, each (m, d)
-    float32 C-contiguous: the form :func:`_interpolate` gathers fastest."""
+    """Per-face corner attributes (m, 3, d) → ``(a0, a1 − a0, a2 − a0)``, each (d, m) float32
+    C-contiguous (one row per attribute): the form :func:`_interpolate` gathers fastest."""
     corners = corners.astype(np.float32)
     return (
-        np.ascontiguousarray(corners[:, 0]),
-        np.ascontiguousarray(corners[:, 1] - corners[:, 0]),
-        np.ascontiguousarray(corners[:, 2] - corners[:, 0]),
+        np.ascontiguousarray(corners[:, 0].T),
+        np.ascontiguousarray((corners[:, 1] - corners[:, 0]).T),
+        np.ascontiguousarray((corners[:, 2] - corners[:, 0]).T),
     )
 
 
-def _interpolate(tables: tuple[np.ndarray, np.ndarray, np.ndarray], faces: np.ndarray, u, v) -> np.ndarray:
-    """(k, d) barycentric interpolation ``(1 − u − v)·a0 + u·a1 + v·a2 = a0 + u·(a1 − a0)
-    + v·(a2 − a0)`` on ``faces`` (k,) at ``u``, ``v`` (k,), from :func:`_corner_tables`."""
+def _interpolate(tables: tuple[np.ndarray, np.ndarray, np.ndarray], faces: np.ndarray, u, v) -> list[np.ndarray]:
+    """Barycentric interpolation ``(1 − u − v)·a0 + u·a1 + v·a2 = a0 + u·(a1 − a0) + v·(a2 − a0)``
+    on ``faces`` (k,) intp at ``u``, ``v`` (k,), from :func:`_corner_tables`: d arrays (k,), one
+    per attribute (1-D gathers and arithmetic: numpy's loops over rows of 2 or 3 cost more)."""
     base, edge1, edge2 = tables
-    out = np.take(base, faces, axis=0)
-    out += u[:, None] * np.take(edge1, faces, axis=0)
-    out += v[:, None] * np.take(edge2, faces, axis=0)
+    out = []
+    for b, e1, e2 in zip(base, edge1, edge2):
+        value = np.take(b, faces)
+        value += u * np.take(e1, faces)
+        value += v * np.take(e2, faces)
+        out.append(value)
     return out
 
 
@@ -199,15 +203,23 @@ class _Shader:
         faces ``prim_ids`` (k,) (−1: miss, background) at barycentrics ``u``, ``v``
         (k,); ``directions`` (k, 3) world ray directions (only read by ``lambert``)."""
         out_rgb = out.view("V3").reshape(-1)
+        prim_ids = prim_ids.astype(np.intp)  # gathers with intp indices skip a conversion each
         if self.normals is None:
             np.take(self.flat_rgb, prim_ids, out=out_rgb)
             if not self.any_varying:
                 return
-            kind = self.kind[prim_ids]
+            kind = np.take(self.kind, prim_ids)
             if self.corner_colors is None:
                 # Textures alone need no arithmetic on colours: copy texels as bytes.
-                textured = np.flatnonzero(kind)
-                if len(textured):
+                textured = kind != FLAT
+                count = int(np.count_nonzero(textured))
+                if count >= SPARSE_SHADING_FRACTION * len(prim_ids):
+                    # every ray: the texel index of a flat face or a miss is in range, and unused
+                    with np.errstate(invalid="ignore"):  # flat faces may have no real uv
+                        index = self._texel_index(prim_ids, u, v)
+                    np.copyto(out_rgb, self.texels[index], where=textured)
+                elif count:
+                    textured = np.flatnonzero(textured)
                     out_rgb[textured] = self.texels[self._texel_index(prim_ids[textured], u[textured], v[textured])]
                 return
             varying = np.flatnonzero(kind)
@@ -217,7 +229,7 @@ class _Shader:
                     out[varying] = _to_uint8(self._colors(faces, u[varying], v[varying], kind[varying]))
                 return
         # Dense: every ray (lambert, or mostly textured / interpolated hits).
-        colors = self._colors(prim_ids, u, v, self.kind[prim_ids])
+        colors = self._colors(prim_ids, u, v, np.take(self.kind, prim_ids))
         if self.normals is not None:
             d = directions
             cosine = np.abs(np.einsum("kj,kj->k", np.take(self.normals, prim_ids, axis=0), d)) / np.linalg.norm(d, axis=1)
@@ -230,7 +242,7 @@ class _Shader:
         """(s, 3) float32 colours of hits on ``faces`` (s,) (−1: miss) of ``kind`` (s,)
         at barycentrics ``u``, ``v`` (s,)."""
         if self.corner_colors is not None:
-            colors = _interpolate(self.corner_colors, faces, u, v)
+            colors = np.stack(_interpolate(self.corner_colors, faces, u, v), axis=-1)
         else:
             colors = np.take(self.flat, faces, axis=0)
         if self.has_textures:
@@ -246,11 +258,11 @@ class _Shader:
     def _texel_index(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """(s,) index into ``texels`` of the nearest texel under hits on textured
         ``faces`` (s,) at barycentrics ``u``, ``v`` (s,)."""
-        texel = _interpolate(self.corner_texel, faces, u, v)  # (s, 2) column, row
-        h, w = self.texture_height[faces], self.texture_width[faces]
-        cols = np.floor(texel[:, 0]).astype(np.int32) % w  # nearest texel, wrap-around
-        rows = np.floor(texel[:, 1]).astype(np.int32) % h
-        return self.texel_offset[faces] + rows * w + cols
+        column, row = _interpolate(self.corner_texel, faces, u, v)
+        h, w = np.take(self.texture_height, faces), np.take(self.texture_width, faces)
+        cols = np.floor(column).astype(np.int32) % w  # nearest texel, wrap-around
+        rows = np.floor(row).astype(np.int32) % h
+        return np.take(self.texel_offset, faces) + rows * w + cols
 
 
 def _to_uint8(colors: np.ndarray) -> np.ndarray:

@@ -9,9 +9,9 @@
    then each action's episodes/s (proposals, paths, goal views, PNG, expert) and its
    ratio to that bound, all in the same run.
 2. Whole ``a2data build`` (goPast) with 1 and 2 workers on the same manifest, run
-   alternately ``--repeats`` times, with the load average around each run and (with
-   psutil) the CPU seconds of all the build's processes: extra CPU with 2 workers is
-   work done again per worker or in the pool's start.
+   alternately ``--repeats`` times, each in a fresh process as the command runs, with the
+   load average around each run and (with psutil) the CPU seconds of all the build's
+   processes: extra CPU with 2 workers is work done again per worker or in the pool's start.
 3. Peak RSS of a one-worker build process on a 12-room two-storey generated house and
    on the largest ProcTHOR house (by floor area) in ``--procthor``.
 
@@ -115,7 +115,21 @@ def tree_cpu() -> float | None:
     return total
 
 
+def one_build(workers: int, manifest: Path, out: Path, episodes: int) -> None:
+    """``--one-build``: one goPast build of the manifest, then its wall seconds and the CPU
+    seconds of all its processes as JSON (run by :func:`scaling` in a fresh process)."""
+    clock, cpu_before = Clock(), tree_cpu()
+    build(BuildConfig("goPast", manifest, out, episodes_per_scene=episodes, shard_size=max(episodes // 2, 1),
+                      workers=workers, progress=False), log=lambda *_: None)
+    wall, _ = clock.elapsed()
+    cpu_after = tree_cpu()
+    print(json.dumps({"wall": wall, "cpu": None if cpu_before is None else cpu_after - cpu_before}))
+
+
 def scaling(houses: int, episodes: int, repeats: int) -> None:
+    """Each build runs in a fresh process, as ``a2data build`` does: this one has made Embree
+    scenes by now, and the pool of such a process starts its workers another way
+    (:func:`a2data.executors.start_method`)."""
     tmp = Path(tempfile.mkdtemp())
     manifest = tmp / "m.txt"
     manifest.write_text("\n".join(f"procedural:{s}" for s in range(3000, 3000 + houses)))
@@ -127,12 +141,10 @@ def scaling(houses: int, episodes: int, repeats: int) -> None:
             out = tmp / f"w{workers}"
             shutil.rmtree(out, ignore_errors=True)
             load_before = os.getloadavg()[0]
-            clock, cpu_before = Clock(), tree_cpu()
-            build(BuildConfig("goPast", manifest, out, episodes_per_scene=episodes, shard_size=max(episodes // 2, 1),
-                              workers=workers, progress=False), log=lambda *_: None)
-            wall, _ = clock.elapsed()
-            cpu_after = tree_cpu()
-            cpu = "" if cpu_before is None else f", {cpu_after - cpu_before:.1f} CPU-s in all its processes"
+            command = [sys.executable, __file__, "--one-build", str(workers), str(manifest), str(out), str(episodes)]
+            result = json.loads(subprocess.run(command, capture_output=True, text=True, check=True).stdout)
+            wall = result["wall"]
+            cpu = "" if result["cpu"] is None else f", {result['cpu']:.1f} CPU-s in all its processes"
             seconds[workers] = wall
             print(f"  run {repeat + 1}, {workers} worker(s): {wall:.1f} s, {houses * episodes / wall:.1f} ep/s{cpu} "
                   f"(load average {load_before:.1f} → {os.getloadavg()[0]:.1f})")
@@ -204,7 +216,13 @@ def main() -> None:
     parser.add_argument("--procthor", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared/data/procthor",
                         help="folder of ProcTHOR house JSONs (default: ../shared/data/procthor beside the repository)")
     parser.add_argument("--skip", nargs="*", default=[], choices=["per-core", "scaling", "memory"])
+    parser.add_argument("--one-build", nargs=4, metavar=("WORKERS", "MANIFEST", "OUT", "EPISODES"),
+                        help=argparse.SUPPRESS)  # one run of the scaling figure, in its own process
     args = parser.parse_args()
+    if args.one_build:
+        workers, manifest, out, episodes = args.one_build
+        one_build(int(workers), Path(manifest), Path(out), int(episodes))
+        return
     if "per-core" not in args.skip:
         cores = sorted(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {cores[0]})  # the per-core figures use one core
