@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import errno
 import fcntl
+import itertools
 import math
 import os
 import signal
@@ -267,14 +268,21 @@ def task_key(task: ShardTask) -> tuple[str, int]:
 
 
 def _jobs(tasks: list[ShardTask], workers: int) -> list[list[ShardTask]]:
-    """Group shards by scene when there are enough scenes to keep every worker busy,
-    else one job per shard."""
+    """Group shards by scene when there are enough scenes to keep every worker busy, else one
+    job per shard, in lanes: scene k goes to lane ``k mod workers`` and the lanes take turns
+    (lane 0's first shard, lane 1's first, …, lane 0's second, …). Workers take jobs in
+    order as they free up, so with shards of similar cost worker k keeps to lane k and
+    prepares only its scenes (in scene order, a worker would get shards of every scene)."""
     by_scene: dict[str, list[ShardTask]] = {}
     for task in tasks:
         by_scene.setdefault(task.scene_id, []).append(task)
     if len(by_scene) >= 2 * workers:
         return list(by_scene.values())
-    return [[task] for task in tasks]
+    lanes: list[list[ShardTask]] = [[] for _ in range(workers)]
+    for k, shards in enumerate(by_scene.values()):
+        lanes[k % workers].extend(shards)
+    turns = itertools.zip_longest(*lanes)
+    return [[task] for turn in turns for task in turn if task is not None]
 
 
 def _run(todo: list[ShardTask], config: BuildConfig, out: Path, on_progress, on_result, stopping) -> None:

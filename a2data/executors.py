@@ -19,6 +19,7 @@ Ray: a cluster address gets ``BuildConfig.ray_timeout_s`` to answer a probe befo
 
 from __future__ import annotations
 
+import importlib
 import os
 import signal
 import sys
@@ -124,6 +125,12 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
+PRELOAD = ("a2data.build", "trimesh", "scipy.ndimage")
+"""Modules imported once before the workers start (in the fork server, or in this process
+before it forks): trimesh (~0.5 CPU-s) and scipy.ndimage are imported on a worker's first
+scene otherwise, once per worker."""
+
+
 def start_method() -> str:
     """How pool workers start: ``fork`` on Linux while this process has made no Embree scene
     (the ``a2data build`` command: workers start at once, with everything imported), else
@@ -144,9 +151,10 @@ class _Pool:
 
         ctx = mp.get_context(start_method())
         if ctx.get_start_method() == "forkserver":
-            # trimesh and scipy.ndimage are imported on a worker's first scene otherwise:
-            # once in the server, not per worker.
-            ctx.set_forkserver_preload(["a2data.build", "trimesh", "scipy.ndimage"])
+            ctx.set_forkserver_preload(list(PRELOAD))
+        else:
+            for name in PRELOAD:  # once here, before the fork, not once per worker
+                importlib.import_module(name)
         self.queue = ctx.Queue()
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                             initargs=(self.queue, os.getpid()))

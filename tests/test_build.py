@@ -335,3 +335,23 @@ def test_every_rejection_reason_is_explained_in_help_and_readme(capsys):
     for reason, text in REJECTION_REASONS.items():
         assert f"{reason} {text}" in help_text
         assert f"| `{reason}` | {text} |" in readme
+
+
+def test_shard_jobs_keep_scenes_together_or_in_lanes(tmp_path):
+    from a2data.build import BuildConfig, _jobs, plan_tasks
+    from a2data.scenes import read_manifest
+
+    def jobs(scenes: int, workers: int):
+        path = manifest(tmp_path, [f"procedural:{i}" for i in range(scenes)])
+        tasks = plan_tasks(BuildConfig("goTo", path, episodes_per_scene=6, shard_size=2), read_manifest(path))
+        planned = _jobs(tasks, workers)
+        assert sorted((t.scene_id, t.shard_index) for job in planned for t in job) == sorted(
+            (t.scene_id, t.shard_index) for t in tasks)
+        return [[(t.scene_id[-1], t.shard_index) for t in job] for job in planned]
+
+    # enough scenes: one job per scene
+    assert [len(job) for job in jobs(4, 2)] == [3, 3, 3, 3]
+    # fewer: one job per shard, lanes of scenes taking turns (worker k keeps to lane k)
+    assert jobs(3, 2) == [[("0", 0)], [("1", 0)], [("0", 1)], [("1", 1)], [("0", 2)], [("1", 2)],
+                          [("2", 0)], [("2", 1)], [("2", 2)]]
+    assert jobs(1, 2) == [[("0", 0)], [("0", 1)], [("0", 2)]]
