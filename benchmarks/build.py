@@ -54,7 +54,9 @@ class Clock:
 
 
 def render_bound(contexts, renders_per_house: int) -> tuple[float, float]:
-    """Goal-view renders + PNG encodes per (CPU, wall) second at random navigable poses."""
+    """Goal-view renders + PNG encodes per (CPU, wall) second at random navigable poses, the
+    way the samplers render an accepted goal view (every ray traced, shaded, no depth or
+    object-id image)."""
     poses = []
     for i, context in enumerate(contexts):
         rng = np.random.default_rng(i)
@@ -63,10 +65,10 @@ def render_bound(contexts, renders_per_house: int) -> tuple[float, float]:
             cell = level.cells[rng.integers(len(level.cells))]
             xz = level.navmap.cells_to_xz(cell)
             y = float(level.navmap.height_at(xz[None])[0])
-            poses.append((context, np.array([[xz[0], y, xz[1]]]), np.array([rng.uniform(-np.pi, np.pi)])))
+            poses.append((context, np.array([xz[0], y, xz[1]]), float(rng.uniform(-np.pi, np.pi))))
     clock = Clock()
     for context, position, yaw in poses:
-        encode_png(context.renderer.render_agent(position, yaw).rgb[0])
+        encode_png(context.renderer.trace_agent(position, yaw).rgb())
     wall, cpu = clock.elapsed()
     return len(poses) / cpu, len(poses) / wall
 
