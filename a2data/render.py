@@ -402,9 +402,22 @@ class PoseTrace:
 
     def rgb(self) -> np.ndarray:
         """(H, W, 3) uint8 image, tracing the rows not traced yet first."""
-        for row in np.flatnonzero(~self._traced).tolist():
-            self.trace_rows(slice(row, row + 1))
+        for rows in _row_slices(np.flatnonzero(~self._traced)):
+            self.trace_rows(rows)
         out = np.empty((self.height * self.width, 3), np.uint8)
         self._renderer._shader.shade(self._prim_ids.reshape(-1), self._u.reshape(-1), self._v.reshape(-1),
                                      self._directions.reshape(-1, 3), out=out)
         return out.reshape(self.height, self.width, 3)
+
+
+def _row_slices(rows: np.ndarray) -> list[slice]:
+    """Increasing row indices as few slices: one when they are evenly spaced (all rows, every
+    other row, …), else one per run of consecutive rows."""
+    if len(rows) == 0:
+        return []
+    steps = np.diff(rows)
+    if len(rows) == 1 or (steps == steps[0]).all():
+        step = int(steps[0]) if len(rows) > 1 else 1
+        return [slice(int(rows[0]), int(rows[-1]) + 1, step)]
+    breaks = np.flatnonzero(steps != 1) + 1
+    return [slice(int(run[0]), int(run[-1]) + 1) for run in np.split(rows, breaks)]

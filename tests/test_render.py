@@ -379,3 +379,15 @@ def test_pose_trace_rows_in_any_order_give_the_render_image():
     trace.trace_rows(slice(h - 1, 2, -3))  # some rows the other way round; rgb() traces the rest
     np.testing.assert_array_equal(trace.rgb(), whole.rgb[0])
     assert trace.complete
+    np.testing.assert_array_equal(renderer.trace_agent(position, yaw).rgb(), whole.rgb[0])  # nothing traced yet
+
+
+def test_row_slices_cover_rows_in_few_slices():
+    def covered(rows):
+        slices = render_module._row_slices(np.asarray(rows))
+        return sorted(r for s in slices for r in range(100)[s]), len(slices)
+
+    assert covered(range(48)) == (list(range(48)), 1)
+    assert covered(range(1, 48, 2)) == (list(range(1, 48, 2)), 1)
+    assert covered([3, 4, 5, 9, 12, 13]) == ([3, 4, 5, 9, 12, 13], 3)
+    assert covered([7]) == ([7], 1) and covered([]) == ([], 0)
