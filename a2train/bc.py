@@ -68,6 +68,11 @@ def inflection_coefficient(action_lists: list[np.ndarray]) -> float:
     return total / max(changes, 1)
 
 
+def dataset_inflection_coefficient(dataset, keys) -> float:
+    """:func:`inflection_coefficient` of the recorded expert actions of ``keys`` in ``dataset``."""
+    return inflection_coefficient([dataset.record(*k).expert_actions for k in keys])
+
+
 class ImitationBatch(NamedTuple):
     """B padded episodes, flattened time-major (T·B rows)."""
 
@@ -151,15 +156,15 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
     per_rank = len(keys) // run.ranks.world
     if per_rank < cfg.batch_episodes:
         raise InputError(f"{len(keys)} episodes over {run.ranks.world} rank(s) make no batch of {cfg.batch_episodes}")
-    coef = inflection_coefficient([simulator.dataset.record(*k).expert_actions for k in keys]) \
-        if cfg.inflection_weighting else None
+    coef = dataset_inflection_coefficient(simulator.dataset, keys) if cfg.inflection_weighting else None
+    mine_slice = slice(run.ranks.rank * per_rank, (run.ranks.rank + 1) * per_rank)  # this rank's share of an epoch
     cache: dict = {}
     cached_frames = 0
     epoch = run.update  # a resumed run re-seeds its shuffle from the update count
     # render the first epoch's episodes scene by scene into the cache: in shuffled order
     # nearly every episode would load its scene anew (an environment keeps two)
     first = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
-    for key in sorted(keys[i] for i in first[run.ranks.rank * per_rank:(run.ranks.rank + 1) * per_rank]):
+    for key in sorted(keys[i] for i in first[mine_slice]):
         length = len(simulator.dataset.record(*key).expert_actions)
         if cached_frames + length > cfg.cache_frames:
             break
@@ -168,7 +173,7 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
     run.policy.train()
     while not run.done:
         order = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
-        mine = [keys[i] for i in order[run.ranks.rank * per_rank:(run.ranks.rank + 1) * per_rank]]
+        mine = [keys[i] for i in order[mine_slice]]
         for start in range(0, per_rank - cfg.batch_episodes + 1, cfg.batch_episodes):
             batch = []
             for key in mine[start:start + cfg.batch_episodes]:

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
-from a2train.bc import bc_batch, imitation_optimizer, imitation_step, inflection_coefficient
+from a2train.bc import bc_batch, dataset_inflection_coefficient, imitation_optimizer, imitation_step
 from a2train.env import dataset_selection, make_vec_env
 from a2train.policy import to_torch
 from a2train.run import EpisodeStats, Run, all_ranks_sum
@@ -180,7 +180,7 @@ def train_dagger(run: Run) -> torch.optim.Optimizer:
     coef = None
     if cfg.inflection_weighting:
         dataset = dataset_selection(run.env_config)
-        coef = inflection_coefficient([dataset.record(*k).expert_actions for k in sorted(dataset.keys())])
+        coef = dataset_inflection_coefficient(dataset, sorted(dataset.keys()))
     buffer = ReplayBuffer(cfg.buffer_frames)
     rng = np.random.default_rng([config.seed, run.ranks.rank, run.update])  # β coins and batch draws
     envs = make_vec_env(run.env_config, config.num_envs, config.env_processes,
