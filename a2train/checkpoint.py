@@ -94,6 +94,18 @@ class Checkpoint:
     path: Path
     """The file it came from."""
 
+    @property
+    def goal(self) -> dict:
+        """The goal settings of the run that saved it (``{"source": "learned", ...}``, as
+        :class:`a2train.env.GoalConfig`); ``{}`` when its config does not say (habitat / ZSON files)."""
+        if not isinstance(self.config, dict):
+            return {}
+        goal = self.config.get("goal")
+        if isinstance(goal, dict) and isinstance(goal.get("source"), str):
+            return goal
+        source = self.config.get("goal_source")  # runs written before the goal settings were nested
+        return {"source": source} if isinstance(source, str) else {}
+
 
 
 def save_checkpoint(path: str | os.PathLike, policy: ZSONPolicy, config: Any = None,

@@ -69,15 +69,7 @@ class Navigator:
 
 def trained_goal_source(checkpoint: Path) -> str | None:
     """The goal source a checkpoint's run was trained with, None if its config does not say."""
-
-    config = read_checkpoint(checkpoint).config
-    if not isinstance(config, dict):
-        return None
-    goal = config.get("goal")
-    if isinstance(goal, dict) and isinstance(goal.get("source"), str):
-        return goal["source"]
-    source = config.get("goal_source")
-    return source if isinstance(source, str) else None
+    return read_checkpoint(checkpoint).goal.get("source")
 
 
 def is_named(spec: str) -> bool:

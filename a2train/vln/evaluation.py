@@ -214,7 +214,7 @@ class VLNEvaluator:
         for action, path in self.config.navigators:
             policy, ckpt = load_policy(path, map_location=self.config.device)
             policy.to(self.config.device).eval()
-            goal = (ckpt.config or {}).get("goal", {}) if isinstance(ckpt.config, dict) else {}
+            goal = ckpt.goal
             source = self.config.goal_source or goal.get("source", "clip")
             if source not in ("clip", "pixels", "learned"):
                 raise InputError(f"--navigator {action}={path}: unknown goal source {source!r} "
