@@ -20,6 +20,7 @@ Ray: a cluster address gets ``BuildConfig.ray_timeout_s`` to answer a probe befo
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 import signal
 import sys
@@ -125,10 +126,16 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
-PRELOAD = ("a2data.build", "trimesh", "scipy.ndimage")
+PRELOAD = ("a2data.build", "trimesh", "scipy.ndimage", "pandas")
 """Modules imported once before the workers start (in the fork server, or in this process
-before it forks): trimesh (~0.5 CPU-s) and scipy.ndimage are imported on a worker's first
-scene otherwise, once per worker."""
+before it forks), those installed: a worker imports trimesh (~0.5 CPU-s) and scipy.ndimage
+on its first scene otherwise, and pyarrow imports pandas (~0.4 CPU-s) on the first shard
+it writes, once per worker."""
+
+
+def _preload() -> list[str]:
+    """:data:`PRELOAD`, less the modules not installed (pandas is optional)."""
+    return [name for name in PRELOAD if importlib.util.find_spec(name) is not None]
 
 
 def start_method() -> str:
@@ -151,9 +158,9 @@ class _Pool:
 
         ctx = mp.get_context(start_method())
         if ctx.get_start_method() == "forkserver":
-            ctx.set_forkserver_preload(list(PRELOAD))
+            ctx.set_forkserver_preload(_preload())
         else:
-            for name in PRELOAD:  # once here, before the fork, not once per worker
+            for name in _preload():  # once here, before the fork, not once per worker
                 importlib.import_module(name)
         self.queue = ctx.Queue()
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
