@@ -345,8 +345,9 @@ class Dataset:
         return Dataset(self.root, self.info, kept, self.config, self._shared)
 
     # -- integrity ----------------------------------------------------------------------
-    def _entry_problem(self, entry: ShardEntry) -> str | None:
-        """Why ``entry``'s file cannot be trusted (missing, other bytes than recorded); None if it can."""
+    def _entry_problem(self, entry: ShardEntry, read: bool = True) -> str | None:
+        """Why ``entry``'s file cannot be trusted (missing, other bytes than recorded); None if it can.
+        ``read=False``: only whether it is missing (or already found damaged); its bytes are not read."""
         if entry.path in self._shared.checked:
             return None
         if entry.path in self._shared.damaged:
@@ -354,6 +355,8 @@ class Dataset:
         problem = None
         if not entry.path.is_file():
             problem = f"{entry.path}: shard file missing"
+        elif not read:
+            return None
         elif entry.sha256 is not None:
             try:
                 digest = sha256_file(entry.path)
@@ -377,10 +380,7 @@ class Dataset:
         """Shards of this selection that are missing or whose bytes differ from their recorded
         sha256: path → what is wrong (empty when every shard is intact). Reads every file once;
         with ``read=False`` only looks for missing files (and those already found damaged)."""
-        if not read:
-            return {e.path: self._shared.damaged.get(e.path) or f"{e.path}: shard file missing"
-                    for e in self.entries if e.path in self._shared.damaged or not e.path.is_file()}
-        return {e.path: p for e in self.entries if (p := self._entry_problem(e)) is not None}
+        return {e.path: p for e in self.entries if (p := self._entry_problem(e, read)) is not None}
 
     def without(self, paths: Iterable[Path]) -> Dataset:
         """This selection less the shards at ``paths`` (e.g. :meth:`damaged`); shares the caches."""
