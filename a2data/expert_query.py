@@ -35,24 +35,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, heading_vector, wrap_angle, yaw_from_direction
 from .errors import InputError
 from .expert import ExpertConfig
 from .navmap import NavMap
+from .paths import SIXTEEN_NEIGHBOURS, cell_graph
 from .sim import replay_actions
-
-#: (row, col) steps of the 16-neighbourhood (one of each ± pair) and the cells each passes
-#: through, which must be navigable too: a step never cuts a blocked corner.
-_STEPS = (
-    ((0, 1), ()), ((1, 0), ()),
-    ((1, 1), ((0, 1), (1, 0))), ((1, -1), ((0, -1), (1, 0))),
-    ((1, 2), ((0, 1), (1, 1))), ((2, 1), ((1, 0), (1, 1))),
-    ((1, -2), ((0, -1), (1, -1))), ((2, -1), ((1, 0), (1, -1))),
-)
-
 
 @dataclass(frozen=True)
 class ExpertQueryConfig:
@@ -74,29 +64,7 @@ class CellGraph:
 
     def __init__(self, navmap: NavMap):
         self.navmap = navmap
-        nav = navmap.navigable
-        h, w = nav.shape
-        self.index = np.full(nav.shape, -1, np.int64)
-        self.cells = np.argwhere(nav)
-        self.index[nav] = np.arange(len(self.cells))
-        padded = np.zeros((h + 4, w + 4), bool)
-        padded[2:-2, 2:-2] = nav
-
-        def shifted(dr: int, dc: int) -> np.ndarray:
-            return padded[2 + dr:2 + dr + h, 2 + dc:2 + dc + w]
-
-        rows, cols, weights = [], [], []
-        for (dr, dc), through in _STEPS:
-            ok = nav & shifted(dr, dc)
-            for tr, tc in through:
-                ok &= shifted(tr, tc)
-            r, c = np.nonzero(ok)
-            rows.append(self.index[r, c])
-            cols.append(self.index[r + dr, c + dc])
-            weights.append(np.full(len(r), math.hypot(dr, dc) * navmap.resolution))
-        n = len(self.cells)
-        self.graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
-                                shape=(n, n)).tocsr()
+        self.graph, self.index, self.cells = cell_graph(navmap.navigable, navmap.resolution, SIXTEEN_NEIGHBOURS)
 
     def field(self, goal_xz: np.ndarray, exact_radius: float) -> "GoalField":
         """Geodesic distance field to ``goal_xz`` (2,) (inf where unreachable)."""

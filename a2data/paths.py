@@ -48,6 +48,44 @@ from .navmap import BLOCKED, FREE_RADIUS_EPSILON, SAMPLES_FREE, SEGMENT_CLEAR, C
 
 _KERNELS = {"rect": cv2.MORPH_RECT, "ellipse": cv2.MORPH_ELLIPSE}
 
+#: Grid steps ``((row, col), cells passed through)``, one of each ± pair: every cell passed
+#: through must be navigable too, so a step never cuts a blocked corner.
+EIGHT_NEIGHBOURS = (((0, 1), ()), ((1, 0), ()), ((1, 1), ((0, 1), (1, 0))), ((1, -1), ((0, -1), (1, 0))))
+SIXTEEN_NEIGHBOURS = EIGHT_NEIGHBOURS + (
+    ((1, 2), ((0, 1), (1, 1))), ((2, 1), ((1, 0), (1, 1))),
+    ((1, -2), ((0, -1), (1, -1))), ((2, -1), ((1, 0), (1, -1))),
+)
+
+
+def cell_graph(navigable: np.ndarray, resolution: float, steps=EIGHT_NEIGHBOURS):
+    """The navigable cells of a (H, W) mask as an undirected graph of ``steps``, edges
+    weighted by their length (m). Returns (CSR matrix (n, n), (H, W) int64 cell → node
+    index, −1 off the mask; (n, 2) node → (row, col), row-major)."""
+    nav = np.asarray(navigable, bool)
+    h, w = nav.shape
+    reach = max(max(abs(dr), abs(dc)) for (dr, dc), _ in steps)
+    padded = np.zeros((h + 2 * reach, w + 2 * reach), bool)
+    padded[reach:reach + h, reach:reach + w] = nav
+
+    def shifted(dr: int, dc: int) -> np.ndarray:
+        return padded[reach + dr:reach + dr + h, reach + dc:reach + dc + w]
+
+    cells = np.argwhere(nav)
+    index = np.full(nav.shape, -1, np.int64)
+    index[nav] = np.arange(len(cells))
+    src, dst, weight = [], [], []
+    for (dr, dc), through in steps:
+        ok = nav & shifted(dr, dc)
+        for tr, tc in through:
+            ok &= shifted(tr, tc)
+        r, c = np.nonzero(ok)
+        src.append(index[r, c])
+        dst.append(index[r + dr, c + dc])
+        weight.append(np.full(len(r), math.hypot(dr, dc) * resolution))
+    n = len(cells)
+    graph = coo_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
+    return graph, index, cells
+
 
 @dataclass(frozen=True)
 class PathConfig:
@@ -621,29 +659,7 @@ class PathFinder:
     # -- fallback: 8-connected cell Dijkstra + string pulling -----------------------------
 
     def _build_cell_graph(self):
-        nav = self.navmap.navigable
-        h, w = nav.shape
-        index = np.full(nav.shape, -1, np.int64)
-        index[nav] = np.arange(int(nav.sum()))
-        rows, cols = np.nonzero(nav)
-        src, dst, weight = [], [], []
-
-        def ok_at(r, c):
-            inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-            out = np.zeros(len(r), bool)
-            out[inside] = nav[r[inside], c[inside]]
-            return out
-
-        for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-            ok = ok_at(rows + dr, cols + dc)
-            if dr and dc:  # diagonal moves only past two free side cells: no corner cutting
-                ok &= ok_at(rows + dr, cols) & ok_at(rows, cols + dc)
-            src.append(index[rows[ok], cols[ok]])
-            dst.append(index[rows[ok] + dr, cols[ok] + dc])
-            weight.append(np.full(int(ok.sum()), np.hypot(dr, dc) * self.navmap.resolution))
-        n = len(rows)
-        graph = coo_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
-        self._cell_graph = (graph, index, np.stack([rows, cols], axis=1))
+        self._cell_graph = cell_graph(self.navmap.navigable, self.navmap.resolution)
 
     def _grid_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
         """(k, 2) string-pulled cell path start → goal, or None."""
