@@ -385,20 +385,24 @@ class PoseTrace:
         return bool(self._traced.all())
 
     def trace_rows(self, rows: slice) -> tuple[np.ndarray, np.ndarray]:
-        """Trace the image rows ``rows`` (a slice; none traced before); returns their pixels'
+        """Trace the image rows ``rows`` (a slice; none traced before), whole rows of at most
+        :attr:`RenderConfig.max_rays_per_call` rays per Embree call; returns their pixels'
         ``hit`` (k·W,) bool and z-depth (k·W,) float32 (m; 0 where nothing was hit)."""
         if self._traced[rows].any():
             raise ValueError(f"PoseTrace.trace_rows: rows {rows} are traced already")
         self._traced[rows] = True
         directions = self._directions[rows].reshape(-1, 3)
-        hits = self._renderer.caster.intersect(self._origins[: len(directions)], directions)
+        step = max(1, self._renderer.config.max_rays_per_call // self.width) * self.width
+        parts = [self._renderer.caster.intersect(self._origins[: len(d)], d)
+                 for d in (directions[k:k + step] for k in range(0, len(directions), step))]
+        prim_ids, distance, u, v = (np.concatenate([getattr(h, name) for h in parts]) if len(parts) > 1
+                                    else getattr(parts[0], name) for name in ("prim_ids", "distance", "u", "v"))
         block = (-1, self.width)
-        self._prim_ids[rows] = hits.prim_ids.reshape(block)
-        self._distance[rows] = hits.distance.reshape(block)
-        self._u[rows], self._v[rows] = hits.u.reshape(block), hits.v.reshape(block)
-        hit = hits.prim_ids != MISS
+        self._prim_ids[rows], self._distance[rows] = prim_ids.reshape(block), distance.reshape(block)
+        self._u[rows], self._v[rows] = u.reshape(block), v.reshape(block)
+        hit = prim_ids != MISS
         # tfar is the z-depth because camera rays have z = −1 (see module docstring).
-        return hit, np.where(hit, hits.distance, np.float32(0))
+        return hit, np.where(hit, distance, np.float32(0))
 
     def rgb(self) -> np.ndarray:
         """(H, W, 3) uint8 image, tracing the rows not traced yet first."""

@@ -380,6 +380,8 @@ def test_pose_trace_rows_in_any_order_give_the_render_image():
     np.testing.assert_array_equal(trace.rgb(), whole.rgb[0])
     assert trace.complete
     np.testing.assert_array_equal(renderer.trace_agent(position, yaw).rgb(), whole.rgb[0])  # nothing traced yet
+    small_calls = Renderer(textured_quad_scene(), AGENT, RenderConfig(max_rays_per_call=5 * AGENT.image_width))
+    np.testing.assert_array_equal(small_calls.trace_agent(position, yaw).rgb(), whole.rgb[0])  # Embree calls of 5 rows
 
 
 def test_row_slices_cover_rows_in_few_slices():
