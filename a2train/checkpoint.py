@@ -299,18 +299,20 @@ def load_into(policy: ZSONPolicy, state_dict: dict[str, torch.Tensor], source: s
 
 def load_policy(path: str | os.PathLike, cfg: PolicyConfig | None = None, strict: bool = True,
                 map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | None = None,
-                goal_dim: int | None = None, goal_image: bool = False) -> tuple[ZSONPolicy, Checkpoint]:
+                goals: int | str | None = None) -> tuple[ZSONPolicy, Checkpoint]:
     """Build the policy a checkpoint describes and load its weights.
 
     ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
-    ZSON) uses ``default_cfg``, else :meth:`PolicyConfig.zson`. With ``goal_dim`` (goal
-    embeddings of that width) or ``goal_image`` (goal images), a policy that cannot take
-    those goals is an :class:`~a2data.errors.InputError`.
+    ZSON) uses ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the
+    environments give, goal embeddings of that width (int) or ``"image"`` (goal images);
+    a policy that cannot take them is an :class:`~a2data.errors.InputError`. None: not checked.
     """
+    if goals is not None and goals != "image" and not isinstance(goals, int):
+        raise ValueError(f"goals must be an embedding width, 'image' or None, got {goals!r}")
     ckpt = read_checkpoint(path, map_location)
     cfg = cfg or ckpt.model_args or default_cfg or PolicyConfig.zson()
-    if goal_dim is not None or goal_image:
-        problem = goal_mismatch(cfg, None if goal_image else goal_dim)
+    if goals is not None:
+        problem = goal_mismatch(cfg, None if goals == "image" else goals)
         if problem:
             raise InputError(f"{path}: {problem}")
     policy = ZSONPolicy(cfg)

@@ -102,7 +102,7 @@ def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int | None):
     from a2train.checkpoint import load_policy
     from a2train.policy import to_torch
 
-    policy, _ = load_policy(config.checkpoint, map_location=config.device, goal_dim=goal_width, goal_image=goal_width is None)
+    policy, _ = load_policy(config.checkpoint, map_location=config.device, goals="image" if goal_width is None else goal_width)
     policy.to(config.device).eval()
     device = torch.device(config.device)
     generator = torch.Generator(device=device).manual_seed(config.seed)

@@ -157,7 +157,7 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
     if source is None:
         return ZSONPolicy(default_cfg).to(device), None, 0, 0
     # strict: actor, critic and normaliser all come from the checkpoint
-    policy, ckpt = load_policy(source, default_cfg=default_cfg, goal_dim=env_goal_dim, goal_image=env_goal_dim is None)
+    policy, ckpt = load_policy(source, default_cfg=default_cfg, goals="image" if env_goal_dim is None else env_goal_dim)
     if resume_from is None:
         return policy.to(device), None, 0, 0
     return policy.to(device), ckpt, ckpt.step, ckpt.update
