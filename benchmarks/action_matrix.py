@@ -13,7 +13,9 @@ Steps (each skipped when its output exists, so a second run re-uses the first's)
    goal-image encoder trained with the policy: no CLIP weights can be had here) for
    ``--goto-frames`` expert frames;
 3. one navigator per other action, fine-tuned *from the goTo one* (``--init``, the
-   paper's recipe) on that action's training episodes for ``--finetune-frames``;
+   paper's recipe) on that action's training episodes for ``--finetune-frames``
+   (behaviour cloning, or DAgger with ``--finetune-algo dagger``; ``--goto-dagger-frames``
+   adds DAgger after the goTo navigator's behaviour cloning);
 4. ``a2train eval`` with every navigator as a named ``--checkpoint`` on
    ``--eval-episodes`` validation episodes per action, with the random and expert rows;
 5. ``docs/action_matrix.md`` (the table, the commands, seeds, CPU-minutes) and
@@ -126,10 +128,10 @@ def heat_map(matrix: dict, path: Path, title: str) -> None:
     ax.set_yticks(range(len(names)), names)
     ax.set_xlabel("episodes of action")
     ax.set_ylabel("navigator")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=10, wrap=True)
     fig.colorbar(image, ax=ax, label="success rate")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -171,18 +173,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "action_matrix")
     parser.add_argument("--tune", action="store_true", help="evaluate on dev houses (seeds 200-219), not manifests/val.txt")
-    parser.add_argument("--train-episodes", type=int, default=40, help="episodes per training house and action")
+    parser.add_argument("--train-episodes", type=int, default=80, help="episodes per training house and action")
     parser.add_argument("--goto-train-episodes", type=int, default=None, help="goTo episodes per training house "
                         "(default: --train-episodes)")
-    parser.add_argument("--val-episodes", type=int, default=30, help="episodes per validation house and action")
+    parser.add_argument("--val-episodes", type=int, default=40, help="episodes per validation house and action")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
-    parser.add_argument("--goto-frames", type=int, default=300_000, help="expert frames of the goTo navigator")
-    parser.add_argument("--finetune-frames", type=int, default=60_000, help="expert frames of each fine-tune from goTo")
+    parser.add_argument("--goto-frames", type=int, default=400_000, help="expert frames of the goTo navigator")
+    parser.add_argument("--finetune-frames", type=int, default=150_000, help="expert frames of each fine-tune from goTo")
     parser.add_argument("--lr", type=float, default=1e-3, help="BC learning rate of the goTo navigator")
     parser.add_argument("--finetune-lr", type=float, default=5e-4, help="BC learning rate of the fine-tunes")
     parser.add_argument("--batch-episodes", type=int, default=8)
-    parser.add_argument("--goal-encoder", default="early_fusion", choices=("siamese", "separate", "early_fusion"))
-    parser.add_argument("--eval-episodes", type=int, default=200, help="validation episodes per action")
+    parser.add_argument("--goal-encoder", default="siamese", choices=("siamese", "separate", "early_fusion"))
+    parser.add_argument("--augment", action="store_true", help="colour jitter and random shift while training")
+    parser.add_argument("--goto-dagger-frames", type=int, default=0,
+                        help="DAgger frames after the goTo navigator's BC (0: none)")
+    parser.add_argument("--finetune-algo", choices=("bc", "dagger"), default="bc", help="algorithm of the fine-tunes")
+    parser.add_argument("--dagger-lr", type=float, default=5e-4, help="DAgger learning rate")
+    parser.add_argument("--beta-start", type=float, default=0.5, help="DAgger β of the first iteration")
+    parser.add_argument("--beta-decay", type=float, default=0.95, help="DAgger β decay per iteration")
+    parser.add_argument("--eval-episodes", type=int, default=400, help="validation episodes per action")
     parser.add_argument("--eval-envs", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0, help="dataset and training seed")
     parser.add_argument("--jobs", type=int, default=2, help="child processes at once (builds, fine-tunes, eval)")
@@ -243,19 +252,30 @@ def main() -> None:
     for run in runs.values():  # a stage killed before its first checkpoint starts again
         if run.exists() and latest_checkpoint(run) is None:
             shutil.rmtree(run)
-    common = ["--algo", "bc", "--goal-source", "learned", "--goal-encoder", args.goal_encoder, "--preset", "small",
-              "--split", "train", "--bc-batch-episodes", str(args.batch_episodes), "--no-augment", "--no-progress",
-              "--checkpoint-interval", "100000", "--seed", str(args.seed)]
-    if latest_checkpoint(runs["goTo"]) is None:
-        runner.run([("train-goTo", ["finetune", "--data", str(train_dir), "--action", "goTo", "--out", str(runs["goTo"]),
-                                    "--total-steps", str(args.goto_frames), "--lr", str(args.lr), *common])])
+    common = ["--goal-source", "learned", "--goal-encoder", args.goal_encoder, "--preset", "small",
+              "--split", "train", "--bc-batch-episodes", str(args.batch_episodes), "--no-progress",
+              "--checkpoint-interval", "100000", "--seed", str(args.seed)] + ([] if args.augment else ["--no-augment"])
+    dagger = ["--algo", "dagger", "--lr", str(args.dagger_lr), "--beta-start", str(args.beta_start),
+              "--beta-decay", str(args.beta_decay), "--num-envs", "4"]
+    goto_bc = out / "runs" / "goTo-bc" if args.goto_dagger_frames else runs["goTo"]
+    if args.goto_dagger_frames and goto_bc.exists() and latest_checkpoint(goto_bc) is None:
+        shutil.rmtree(goto_bc)
+    if latest_checkpoint(goto_bc) is None:
+        runner.run([("train-goTo", ["finetune", "--data", str(train_dir), "--action", "goTo", "--out", str(goto_bc),
+                                    "--algo", "bc", "--total-steps", str(args.goto_frames), "--lr", str(args.lr),
+                                    *common])])
+    if args.goto_dagger_frames and latest_checkpoint(runs["goTo"]) is None:
+        runner.run([("dagger-goTo", ["finetune", "--data", str(train_dir), "--action", "goTo", "--out", str(runs["goTo"]),
+                                     "--init", str(latest_checkpoint(goto_bc)), "--total-steps",
+                                     str(args.goto_dagger_frames), *dagger, *common])])
     goto_checkpoint = latest_checkpoint(runs["goTo"])
     mark = stage("goTo navigator", mark)
     if args.until == "goTo":
         return
+    finetune = dagger if args.finetune_algo == "dagger" else ["--algo", "bc", "--lr", str(args.finetune_lr)]
     runner.run([(f"train-{a}", ["finetune", "--data", str(train_dir), "--action", a, "--out", str(runs[a]),
                                 "--init", str(goto_checkpoint), "--total-steps", str(args.finetune_frames),
-                                "--lr", str(args.finetune_lr), *common])
+                                *finetune, *common])
                 for a in ACTIONS[1:] if latest_checkpoint(runs[a]) is None])
     mark = stage("fine-tunes from goTo", mark)
     if args.until == "finetunes":
@@ -293,10 +313,14 @@ def main() -> None:
     docs = (out if args.tune else ROOT / "docs")
     docs.mkdir(parents=True, exist_ok=True)
     title = (f"SR on {matrix['episodes']} {eval_split} episodes per action ({eval_manifest.name}), "
-             f"BC navigators, learned goal encoder")
+             f"imitation-learned navigators, learned goal encoder")
     heat_map(matrix, docs / "action_matrix.png", title)
     command = "OMP_NUM_THREADS=1 python benchmarks/action_matrix.py " + shlex.join(sys.argv[1:])
     stage_lines = "\n".join(f"| {name} | {wall:.0f} | {cpu / 60:.1f} |" for name, (wall, cpu) in stages.items())
+    dagger_text = f"DAgger (lr {args.dagger_lr:g}, β {args.beta_start:g} × {args.beta_decay:g} per iteration)"
+    dagger_goto = f", then {args.goto_dagger_frames} frames of {dagger_text}" if args.goto_dagger_frames else ""
+    finetune_text = (f"{args.finetune_frames} frames of {dagger_text}" if args.finetune_algo == "dagger" else
+                     f"behaviour cloning for {args.finetune_frames} frames at lr {args.finetune_lr:g}")
     text = f"""# The cross-action matrix
 
 Written by `{command}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}).
@@ -320,15 +344,15 @@ Against the targets:
 
 - Houses: training `manifests/train.txt` (procedural seeds 0–39), evaluation
   `{eval_manifest.name}`; hyper-parameters were chosen on development houses (procedural
-  seeds 200–219, `--tune`), not on these.
+  seeds 200–219, `--tune`), not on these: [action_matrix_pilots.md](action_matrix_pilots.md).
 - Episodes: {args.train_episodes} per training house and action (goTo: {args.goto_train_episodes or args.train_episodes}), {args.val_episodes} per evaluation house and
   action, start–goal geodesic 1–{args.max_geodesic:g} m for every action; dataset seeds {args.seed} (train) and
   {args.seed + 1} (evaluation).
 - Navigators: `small` preset (64 px), goal images encoded by a {args.goal_encoder} goal encoder trained
   end to end with the policy (`--goal-source learned`: no CLIP weights can be had here),
-  behaviour cloning with inflection weighting, no augmentation, one torch thread, seed {args.seed}.
-  goTo: {args.goto_frames} expert frames at lr {args.lr:g}; every other action: fine-tuned from the goTo
-  checkpoint for {args.finetune_frames} frames at lr {args.finetune_lr:g}.
+  inflection-weighted imitation, {'colour jitter and random shift' if args.augment else 'no augmentation'}, one torch thread, seed {args.seed}.
+  goTo: behaviour cloning on {args.goto_frames} expert frames at lr {args.lr:g}{dagger_goto}; every other
+  action: fine-tuned from the goTo checkpoint with {finetune_text}.
 - Evaluation: `a2train eval` sampling actions with seed {args.seed}, {args.eval_envs} environments.
 
 ## Commands
@@ -356,7 +380,7 @@ Plain-text table as `a2train eval` prints it:
 {table}
 ```
 """
-    (docs / "action_matrix.md").write_text(text)
+    (docs / "action_matrix.md").write_text(text.replace(f"{ROOT}/", ""))  # paths as from the repository root
     print(f"\nwrote {docs / 'action_matrix.md'} and {docs / 'action_matrix.png'}")
     print(f"CPU: {total_cpu:.0f} s = {total_cpu / 60:.1f} CPU-min (this process and its children); wall {total_wall:.0f} s")
 
