@@ -13,6 +13,7 @@ import dataclasses
 import errno
 import fcntl
 import itertools
+import json
 import math
 import os
 import signal
@@ -198,15 +199,19 @@ def plan_tasks(config: BuildConfig, uris: list[SceneURI]) -> list[ShardTask]:
 
 _CONTEXT_CACHE_SIZE = 2
 """Prepared scenes a worker keeps: its tasks come scene by scene, so two cover a change of scene."""
-_CONTEXTS: LRUCache[str, SceneContext] = LRUCache(_CONTEXT_CACHE_SIZE)
+_CONTEXTS: LRUCache[tuple[str, str], SceneContext] = LRUCache(_CONTEXT_CACHE_SIZE)
 
 
 def _context(task: ShardTask, config: BuildConfig):
-    def prepare() -> SceneContext:
-        c = config
-        return prepare_scene(load_scene(task.uri), c.agent, c.navmap, c.entrances, c.paths, c.render, c.sampling)
+    c = config
+    settings = (c.agent, c.navmap, c.entrances, c.paths, c.render, c.sampling)
 
-    return _CONTEXTS.get_or_make(task.uri.text, prepare)
+    def prepare() -> SceneContext:
+        return prepare_scene(load_scene(task.uri), *settings)
+
+    # keyed by the settings too: a second build in the same process (a notebook, a one-worker
+    # build after another) with other map or sampling settings must not reuse this scene's maps
+    return _CONTEXTS.get_or_make((task.uri.text, json.dumps(to_json(settings), sort_keys=True)), prepare)
 
 
 def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> ShardResult:

@@ -355,3 +355,20 @@ def test_shard_jobs_keep_scenes_together_or_in_lanes(tmp_path):
     assert jobs(3, 2) == [[("0", 0)], [("1", 0)], [("0", 1)], [("1", 1)], [("0", 2)], [("1", 2)],
                           [("2", 0)], [("2", 1)], [("2", 2)]]
     assert jobs(1, 2) == [[("0", 0)], [("0", 1)], [("0", 2)]]
+
+
+def test_builds_in_one_process_with_other_settings_prepare_the_scene_anew(tmp_path):
+    """One-worker builds run in this process and keep prepared scenes: a second build of the
+    same scene with a wider agent must get its own, narrower navigable map."""
+    from a2data.build import BuildConfig
+    from a2data.build import build as run_build
+
+    scenes = manifest(tmp_path, uris=("procedural:11",))
+    areas = []
+    for radius in (0.1, 0.25, 0.1):
+        out = tmp_path / f"r{len(areas)}"
+        config = BuildConfig("goTo", scenes, out, episodes_per_scene=2, shard_size=2, workers=1, progress=False,
+                             agent=AgentConfig(radius=radius))
+        assert run_build(config, log=lambda *_: None) == 0
+        areas.append(read_scenes_table(DatasetLayout(out))[0]["navigable_area_m2"])
+    assert areas[1] < areas[0] - 1.0 and areas[2] == areas[0]
