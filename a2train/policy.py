@@ -465,6 +465,17 @@ class ZSONNet(nn.Module):
             self.goal_mlp = visual_mlp(cfg)
         self.prev_action_embedding = nn.Embedding(cfg.num_actions + 1, cfg.action_embedding_dim)
         self.state_encoder = RNNStateEncoder(cfg.rnn_input_size, cfg.hidden_size, cfg.rnn_layers, cfg.rnn_type)
+        # goal images and their features of the last step in eval mode, one row per environment: a
+        # goal stays the same for a whole episode, so stepping re-encodes only the goals that changed
+        self._goal_cache: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def train(self, mode: bool = True):
+        self._goal_cache = None  # the weights may change from here on
+        return super().train(mode)
+
+    def _load_from_state_dict(self, *args, **kwargs):
+        self._goal_cache = None
+        return super()._load_from_state_dict(*args, **kwargs)
 
     def forward(self, observations: dict[str, torch.Tensor], hidden: torch.Tensor, prev_actions: torch.Tensor,
                 masks: torch.Tensor, augment: Callable[[torch.Tensor, int], torch.Tensor] | None = None):
@@ -493,6 +504,21 @@ class ZSONNet(nn.Module):
             raise ValueError("an early_fusion policy has no goal feature of its own: the goal joins the observation")
         if goal.dim() != 4:
             raise ValueError(f"a {self.cfg.goal_encoder} goal encoder takes (B, H, W, 3) goal images, got {tuple(goal.shape)}")
+        stepping = not self.training and not torch.is_grad_enabled() and goal.size(0) == n
+        cache = self._goal_cache if stepping else None
+        if cache is not None and cache[0].shape == goal.shape and cache[0].device == goal.device:
+            changed = (goal != cache[0]).flatten(1).any(dim=1)
+            features = cache[1].clone()
+            if changed.any():
+                features[changed] = self._goal_features(goal[changed], int(changed.sum()))
+        else:
+            features = self._goal_features(goal, n)
+        if stepping:
+            self._goal_cache = (goal.clone(), features)
+        return features
+
+    def _goal_features(self, goal: torch.Tensor, n: int) -> torch.Tensor:
+        """Goal images (T·N, H, W, 3) → features, each run of equal rows encoded once."""
         source = episode_first_rows(goal, n)
         unique, slot = torch.unique(source, return_inverse=True)
         image = preprocess_rgb(goal[unique], self.cfg.image_size)

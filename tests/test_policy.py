@@ -324,3 +324,52 @@ def test_goal_mismatch_messages():
     assert "384-d" in goal_mismatch(clip, 384)
     with pytest.raises(ValueError, match="goal_encoder"):
         PolicyConfig.small(goal_encoder="clip")
+
+
+@pytest.mark.parametrize("encoder", ["siamese", "separate"])
+def test_stepping_reencodes_only_changed_goals(encoder):
+    """In eval mode a step re-encodes only the goal images that changed since the last step;
+    the actions' distributions are those of encoding every goal anew, and train() or new
+    weights drop what was kept."""
+    torch.manual_seed(0)
+    cfg = PolicyConfig.small(image_size=32, goal_encoder=encoder)
+    policy, other = ZSONPolicy(cfg).eval(), ZSONPolicy(cfg).eval()
+    n, steps = 3, 5
+    rgb = torch.randint(0, 256, (steps, n, 32, 32, 3), dtype=torch.uint8)
+    goals = torch.randint(0, 256, (steps, n, 32, 32, 3), dtype=torch.uint8)
+    goals[1:] = goals[0]
+    goals[3:, 1] = torch.randint(0, 256, (32, 32, 3), dtype=torch.uint8)  # env 1's next episode
+    encoded = []
+    original = policy.net._goal_features
+
+    def counting(goal, k):
+        encoded.append(k)
+        return original(goal, k)
+
+    policy.net._goal_features = counting
+    hidden, fresh = policy.initial_hidden(n), policy.initial_hidden(n)
+    prev, masks = torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.bool)
+    per_step = []
+    for t in range(steps):
+        obs = {"rgb": rgb[t], "goal": goals[t]}
+        encoded.clear()
+        step = policy.act(obs, hidden, prev, masks, deterministic=True)
+        per_step.append(sum(encoded))
+        kept = policy.net._goal_cache
+        policy.net._goal_cache = None  # the same step with every goal encoded anew
+        again = policy.act(obs, fresh, prev, masks, deterministic=True)
+        policy.net._goal_cache = kept
+        assert torch.allclose(step.log_probs, again.log_probs, atol=1e-6)
+        assert torch.allclose(step.hidden, again.hidden, atol=1e-6)
+        hidden, fresh = step.hidden, again.hidden
+    assert per_step == [n, 0, 0, 1, 0]  # the first step encodes all; then only env 1's new goal
+    assert policy.net._goal_cache is not None
+    policy.train()
+    assert policy.net._goal_cache is None
+    policy.eval()
+    obs = {"rgb": rgb[0], "goal": goals[0]}
+    policy.act(obs, policy.initial_hidden(n), prev, masks)
+    policy.load_state_dict(other.state_dict())  # in eval mode: what was kept belongs to other weights
+    mine = policy.act(obs, policy.initial_hidden(n), prev, masks, deterministic=True)
+    theirs = other.act(obs, other.initial_hidden(n), prev, masks, deterministic=True)
+    assert torch.allclose(mine.log_probs, theirs.log_probs, atol=1e-6)
