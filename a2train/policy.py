@@ -466,7 +466,9 @@ class ZSONNet(nn.Module):
         self.prev_action_embedding = nn.Embedding(cfg.num_actions + 1, cfg.action_embedding_dim)
         self.state_encoder = RNNStateEncoder(cfg.rnn_input_size, cfg.hidden_size, cfg.rnn_layers, cfg.rnn_type)
         # goal images and their features of the last step in eval mode, one row per environment: a
-        # goal stays the same for a whole episode, so stepping re-encodes only the goals that changed
+        # goal stays the same for a whole episode, so stepping re-encodes only the goals that changed.
+        # Valid while the weights are fixed: train() and load_state_dict drop it (an optimiser step
+        # taken in eval mode would have to as well; every training loop here trains in train mode)
         self._goal_cache: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def train(self, mode: bool = True):
