@@ -167,22 +167,15 @@ class Polyline:
 
     def at(self, s: float) -> tuple[float, float, int]:
         """Point ``(x, z)`` at arc length ``s`` (clamped to the path) and the index of its segment."""
-        arc, lengths = self.arc_lengths, self.segment_lengths
         xs, zs = self._coordinates
-        # conditional expressions clamp like min/max, without their call cost
-        s = 0.0 if s < 0.0 else arc[-1] if s > arc[-1] else s
-        i = bisect_right(arc, s) - 1
-        i = 0 if i < 0 else len(lengths) - 1 if i > len(lengths) - 1 else i
-        t = (s - arc[i]) / lengths[i] if lengths[i] > 0 else 0.0
-        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
-        return xs[i] + t * (xs[i + 1] - xs[i]), zs[i] + t * (zs[i + 1] - zs[i]), i
+        return _point_at(self.arc_lengths, self.segment_lengths, xs, zs, s)
 
     def project(self, x: float, z: float, s_from: float, window: float) -> tuple[float, float]:
         """Arc length in ``[s_from, s_from + window]`` of the path point closest to ``(x, z)``,
         and its distance (m); the first segment wins a tie."""
         arc, lengths = self.arc_lengths, self.segment_lengths
         xs, zs = self._coordinates
-        end, last = arc[-1], len(lengths) - 1
+        end = arc[-1]
         s_to = s_from + window
         s_to = end if s_to > end else s_to
         best_s, best_d = s_from, math.inf
@@ -200,17 +193,25 @@ class Polyline:
             t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
             s = a0 + t * length
             s = s_from if s < s_from else s_to if s > s_to else s
-            # px, pz = self.at(s)[:2], inlined (the same arithmetic): the expert's hottest loop
-            q = 0.0 if s < 0.0 else end if s > end else s
-            k = bisect_right(arc, q) - 1
-            k = 0 if k < 0 else last if k > last else k
-            u = (q - arc[k]) / lengths[k] if lengths[k] > 0 else 0.0
-            u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
-            px, pz = xs[k] + u * (xs[k + 1] - xs[k]), zs[k] + u * (zs[k + 1] - zs[k])
+            px, pz, _ = _point_at(arc, lengths, xs, zs, s)
             d = math.hypot(x - px, z - pz)
             if d < best_d:
                 best_s, best_d = s, d
         return best_s, best_d
+
+
+def _point_at(arc: tuple[float, ...], lengths: tuple[float, ...], xs: tuple[float, ...], zs: tuple[float, ...],
+              s: float) -> tuple[float, float, int]:
+    """:meth:`Polyline.at` on the path's tables (arc lengths, segment lengths, x and z of its
+    points), a plain function for the expert's per-step loops."""
+    # conditional expressions clamp like min/max, without their call cost
+    last = len(lengths) - 1
+    s = 0.0 if s < 0.0 else arc[-1] if s > arc[-1] else s
+    i = bisect_right(arc, s) - 1
+    i = 0 if i < 0 else last if i > last else i
+    t = (s - arc[i]) / lengths[i] if lengths[i] > 0 else 0.0
+    t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+    return xs[i] + t * (xs[i + 1] - xs[i]), zs[i] + t * (zs[i + 1] - zs[i]), i
 
 
 def polyline_length(points: np.ndarray) -> float:
