@@ -316,7 +316,9 @@ def view_rejection(trace: PoseTrace, config: SamplingConfig) -> str | None:
     total = trace.height * trace.width
     hits = near = traced = 0
     first, rest, blocks = trace_order(trace.height)
-    for rows in (first, *blocks):
+    todo = [first]
+    while todo:
+        rows = todo.pop(0)
         hit, depth = trace.trace_rows(rows)
         hits += int(np.count_nonzero(hit))
         near += int(np.count_nonzero(hit & (depth < config.view_near_depth)))
@@ -329,18 +331,10 @@ def view_rejection(trace: PoseTrace, config: SamplingConfig) -> str | None:
             return "view_near_wall"
         if untraced == 0:
             return None
-        if rows is first and max(near / traced, 1.0 - hits / traced) < _LIKELY_PASS * min(
-                config.view_max_near_fraction, config.view_max_empty_fraction):
-            blocks = (rest,)
-            break
-    for rows in blocks:  # reached only after the likely-pass break: the rest at once
-        hit, depth = trace.trace_rows(rows)
-        hits += int(np.count_nonzero(hit))
-        near += int(np.count_nonzero(hit & (depth < config.view_near_depth)))
-    if 1.0 - hits / total > config.view_max_empty_fraction:
-        return "view_empty"
-    if near / total > config.view_max_near_fraction:
-        return "view_near_wall"
+        if rows is first:
+            likely_pass = max(near / traced, 1.0 - hits / traced) < _LIKELY_PASS * min(
+                config.view_max_near_fraction, config.view_max_empty_fraction)
+            todo = [rest] if likely_pass else list(blocks)
     return None
 
 
