@@ -21,7 +21,7 @@ from a2train.env import NavEnv, dataset_selection
 from a2train.ppo import all_reduce_gradients, broadcast_module, is_distributed
 from a2train.run import Run, all_ranks_sum
 
-BC_STATS = ("loss", "accuracy")
+BC_STATS = ("loss", "accuracy", "goal_pose_loss")
 
 
 @dataclass(frozen=True)
@@ -39,8 +39,14 @@ class BCConfig:
     """Rendered expert frames kept in memory between epochs (per rank); the rest is re-rendered."""
     max_grad_norm: float = 0.2
     """Global gradient-norm clip."""
+    goal_pose_weight: float = 0.0
+    """Weight of the auxiliary goal-pose loss (smooth L1 of the policy's ``goal_pose`` head
+    against :func:`a2train.env.goal_pose_targets` along the expert trajectory); 0: none, and
+    a new policy gets no head."""
 
     def __post_init__(self) -> None:
+        if self.goal_pose_weight < 0:
+            raise InputError(f"--goal-pose-weight must be >= 0, got {self.goal_pose_weight}")
         if self.lr <= 0 or self.max_grad_norm <= 0:
             raise InputError(f"BC lr and max_grad_norm must be > 0, got {self.lr} and {self.max_grad_norm}")
         if self.batch_episodes < 1 or self.cache_frames < 0:
@@ -85,14 +91,18 @@ class ImitationBatch(NamedTuple):
     weights: torch.Tensor
     """Inflection weights; 0 on padding."""
     num_episodes: int
+    goal_pose: torch.Tensor | None = None
+    """(T·B, 4) goal-pose targets (:func:`a2train.env.goal_pose_targets`), None: no auxiliary loss."""
 
 
-def bc_batch(episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], coef: float | None, device: torch.device,
-             prev_actions: list[np.ndarray] | None = None):
-    """B episodes (rgb (m, H, W, 3), goal (D,) or (H, W, 3), actions (m,)) → time-major T·B tensors padded to T = max m.
+def bc_batch(episodes: list[tuple[np.ndarray, ...]], coef: float | None, device: torch.device,
+             prev_actions: list[np.ndarray] | None = None, goal_pose: bool = False):
+    """B episodes (rgb (m, H, W, 3), goal (D,) or (H, W, 3), actions (m,)[, goal pose (m, 4)])
+    → time-major T·B tensors padded to T = max m.
 
     ``prev_actions`` (m,) per episode: the action taken before each step (DAgger: the
-    learner's); None: the target actions shifted by one (teacher forcing). Padded rows weigh 0."""
+    learner's); None: the target actions shifted by one (teacher forcing). ``goal_pose``:
+    batch each episode's fourth item, the goal-pose targets. Padded rows weigh 0."""
     b, t_max = len(episodes), max(len(e[2]) for e in episodes)
     h, w, _ = episodes[0][0].shape[1:]
     rgb = np.zeros((t_max, b, h, w, 3), np.uint8)
@@ -100,9 +110,12 @@ def bc_batch(episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], coef: fl
     actions = np.zeros((t_max, b), np.int64)
     weights = np.zeros((t_max, b), np.float32)
     prev = np.zeros_like(actions)
-    for i, (frames, g, acts) in enumerate(episodes):
+    pose = np.zeros((t_max, b, 4), np.float32) if goal_pose else None
+    for i, (frames, g, acts, *rest) in enumerate(episodes):
         m = len(acts)
         rgb[:m, i], goal[:, i], actions[:m, i] = frames, g, acts
+        if pose is not None:
+            pose[:m, i] = rest[0]
         weights[:m, i] = inflection_weights(acts, coef) if coef else 1.0
         if prev_actions is None:
             prev[1:m, i] = acts[:-1]
@@ -115,26 +128,46 @@ def bc_batch(episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], coef: fl
         return torch.from_numpy(x.reshape(t_max * b, *x.shape[2:])).to(device)
 
     return ImitationBatch({"rgb": flat(rgb), "goal": flat(goal)}, flat(prev), flat(masks), flat(actions),
-                          flat(weights), b)
+                          flat(weights), b, None if pose is None else flat(pose))
+
+
+class ImitationStats(NamedTuple):
+    """What one imitation step reports."""
+
+    loss: float
+    """Weighted cross-entropy of the expert actions."""
+    accuracy: float
+    """Arg-max agreement with the expert on the valid rows."""
+    frames: int
+    """Valid rows over all ranks."""
+    goal_pose_loss: float
+    """Smooth L1 of the goal-pose head (NaN without targets)."""
 
 
 def imitation_step(run: Run, optimizer: torch.optim.Optimizer, batch: ImitationBatch,
-                   max_grad_norm: float) -> tuple[float, float, int]:
-    """One weighted cross-entropy step → (loss, accuracy, frames over all ranks)."""
+                   max_grad_norm: float, goal_pose_weight: float = 0.0) -> ImitationStats:
+    """One weighted cross-entropy step, plus ``goal_pose_weight`` × the goal-pose loss when the
+    batch has targets."""
     policy, targets, weights = run.policy, batch.targets, batch.weights
     hidden = policy.initial_hidden(batch.num_episodes, run.device)
-    dist, _, _ = policy(batch.observations, hidden, batch.prev_actions, batch.masks, run.augment)
+    dist, pose = policy.imitate(batch.observations, hidden, batch.prev_actions, batch.masks, run.augment)
+    valid = weights > 0
     loss = -(dist.log_prob(targets) * weights).sum() / weights.sum()
+    total, pose_loss = loss, float("nan")
+    if goal_pose_weight > 0 and batch.goal_pose is not None:
+        if pose is None:
+            raise InputError("--goal-pose-weight needs a policy with a goal-pose head (PolicyConfig.goal_pose_head)")
+        aux = torch.nn.functional.smooth_l1_loss(pose[valid], batch.goal_pose[valid])
+        total, pose_loss = loss + goal_pose_weight * aux, aux.item()
     optimizer.zero_grad(set_to_none=True)
-    loss.backward()
+    total.backward()
     if is_distributed():
         all_reduce_gradients([p for p in policy.parameters() if p.requires_grad])
     torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
     optimizer.step()
-    valid = weights > 0
     accuracy = (dist.probs.argmax(-1) == targets)[valid].float().mean().item()
     frames = int(all_ranks_sum([float(valid.sum())], run.device)[0])
-    return loss.item(), accuracy, frames
+    return ImitationStats(loss.item(), accuracy, frames, pose_loss)
 
 
 def imitation_optimizer(run: Run, lr: float) -> torch.optim.Adam:
@@ -181,14 +214,17 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
                     batch.append(cache[key])
                     continue
                 item = simulator.expert_frames(key)
-                if cached_frames + len(item[2]) <= cfg.cache_frames:
+                if cached_frames + len(item.actions) <= cfg.cache_frames:
                     cache[key] = item
-                    cached_frames += len(item[2])
+                    cached_frames += len(item.actions)
                 batch.append(item)
-            loss, accuracy, frames = imitation_step(run, optimizer, bc_batch(batch, coef, run.device), cfg.max_grad_norm)
-            run.advance(frames)
+            aux = cfg.goal_pose_weight > 0
+            stats = imitation_step(run, optimizer, bc_batch(batch, coef, run.device, goal_pose=aux), cfg.max_grad_norm,
+                                   cfg.goal_pose_weight)
+            run.advance(stats.frames)
             if run.log_due():
-                run.log({"epoch": epoch, "loss": loss, "accuracy": accuracy}, loss=f"{loss:.3f}", acc=f"{accuracy:.2f}")
+                run.log({"epoch": epoch, "loss": stats.loss, "accuracy": stats.accuracy,
+                         "goal_pose_loss": stats.goal_pose_loss}, loss=f"{stats.loss:.3f}", acc=f"{stats.accuracy:.2f}")
             run.checkpoint(optimizer)
             if run.done:
                 break

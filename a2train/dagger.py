@@ -199,7 +199,7 @@ def train_dagger(run: Run) -> torch.optim.Optimizer:
                 batch = buffer.sample(cfg.batch_episodes, rng)
                 tensors = bc_batch([(e.rgb, e.goal, e.labels) for e in batch], coef, run.device,
                                    prev_actions=[e.prev_actions for e in batch])
-                loss, accuracy, _ = imitation_step(run, optimizer, tensors, cfg.max_grad_norm)
+                loss, accuracy, *_ = imitation_step(run, optimizer, tensors, cfg.max_grad_norm)
                 losses.append(loss)
                 accuracies.append(accuracy)
             run.policy.eval()

@@ -37,7 +37,7 @@ import multiprocessing as mp
 import traceback
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterable, Iterator, Sequence
+from typing import Iterable, Iterator, NamedTuple, Sequence
 
 import numpy as np
 
@@ -129,6 +129,44 @@ def pixel_goal_embedding(images: np.ndarray, dim: int, seed: int = PIXEL_GOAL_SE
     flat = thumbs.reshape(len(images), -1).astype(np.float64) / 255.0 - 0.5
     projection = np.random.default_rng(seed).standard_normal((flat.shape[1], dim)) / np.sqrt(flat.shape[1])
     return (flat @ projection).astype(np.float32)
+
+
+#: Metres per unit of the goal-pose targets' position terms (:func:`goal_pose_targets`).
+GOAL_POSE_SCALE_M = 4.0
+
+
+def goal_pose_targets(positions_xz: np.ndarray, yaws: np.ndarray, goal_xz: np.ndarray, goal_yaw: float) -> np.ndarray:
+    """(m, 2) agent positions and (m,) yaws → (m, 4) float32: the goal in the agent's frame,
+    ``(forward, right) / GOAL_POSE_SCALE_M`` (metres along the heading and to its right) and
+    the sine and cosine of the goal heading minus the agent's.
+
+    The targets of the auxiliary goal-pose head (``--goal-pose-weight``): what the goal image
+    says about where the goal is, which the expert's actions show only one step at a time.
+
+    >>> goal_pose_targets(np.zeros((1, 2)), np.zeros(1), np.array([1.0, -4.0]), 0.0).round(3).tolist()
+    [[1.0, 0.25, 0.0, 1.0]]
+    """
+    d = np.asarray(goal_xz, np.float64)[None] - np.asarray(positions_xz, np.float64)
+    yaws = np.asarray(yaws, np.float64)
+    s, c = np.sin(yaws), np.cos(yaws)
+    forward = -s * d[:, 0] - c * d[:, 1]  # heading_vector(yaw) = (-sin, -cos)
+    right = c * d[:, 0] - s * d[:, 1]
+    relative = goal_yaw - yaws
+    return np.stack([forward / GOAL_POSE_SCALE_M, right / GOAL_POSE_SCALE_M, np.sin(relative), np.cos(relative)],
+                    axis=1).astype(np.float32)
+
+
+class ExpertFrames(NamedTuple):
+    """Teacher-forcing data of one episode (:meth:`NavEnv.expert_frames`)."""
+
+    rgb: np.ndarray
+    """(m, H, W, 3) uint8 views before each expert action."""
+    goal: np.ndarray
+    """(D,) float32 embedding or (H, W, 3) uint8 goal image."""
+    actions: np.ndarray
+    """(m,) int64 expert actions."""
+    goal_pose: np.ndarray
+    """(m, 4) float32 :func:`goal_pose_targets` at those views."""
 
 
 def goal_image_observation(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -351,20 +389,19 @@ class NavEnv:
                 spec.start_position[[0, 2]], spec.start_yaw, spec.expert_actions)
         return self._expert.action(self.sim.state.position_xz, self.sim.state.yaw)
 
-    def expert_frames(self, key: EpisodeKey) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def expert_frames(self, key: EpisodeKey) -> ExpertFrames:
         """Teacher-forcing data of one episode: the views before each expert action.
 
         Replays ``expert_actions`` (m,) with :func:`a2data.sim.replay_actions` from the start pose
-        and renders all m poses in one renderer call. Returns
-        (rgb (m, H, W, 3) uint8, goal (D,) float32 or (H, W, 3) uint8, actions (m,) int64).
-        Does not touch the current episode.
+        and renders all m poses in one renderer call. Does not touch the current episode.
         """
         spec = self._spec(key)
         navmap, _ = self._scenes[key[0]].levels[spec.level]
         actions = spec.expert_actions.astype(np.int64)
         positions, yaws, _ = replay_actions(navmap, spec.start_position[[0, 2]], spec.start_yaw, actions, self.agent)
         rgb = self._scenes[key[0]].renderer.render_agent(positions[:-1], yaws[:-1]).rgb
-        return rgb, spec.goal, actions
+        pose = goal_pose_targets(positions[:-1, [0, 2]], yaws[:-1], spec.goal_xz, spec.goal_yaw)
+        return ExpertFrames(rgb, spec.goal, actions, pose)
 
     def step(self, action: int, auto_reset: bool = True) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         """Apply ``action`` → (observation, reward, done, info).

@@ -51,6 +51,8 @@ RNN_TYPES = ("LSTM", "GRU")
 GOAL_ENCODERS = ("embedding", "siamese", "separate", "early_fusion")
 #: The encoders that learn from goal images.
 LEARNED_GOAL_ENCODERS = GOAL_ENCODERS[1:]
+#: Outputs of the goal-pose head: forward, right (scaled metres), sin and cos of the relative heading.
+GOAL_POSE_SIZE = 4
 #: Output stride of the backbone: stem conv 2, max-pool 2, stages 2-4 each 2.
 BACKBONE_STRIDE = 32
 #: Floor on the running variance before dividing by its square root (habitat's value).
@@ -99,6 +101,10 @@ class PolicyConfig:
     """Stacked recurrent layers."""
     actor_init_gain: float = 0.01
     """Orthogonal-init gain of the actor head (habitat ``CategoricalNet``): near-uniform start."""
+    goal_pose_head: bool = False
+    """Add ``goal_pose``, a linear head from the recurrent features to the goal's pose in the
+    agent's frame (:func:`a2train.env.goal_pose_targets`), trained as an auxiliary loss by
+    imitation (``--goal-pose-weight``); acting never reads it."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -598,6 +604,8 @@ class ZSONPolicy(nn.Module):
         self.net = ZSONNet(cfg)
         self.action_distribution = CategoricalNet(cfg.hidden_size, cfg.num_actions, cfg.actor_init_gain)
         self.critic = CriticHead(cfg.hidden_size)
+        if cfg.goal_pose_head:
+            self.goal_pose = nn.Linear(cfg.hidden_size, GOAL_POSE_SIZE)
 
     def initial_hidden(self, num_envs: int, device: torch.device | str | None = None) -> torch.Tensor:
         """(N, L, H) zeros."""
@@ -607,6 +615,13 @@ class ZSONPolicy(nn.Module):
         """→ (action distribution over B rows, values (B,), hidden (N, L, H))."""
         features, hidden = self.net(observations, hidden, prev_actions, masks, augment)
         return self.action_distribution(features), self.critic(features), hidden
+
+    def imitate(self, observations, hidden, prev_actions, masks, augment=None):
+        """→ (action distribution over B rows, goal pose (B, 4) or None without the head): what
+        the imitation losses read."""
+        features, _ = self.net(observations, hidden, prev_actions, masks, augment)
+        pose = self.goal_pose(features) if self.cfg.goal_pose_head else None
+        return self.action_distribution(features), pose
 
     @torch.no_grad()
     def act(self, observations, hidden, prev_actions, masks, deterministic: bool = False,

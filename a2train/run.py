@@ -23,7 +23,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -153,11 +153,17 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
     resume_from = latest_checkpoint(config.out) if config.resume else None
     source = resume_from or (None if config.init == SCRATCH else Path(config.init))
     torch.manual_seed(config.seed)
-    default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder))
+    pose_head = config.algo == "bc" and config.bc.goal_pose_weight > 0
+    default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder), goal_pose_head=pose_head)
     if source is None:
         return ZSONPolicy(default_cfg).to(device), None, 0, 0
     # strict: actor, critic and normaliser all come from the checkpoint
     policy, ckpt = load_policy(source, default_cfg=default_cfg, goals="image" if env_goal_dim is None else env_goal_dim)
+    if pose_head and not policy.cfg.goal_pose_head:  # --init from a navigator trained without one: a fresh head
+        with_head = ZSONPolicy(replace(policy.cfg, goal_pose_head=True))
+        missing, unexpected = with_head.load_state_dict(policy.state_dict(), strict=False)
+        assert not unexpected and all(k.startswith("goal_pose.") for k in missing), (missing, unexpected)
+        policy = with_head
     if resume_from is None:
         return policy.to(device), None, 0, 0
     return policy.to(device), ckpt, ckpt.step, ckpt.update

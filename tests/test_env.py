@@ -17,7 +17,8 @@ from a2data.paths import PathFinder
 from a2data.reader import open_dataset
 from a2data.scenes import load_scene
 from a2data.sim import Simulator
-from a2train.env import EnvConfig, GoalConfig, InProcessVecEnv, NavEnv, VecEnv, episode_order, pixel_goal_embedding
+from a2train.env import (GOAL_POSE_SCALE_M, EnvConfig, GoalConfig, InProcessVecEnv, NavEnv, VecEnv, episode_order,
+                         pixel_goal_embedding)
 from a2train.reward import RewardConfig
 
 SCENES = ("procedural:5", "procedural:6")
@@ -160,8 +161,18 @@ def test_expert_frames_start_at_the_reset_view_and_pixel_goals_differ(dataset, c
     key = far_episode(dataset, config)
     env = NavEnv(config, episodes=[key])
     obs = env.reset()
-    rgb, goal, actions = env.expert_frames(key)
-    assert rgb.shape == (len(actions), 32, 32, 3) and goal.shape == (16,)
+    rgb, goal, actions, pose = env.expert_frames(key)
+    assert rgb.shape == (len(actions), 32, 32, 3) and goal.shape == (16,) and pose.shape == (len(actions), 4)
+    # the goal-pose targets in the simulator's own frame: a forward step brings the goal one
+    # step nearer along the heading and leaves it as far to the side; a turn keeps its distance
+    step = env.agent.forward_step / GOAL_POSE_SCALE_M
+    for i in np.flatnonzero(actions[:-1] == 1):
+        if abs(np.hypot(*pose[i + 1, :2]) - np.hypot(*pose[i, :2])) > 1e-6:  # not a collision
+            np.testing.assert_allclose(pose[i + 1, :2], [pose[i, 0] - step, pose[i, 1]], atol=1e-5)
+    for i in np.flatnonzero(actions[:-1] >= 2):
+        np.testing.assert_allclose(np.hypot(*pose[i + 1, :2]), np.hypot(*pose[i, :2]), atol=1e-5)
+    # the expert stops on the goal, turned to its heading
+    assert np.hypot(*pose[-1, :2]) * GOAL_POSE_SCALE_M < 0.5 and pose[-1, 3] > np.cos(np.radians(15))
     np.testing.assert_array_equal(rgb[0], obs["rgb"])
     np.testing.assert_array_equal(goal, obs["goal"])
     images = np.random.default_rng(0).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,7 +17,9 @@ from a2data.cli import main as a2data_main
 from a2data.embed import EmbedConfig, embed_dataset
 from a2train.checkpoint import read_checkpoint
 from a2train.cli import main
-from a2train.bc import inflection_coefficient, inflection_weights
+from a2train.bc import bc_batch, imitation_step, inflection_coefficient, inflection_weights
+from a2train.env import EnvConfig, GoalConfig, NavEnv
+from a2train.policy import PolicyConfig, ZSONPolicy
 from a2train.run import latest_checkpoint
 
 SCENES = ("procedural:7", "procedural:8")
@@ -84,6 +87,27 @@ def test_bc_from_the_cli_learns_and_keeps_the_critic_of_its_init(dataset, tmp_pa
     assert report["actions"]["goTo"]["episodes"] == 4
 
 
+def test_bc_with_the_goal_pose_loss_adds_a_head_to_its_init_and_learns_it(dataset, tmp_path, capsys):
+    base = ["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--bc-batch-episodes", "4",
+            "--no-progress", "--lr", "1e-3", "--no-augment"]
+    plain = tmp_path / "plain"
+    assert main([*base, "--out", str(plain), "--total-steps", "100"]) == 0
+    assert "goal_pose.weight" not in read_checkpoint(latest_checkpoint(plain)).state_dict
+    run = tmp_path / "pose"
+    assert main([*base, "--out", str(run), "--total-steps", "600", "--goal-pose-weight", "2", "--checkpoint-interval",
+                 "1", "--init", str(latest_checkpoint(plain))]) == 0
+    first, last = (read_checkpoint(p) for p in sorted((run / "checkpoints").glob("ckpt-*.pt"))[::3])
+    assert last.model_args.goal_pose_head and "goal_pose.weight" in last.state_dict
+    assert not torch.equal(first.state_dict["goal_pose.weight"], last.state_dict["goal_pose.weight"])
+    losses = [float(r["goal_pose_loss"]) for r in csv.DictReader(open(run / "metrics.csv"))]
+    assert len(losses) == 4 and all(0 < x < 10 for x in losses)
+    # acting ignores the head: eval loads the checkpoint as any other
+    assert eval_report(dataset, tmp_path, "--checkpoint", str(latest_checkpoint(run)))["actions"]["goTo"]["episodes"] == 4
+    capsys.readouterr()
+    assert main([*base, "--algo", "dagger", "--goal-pose-weight", "1", "--out", str(tmp_path / "d")]) == 2
+    assert "--goal-pose-weight is for --algo bc" in capsys.readouterr().err
+
+
 def test_reference_policies_expert_scores_one_random_scores_low(dataset, tmp_path):
     expert = eval_report(dataset, tmp_path, "--policy", "expert", "--num-envs", "2")["actions"]["goTo"]
     assert expert["success"] == 1.0 and expert["angle_success"] == 1.0 and expert["spl"] > 0.8
@@ -112,6 +136,21 @@ def test_an_action_the_dataset_lacks_fails_before_the_run_starts(dataset, tmp_pa
     err = capsys.readouterr().err
     assert "no action 'goInto' (it has 'goTo')" in err and "%|" not in err  # no progress bar was shown
     assert not (tmp_path / "runs").exists()
+
+
+def test_the_goal_pose_loss_fits_one_batch_of_expert_frames(dataset):
+    env = NavEnv(EnvConfig(dataset, "goTo", goal=GoalConfig(source="learned"), image_size=64))
+    frames = [env.expert_frames(k) for k in sorted(env.dataset.keys())[:2]]
+    torch.manual_seed(0)
+    policy = ZSONPolicy(PolicyConfig.small(goal_encoder="siamese", goal_pose_head=True))
+    run = SimpleNamespace(policy=policy, augment=None, device=torch.device("cpu"))
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    batch = bc_batch(frames, None, run.device, goal_pose=True)
+    stats = [imitation_step(run, optimizer, batch, 1.0, goal_pose_weight=1.0) for _ in range(40)]
+    assert stats[-1].goal_pose_loss < 0.5 * stats[0].goal_pose_loss
+    assert stats[0].frames == sum(len(f.actions) for f in frames)
+    # without targets or weight the step is the plain cross-entropy one
+    assert np.isnan(imitation_step(run, optimizer, bc_batch(frames, None, run.device), 1.0).goal_pose_loss)
 
 
 def test_inflection_weights():
