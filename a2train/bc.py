@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
-from a2train.env import NavEnv, dataset_selection
+from a2train.env import DEMONSTRATIONS, NavEnv, dataset_selection
 from a2train.ppo import all_reduce_gradients, broadcast_module, is_distributed
 from a2train.run import Run, all_ranks_sum
 
@@ -39,12 +39,18 @@ class BCConfig:
     """Rendered expert frames kept in memory between epochs (per rank); the rest is re-rendered."""
     max_grad_norm: float = 0.2
     """Global gradient-norm clip."""
+    demonstration: str = "recorded"
+    """Expert actions to imitate: ``recorded`` (the episodes' shortest paths) or ``scan``
+    (look around on the spot until the goal is in view, then the expert;
+    :func:`a2train.env.scan_demonstration`)."""
     goal_pose_weight: float = 0.0
     """Weight of the auxiliary goal-pose loss (smooth L1 of the policy's ``goal_pose`` head
     against :func:`a2train.env.goal_pose_targets` along the expert trajectory); 0: none, and
     a new policy gets no head."""
 
     def __post_init__(self) -> None:
+        if self.demonstration not in DEMONSTRATIONS:
+            raise InputError(f"--demonstration must be one of {DEMONSTRATIONS}, got {self.demonstration!r}")
         if self.goal_pose_weight < 0:
             raise InputError(f"--goal-pose-weight must be >= 0, got {self.goal_pose_weight}")
         if self.lr <= 0 or self.max_grad_norm <= 0:
@@ -198,11 +204,11 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
     # nearly every episode would load its scene anew (an environment keeps two)
     first = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
     for key in sorted(keys[i] for i in first[mine_slice]):
-        length = len(simulator.dataset.record(*key).expert_actions)
-        if cached_frames + length > cfg.cache_frames:
+        item = simulator.expert_frames(key, cfg.demonstration)
+        if cached_frames + len(item.actions) > cfg.cache_frames:
             break
-        cache[key] = simulator.expert_frames(key)
-        cached_frames += length
+        cache[key] = item
+        cached_frames += len(item.actions)
     run.policy.train()
     while not run.done:
         order = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
@@ -213,7 +219,7 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
                 if key in cache:
                     batch.append(cache[key])
                     continue
-                item = simulator.expert_frames(key)
+                item = simulator.expert_frames(key, cfg.demonstration)
                 if cached_frames + len(item.actions) <= cfg.cache_frames:
                     cache[key] = item
                     cached_frames += len(item.actions)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from a2data.errors import InputError
 
-from a2train.env import GOAL_SOURCES, GoalConfig
+from a2train.env import DEMONSTRATIONS, GOAL_SOURCES, GoalConfig
 
 
 def _add_goal_arguments(parser: argparse.ArgumentParser, d: GoalConfig, from_checkpoint: bool = False) -> None:
@@ -65,6 +65,9 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bc-cache-frames", type=int, default=d.bc.cache_frames, metavar="N",
                         help="bc: rendered expert frames kept in memory between epochs (default %(default)s)")
     parser.add_argument("--no-inflection-weighting", action="store_true", help="plain cross-entropy in bc / dagger")
+    parser.add_argument("--demonstration", choices=DEMONSTRATIONS, default=d.bc.demonstration,
+                        help="bc: the expert actions to imitate, the episodes' recorded shortest paths or 'scan' "
+                             "(turn on the spot until the goal is in view, then the expert) (default %(default)s)")
     parser.add_argument("--goal-pose-weight", type=float, default=d.bc.goal_pose_weight, metavar="W",
                         help="bc: weight of an auxiliary loss that predicts the goal's position and heading in the "
                              "agent's frame from the recurrent features (adds a goal_pose head; default %(default)s: off)")
@@ -111,7 +114,7 @@ def _run_finetune(args: argparse.Namespace) -> int:
         ppo=PPOConfig(num_steps=args.num_steps, **(lr if args.algo == "ppo" else {})),
         critic_warmup=args.critic_warmup,
         bc=BCConfig(cache_frames=args.bc_cache_frames, inflection_weighting=not args.no_inflection_weighting,
-                    goal_pose_weight=args.goal_pose_weight,
+                    goal_pose_weight=args.goal_pose_weight, demonstration=args.demonstration,
                     **(lr if args.algo == "bc" else {}), **(batch if args.algo == "bc" else {})),
         dagger=DAggerConfig(beta_start=args.beta_start, beta_decay=args.beta_decay, beta_min=args.beta_min,
                             episodes=args.dagger_episodes, updates_per_iteration=args.dagger_updates,

@@ -41,7 +41,7 @@ from typing import Iterable, Iterator, NamedTuple, Sequence
 
 import numpy as np
 
-from a2data.agent import AgentConfig, quaternion_to_yaw
+from a2data.agent import STOP, TURN_LEFT, AgentConfig, quaternion_to_yaw, wrap_angle, yaw_from_direction
 from a2data.cache import LRUCache
 from a2data.errors import InputError
 from a2data.expert import ExpertConfig
@@ -52,7 +52,7 @@ from a2data.paths import PathConfig, PathFinder
 from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer
 from a2data.scenes import load_scene
-from a2data.sim import Simulator, replay_actions
+from a2data.sim import Simulator, apply_action, replay_actions
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
 
 GOAL_SOURCES = ("clip", "pixels", "learned")
@@ -154,6 +154,50 @@ def goal_pose_targets(positions_xz: np.ndarray, yaws: np.ndarray, goal_xz: np.nd
     relative = goal_yaw - yaws
     return np.stack([forward / GOAL_POSE_SCALE_M, right / GOAL_POSE_SCALE_M, np.sin(relative), np.cos(relative)],
                     axis=1).astype(np.float32)
+
+
+#: Where imitation's expert actions come from (:meth:`NavEnv.expert_frames`).
+DEMONSTRATIONS = ("recorded", "scan")
+
+
+def goal_in_view(navmap: NavMap, position_xz: np.ndarray, yaw: float, goal_xz: np.ndarray, agent: AgentConfig,
+                 max_distance: float = 6.0, margin_deg: float = 10.0) -> bool:
+    """True when the goal point is inside the camera's horizontal field of view (less
+    ``margin_deg`` each side), at most ``max_distance`` metres away, with navigable floor
+    all along the line to it (so no wall, and no furniture, in between)."""
+    d = np.asarray(goal_xz, np.float64) - np.asarray(position_xz, np.float64)
+    distance = float(np.hypot(*d))
+    if distance > max_distance:
+        return False
+    if distance > 1e-9:
+        off = abs(float(wrap_angle(yaw_from_direction(d[0], d[1]) - yaw)))
+        if off > np.radians(agent.hfov_deg / 2 - margin_deg):
+            return False
+    return bool(navmap.segment_free(np.asarray(position_xz, np.float64)[None], np.asarray(goal_xz, np.float64)[None])[0])
+
+
+def scan_demonstration(query: ExpertQuery, start_xz: np.ndarray, start_yaw: float, agent: AgentConfig) -> np.ndarray:
+    """(m,) int64 actions: TURN_LEFT on the spot until :func:`goal_in_view` (at most one turn
+    short of a full circle), then ``query``'s expert to the goal heading and STOP (at most
+    ``agent.max_steps`` actions in all).
+
+    A shortest path turns at once towards a goal the first view may not show; this
+    demonstration looks first, the way a navigator without the map has to."""
+    navmap = query.navmap
+    position, yaw = np.asarray(start_xz, np.float64)[:2].copy(), float(start_yaw)
+    actions: list[int] = []
+    for _ in range(int(round(360.0 / agent.turn_deg)) - 1):
+        if goal_in_view(navmap, position, yaw, query.goal, agent):
+            break
+        actions.append(TURN_LEFT)
+        position, yaw, _ = apply_action(navmap, position, yaw, TURN_LEFT, agent)
+    while len(actions) < agent.max_steps:
+        action = query.action(position, yaw)
+        actions.append(action)
+        if action == STOP:
+            break
+        position, yaw, _ = apply_action(navmap, position, yaw, action, agent)
+    return np.array(actions, np.int64)
 
 
 class ExpertFrames(NamedTuple):
@@ -389,15 +433,28 @@ class NavEnv:
                 spec.start_position[[0, 2]], spec.start_yaw, spec.expert_actions)
         return self._expert.action(self.sim.state.position_xz, self.sim.state.yaw)
 
-    def expert_frames(self, key: EpisodeKey) -> ExpertFrames:
+    def expert_frames(self, key: EpisodeKey, demonstration: str = "recorded") -> ExpertFrames:
         """Teacher-forcing data of one episode: the views before each expert action.
 
-        Replays ``expert_actions`` (m,) with :func:`a2data.sim.replay_actions` from the start pose
-        and renders all m poses in one renderer call. Does not touch the current episode.
+        ``demonstration``: ``recorded``, the episode's ``expert_actions`` (a shortest path);
+        ``scan``, :func:`scan_demonstration` (turn on the spot until the goal is in view, then
+        the expert from there). Replays the actions (m,) with :func:`a2data.sim.replay_actions`
+        from the start pose and renders all m poses in one renderer call. Does not touch the
+        current episode.
         """
         spec = self._spec(key)
-        navmap, _ = self._scenes[key[0]].levels[spec.level]
-        actions = spec.expert_actions.astype(np.int64)
+        scene = self._scenes[key[0]]
+        navmap, _ = scene.levels[spec.level]
+        if demonstration == "recorded":
+            actions = spec.expert_actions.astype(np.int64)
+        elif demonstration == "scan":
+            if spec.level not in scene.cell_graphs:
+                scene.cell_graphs[spec.level] = CellGraph(navmap)
+            query = ExpertQuery.build(scene.cell_graphs[spec.level], spec.goal_xz, spec.goal_yaw, self.agent,
+                                      self._expert_config)
+            actions = scan_demonstration(query, spec.start_position[[0, 2]], spec.start_yaw, self.agent)
+        else:
+            raise ValueError(f"demonstration must be one of {DEMONSTRATIONS}, got {demonstration!r}")
         positions, yaws, _ = replay_actions(navmap, spec.start_position[[0, 2]], spec.start_yaw, actions, self.agent)
         rgb = self._scenes[key[0]].renderer.render_agent(positions[:-1], yaws[:-1]).rgb
         pose = goal_pose_targets(positions[:-1, [0, 2]], yaws[:-1], spec.goal_xz, spec.goal_yaw)

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from a2data.sim import LEFT, turn
 from a2data.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, quaternion_to_yaw, wrap_angle
 from a2data.cli import main as a2data_main
 from a2data.navmap import build_navmaps
@@ -17,7 +18,7 @@ from a2data.paths import PathFinder
 from a2data.reader import open_dataset
 from a2data.scenes import load_scene
 from a2data.sim import Simulator
-from a2train.env import (GOAL_POSE_SCALE_M, EnvConfig, GoalConfig, InProcessVecEnv, NavEnv, VecEnv, episode_order,
+from a2train.env import (GOAL_POSE_SCALE_M, EnvConfig, goal_in_view, GoalConfig, InProcessVecEnv, NavEnv, VecEnv, episode_order,
                          pixel_goal_embedding)
 from a2train.reward import RewardConfig
 
@@ -180,6 +181,32 @@ def test_expert_frames_start_at_the_reset_view_and_pixel_goals_differ(dataset, c
     assert g.shape == (3, 16) and g.dtype == np.float32
     np.testing.assert_array_equal(g, pixel_goal_embedding(images, 16))
     assert np.linalg.matrix_rank(g) == 3
+
+
+def test_scan_demonstrations_look_until_the_goal_is_in_view_then_reach_it(dataset, config):
+    """Every episode of the dataset: the scan's leading left turns end at the first heading
+    that shows the goal (or one short of a full circle), and the actions, played in the
+    environment, succeed with the goal heading."""
+    ds = open_dataset(dataset)
+    scanned = 0
+    for key in sorted(ds.keys()):
+        env = NavEnv(config, episodes=[key])
+        env.reset()
+        actions = env.expert_frames(key, "scan").actions
+        navmap, spec = env.sim.navmap, env.episode
+        yaws = [spec.start_yaw]
+        for _ in range(10):
+            yaws.append(turn(yaws[-1], LEFT, env.agent))
+        seen = [goal_in_view(navmap, spec.start_position[[0, 2]], y, spec.goal_xz, env.agent) for y in yaws]
+        turns = seen.index(True) if True in seen else 11
+        assert (actions[:turns] == TURN_LEFT).all() and len(actions) > turns
+        scanned += turns > 0
+        for a in actions:
+            _, _, done, info = env.step(int(a), auto_reset=False)
+        assert done and info["metrics"]["success"] == 1.0 and info["metrics"]["angle_success"] == 1.0, key
+    assert scanned  # some episode starts facing away from its goal
+    with pytest.raises(ValueError, match="demonstration"):
+        env.expert_frames(key, "human")
 
 
 def test_worker_processes_match_the_in_process_variant(config):
