@@ -21,9 +21,18 @@ Steps (each skipped when its output exists, so a second run re-uses the first's)
 5. ``docs/action_matrix.md`` (the table, the commands, seeds, CPU-minutes) and
    ``docs/action_matrix.png`` (success-rate heat map).
 
+The paper's recipe starts from real weights instead: ``--clip-weights FILE`` embeds every
+goal image with that CLIP model (``a2data embed``; ``--clip-model``, default RN50 as ZSON)
+and trains ``zson``-preset navigators on the frozen CLIP goals, and ``--goto-init FILE``
+starts the goTo navigator from a checkpoint (ZSON's released ImageNav policy, say) —
+``--goto-frames 0`` evaluates it as it is, ``--goto-algo ppo`` fine-tunes it with DD-PPO
+(``--device``, ``--num-envs``). Neither file can be downloaded at run time; both are read
+from local paths.
+
 ``--tune`` evaluates on a development set of houses (procedural seeds 200–219, written
 to ``<out>/dev.txt``) instead of ``manifests/val.txt`` and writes the documents under
-``<out>``: hyper-parameters are chosen there, never on the reported houses.
+``<out>``: hyper-parameters are chosen there, never on the reported houses. ``--houses N``
+(a smoke run on the first N houses of each manifest) also writes them under ``<out>``.
 
 The CPU time printed is that of this process and all its children (``getrusage``:
 every stage runs in a child that is waited for). Run by hand, not in the tests.
@@ -183,6 +192,21 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=1e-3, help="BC learning rate of the goTo navigator")
     parser.add_argument("--finetune-lr", type=float, default=5e-4, help="BC learning rate of the fine-tunes")
     parser.add_argument("--batch-episodes", type=int, default=8)
+    parser.add_argument("--clip-weights", type=Path, default=None, metavar="FILE",
+                        help="embed goals with this local CLIP weights file and train zson-preset navigators on them "
+                             "(default: a learned goal encoder, small preset)")
+    parser.add_argument("--clip-model", default="RN50", help="open_clip model of --clip-weights (default %(default)s)")
+    parser.add_argument("--goto-init", type=Path, default=None, metavar="FILE",
+                        help="start the goTo navigator from this checkpoint (ours, habitat's or ZSON's)")
+    parser.add_argument("--goto-algo", choices=("bc", "ppo"), default="bc",
+                        help="how the goTo navigator is trained (ppo: DD-PPO from --goto-init as the paper, the first 10 updates "
+                             "training the critic only)")
+    parser.add_argument("--goal-pose-weight", type=float, default=0.0,
+                        help="weight of the goal-pose auxiliary loss in every behaviour cloning stage")
+    parser.add_argument("--demonstration", choices=("recorded", "scan"), default="recorded",
+                        help="expert actions of the goTo navigator's behaviour cloning")
+    parser.add_argument("--device", default="auto", help="torch device of training and evaluation (default %(default)s)")
+    parser.add_argument("--num-envs", type=int, default=4, help="environments per process of PPO and DAgger")
     parser.add_argument("--goal-encoder", default="siamese", choices=("siamese", "separate", "early_fusion"))
     parser.add_argument("--augment", action="store_true", help="colour jitter and random shift while training")
     parser.add_argument("--goto-dagger-frames", type=int, default=0,
@@ -199,6 +223,13 @@ def main() -> None:
     parser.add_argument("--until", choices=("datasets", "goTo", "finetunes"), default=None,
                         help="stop after this stage (a later run re-uses what is done)")
     args = parser.parse_args()
+    if args.goto_frames == 0 and args.goto_init is None:
+        parser.error("--goto-frames 0 needs --goto-init (the navigator to evaluate as it is)")
+    if args.goto_algo == "ppo" and args.goto_init is None:
+        parser.error("--goto-algo ppo needs --goto-init: PPO from scratch takes far more than this benchmark's budget")
+    for path in (args.clip_weights, args.goto_init):
+        if path is not None and not path.is_file():
+            parser.error(f"{path}: no such file")
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     # cost of each stage, kept across runs: a stage re-used from an earlier run keeps its cost
@@ -240,6 +271,10 @@ def main() -> None:
                                 args.max_geodesic, args.seed + 1)]
             for job in jobs:
                 print("  " + job.result().splitlines()[0], flush=True)
+    if args.clip_weights is not None:
+        for directory in (train_dir, eval_dir):
+            subprocess.run([sys.executable, "-m", "a2data.cli", "embed", str(directory), "--clip-model", args.clip_model,
+                            "--clip-weights", str(args.clip_weights), "--no-progress"], check=True)
     mark = stage("datasets", mark)
     if args.until == "datasets":
         return
@@ -252,27 +287,35 @@ def main() -> None:
     for run in runs.values():  # a stage killed before its first checkpoint starts again
         if run.exists() and latest_checkpoint(run) is None:
             shutil.rmtree(run)
-    common = ["--goal-source", "learned", "--goal-encoder", args.goal_encoder, "--preset", "small",
-              "--split", "train", "--bc-batch-episodes", str(args.batch_episodes), "--no-progress",
-              "--checkpoint-interval", "100000", "--seed", str(args.seed)] + ([] if args.augment else ["--no-augment"])
+    goals = (["--goal-source", "clip", "--clip-model", args.clip_model, "--preset", "zson"] if args.clip_weights else
+              ["--goal-source", "learned", "--goal-encoder", args.goal_encoder, "--preset", "small"])
+    common = [*goals, "--split", "train", "--bc-batch-episodes", str(args.batch_episodes), "--no-progress",
+              "--checkpoint-interval", "100000", "--seed", str(args.seed), "--device", args.device] + \
+        ([] if args.augment else ["--no-augment"])
+    pose = ["--goal-pose-weight", str(args.goal_pose_weight)] if args.goal_pose_weight else []
     dagger = ["--algo", "dagger", "--lr", str(args.dagger_lr), "--beta-start", str(args.beta_start),
-              "--beta-decay", str(args.beta_decay), "--num-envs", "4"]
+              "--beta-decay", str(args.beta_decay), "--num-envs", str(args.num_envs)]
     goto_bc = out / "runs" / "goTo-bc" if args.goto_dagger_frames else runs["goTo"]
     if args.goto_dagger_frames and goto_bc.exists() and latest_checkpoint(goto_bc) is None:
         shutil.rmtree(goto_bc)
-    if latest_checkpoint(goto_bc) is None:
+    init = ["--init", str(args.goto_init)] if args.goto_init else []
+    if args.goto_frames == 0:
+        goto_bc = args.goto_init
+    elif latest_checkpoint(goto_bc) is None:
+        algo = (["--algo", "ppo", "--num-envs", str(args.num_envs), "--critic-warmup", "10"] if args.goto_algo == "ppo"
+                else ["--algo", "bc", "--lr", str(args.lr), *pose, "--demonstration", args.demonstration])
         runner.run([("train-goTo", ["finetune", "--data", str(train_dir), "--action", "goTo", "--out", str(goto_bc),
-                                    "--algo", "bc", "--total-steps", str(args.goto_frames), "--lr", str(args.lr),
-                                    *common])])
+                                    *init, "--total-steps", str(args.goto_frames), *algo, *common])])
     if args.goto_dagger_frames and latest_checkpoint(runs["goTo"]) is None:
         runner.run([("dagger-goTo", ["finetune", "--data", str(train_dir), "--action", "goTo", "--out", str(runs["goTo"]),
-                                     "--init", str(latest_checkpoint(goto_bc)), "--total-steps",
+                                     "--init", str(goto_bc if goto_bc.is_file() else latest_checkpoint(goto_bc)),
+                                     "--total-steps",
                                      str(args.goto_dagger_frames), *dagger, *common])])
-    goto_checkpoint = latest_checkpoint(runs["goTo"])
+    goto_checkpoint = args.goto_init if args.goto_frames == 0 and not args.goto_dagger_frames else latest_checkpoint(runs["goTo"])
     mark = stage("goTo navigator", mark)
     if args.until == "goTo":
         return
-    finetune = dagger if args.finetune_algo == "dagger" else ["--algo", "bc", "--lr", str(args.finetune_lr)]
+    finetune = dagger if args.finetune_algo == "dagger" else ["--algo", "bc", "--lr", str(args.finetune_lr), *pose]
     runner.run([(f"train-{a}", ["finetune", "--data", str(train_dir), "--action", a, "--out", str(runs[a]),
                                 "--init", str(goto_checkpoint), "--total-steps", str(args.finetune_frames),
                                 *finetune, *common])
@@ -282,12 +325,17 @@ def main() -> None:
         return
 
     # -- 4. the matrix ------------------------------------------------------------------------
-    navigators = [a for name in ACTIONS for a in ("--checkpoint", f"{name}={runs[name]}")]
+    import torch
+
+    eval_device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    navigators = [a for name in ACTIONS
+                  for a in ("--checkpoint", f"{name}={goto_checkpoint if name == 'goTo' else runs[name]}")]
     parts = [list(ACTIONS[i::args.jobs]) for i in range(args.jobs)]
     reports = [out / f"matrix-{i}.json" for i in range(len(parts))]
     runner.run([(f"eval-{i}", ["eval", "--data", str(eval_dir), "--split", eval_split, *navigators,
                                *[x for a in part for x in ("--action", a)], "--episodes", str(args.eval_episodes),
-                               "--num-envs", str(args.eval_envs), "--seed", str(args.seed), "--json", str(report)])
+                               "--num-envs", str(args.eval_envs), "--seed", str(args.seed), "--device", eval_device,
+                               "--json", str(report)])
                 for i, (part, report) in enumerate(zip(parts, reports)) if part and not report.exists()])
     from a2train.matrix import action_order, format_matrix
 
@@ -310,10 +358,11 @@ def main() -> None:
     print(table)
     checks = verdict(matrix)
     print("\n".join(checks))
-    docs = (out if args.tune else ROOT / "docs")
+    docs = out if args.tune or args.houses else ROOT / "docs"  # tuning and smoke runs leave the reported documents alone
     docs.mkdir(parents=True, exist_ok=True)
+    goal_text = f"CLIP {args.clip_model} goals" if args.clip_weights else "learned goal encoder"
     title = (f"SR on {matrix['episodes']} {eval_split} episodes per action ({eval_manifest.name}), "
-             f"imitation-learned navigators, learned goal encoder")
+             f"imitation-learned navigators, {goal_text}")
     heat_map(matrix, docs / "action_matrix.png", title)
     command = "OMP_NUM_THREADS=1 python benchmarks/action_matrix.py " + shlex.join(sys.argv[1:])
     stage_lines = "\n".join(f"| {name} | {wall:.0f} | {cpu / 60:.1f} |" for name, (wall, cpu) in stages.items())
@@ -321,6 +370,16 @@ def main() -> None:
     dagger_goto = f", then {args.goto_dagger_frames} frames of {dagger_text}" if args.goto_dagger_frames else ""
     finetune_text = (f"{args.finetune_frames} frames of {dagger_text}" if args.finetune_algo == "dagger" else
                      f"behaviour cloning for {args.finetune_frames} frames at lr {args.finetune_lr:g}")
+    navigator_text = (f"`zson` preset (ResNet-50-GN, 128 px), frozen CLIP {args.clip_model} goal embeddings "
+                      f"(`a2data embed --clip-weights {args.clip_weights.name}`)" if args.clip_weights else
+                      f"`small` preset (64 px), goal images encoded by a {args.goal_encoder} goal encoder trained "
+                      "end to end with the policy (`--goal-source learned`: no CLIP weights can be had here)")
+    pose_text = f" with the goal-pose auxiliary loss (weight {args.goal_pose_weight:g})" if args.goal_pose_weight else ""
+    start = f" from `{args.goto_init.name}`" if args.goto_init else ""
+    goto_text = (f"`{args.goto_init.name}` as it is" if args.goto_frames == 0 else
+                 f"DD-PPO{start} for {args.goto_frames} steps" if args.goto_algo == "ppo" else
+                 f"behaviour cloning{start} on {args.goto_frames} expert frames at lr {args.lr:g}"
+                 + (" of look-around (`scan`) demonstrations" if args.demonstration == "scan" else ""))
     text = f"""# The cross-action matrix
 
 Written by `{command}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}).
@@ -348,10 +407,9 @@ Against the targets:
 - Episodes: {args.train_episodes} per training house and action (goTo: {args.goto_train_episodes or args.train_episodes}), {args.val_episodes} per evaluation house and
   action, start–goal geodesic 1–{args.max_geodesic:g} m for every action; dataset seeds {args.seed} (train) and
   {args.seed + 1} (evaluation).
-- Navigators: `small` preset (64 px), goal images encoded by a {args.goal_encoder} goal encoder trained
-  end to end with the policy (`--goal-source learned`: no CLIP weights can be had here),
-  inflection-weighted imitation, {'colour jitter and random shift' if args.augment else 'no augmentation'}, one torch thread, seed {args.seed}.
-  goTo: behaviour cloning on {args.goto_frames} expert frames at lr {args.lr:g}{dagger_goto}; every other
+- Navigators: {navigator_text},
+  inflection-weighted imitation{pose_text}, {'colour jitter and random shift' if args.augment else 'no augmentation'}, seed {args.seed}.
+  goTo: {goto_text}{dagger_goto}; every other
   action: fine-tuned from the goTo checkpoint with {finetune_text}.
 - Evaluation: `a2train eval` sampling actions with seed {args.seed}, {args.eval_envs} environments.
 
