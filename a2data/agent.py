@@ -111,20 +111,6 @@ def wrap_angle(angle: float | np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
-_TWO_PI = 2 * math.pi
-
-
-def wrap_angle_float(angle: float) -> float:
-    """:func:`wrap_angle` of one float, without numpy's per-call cost (the expert asks every
-    step). The same float: Python's ``%`` is numpy's ``mod`` (fmod, then the divisor added
-    when the signs differ, a zero taking the divisor's sign).
-
-    >>> wrap_angle_float(3 * math.pi / 2) == float(wrap_angle(3 * math.pi / 2))
-    True
-    """
-    return math.pi - (math.pi - angle) % _TWO_PI
-
-
 def world_from_camera(position: np.ndarray, yaw: float, camera_height: float) -> np.ndarray:
     """(4, 4) pose of the camera (OpenGL convention: looks along −Z, +Y up) for an agent
     standing at ``position`` (its feet, world frame) with heading ``yaw``."""

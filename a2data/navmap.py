@@ -17,8 +17,6 @@ Floors are the heights with the most up-facing surface area.
 from __future__ import annotations
 
 import math
-from array import array
-from bisect import bisect_left
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Sequence
@@ -207,9 +205,9 @@ BLOCKED, SAMPLES_FREE, SEGMENT_CLEAR = 0, 1, 2
 
 class ClearanceField:
     """Point tests on a mask of grid cells (a map's navigable cells) for runs of points along
-    one segment, in plain Python floats: the per-step queries of the motion model and the
-    expert cost microseconds instead of numpy's per-call overhead, and the points within
-    the free radius of one looked-up point are accepted without a lookup of their own.
+    one segment: the per-step queries of the motion model and the expert, compiled
+    (:func:`a2data.lineofsight.trace`); the points within the free radius of one looked-up
+    point are accepted without a lookup of their own.
 
     A point ``p`` of a cell in the mask is at least ``max(gap, radius − |p − centre|)``
     from every point of every cell outside the mask (off the grid included), where
@@ -225,7 +223,8 @@ class ClearanceField:
     ``NavMap.is_navigable(points).all()`` exactly: points are formed and binned with the
     same float arithmetic.
 
-    ``radius``, ``gap`` : (H, W) float64 (m), 0 outside the mask.
+    ``radius``, ``gap`` : (H, W) float64 (m), 0 outside the mask; ``radius_cells``,
+    ``gap_cells`` the same in cells, as the compiled trace reads them.
     """
 
     def __init__(self, mask: np.ndarray, x0: float, z0: float, resolution: float, clearance_m: np.ndarray | None = None):
@@ -235,12 +234,10 @@ class ClearanceField:
         self.radius = np.where(mask, clearance_m - resolution / math.sqrt(2), 0.0)
         outside_grown = cv2.dilate((~mask).astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1)
         self.gap = np.where(mask, clearance(outside_grown == 0, resolution), 0.0)
-        for array_m in (self.radius, self.gap):
+        self.radius_cells = np.ascontiguousarray(self.radius / resolution, np.float64)
+        self.gap_cells = np.ascontiguousarray(self.gap / resolution, np.float64)
+        for array_m in (self.radius, self.gap, self.radius_cells, self.gap_cells):
             array_m.setflags(write=False)
-        # flat, in cells: the trace works in cell units
-        self._radius_cells, self._gap_cells = array("d"), array("d")
-        self._radius_cells.frombytes(np.ascontiguousarray(self.radius / resolution, np.float64).tobytes())
-        self._gap_cells.frombytes(np.ascontiguousarray(self.gap / resolution, np.float64).tobytes())
 
     def samples_free(self, ax: float, az: float, dx: float, dz: float, fractions: Sequence[float]) -> bool:
         """Whether every point ``(ax + dx·t, az + dz·t)`` for ``t`` in ``fractions``
@@ -251,35 +248,12 @@ class ClearanceField:
         """:data:`BLOCKED` when a point ``(ax + dx·t, az + dz·t)``, ``t`` in ``fractions``
         (increasing, the first 0 and the last 1 for :data:`SEGMENT_CLEAR`), lies off the
         mask; else :data:`SEGMENT_CLEAR` when the free discs of the looked-up points cover
-        the whole segment (every point of it is at least :data:`FREE_RADIUS_EPSILON` from
+        the whole segment (every point of it is at least ``FREE_RADIUS_EPSILON`` from
         every cell outside the mask), else :data:`SAMPLES_FREE`."""
-        x0, z0, res, rows, cols = self.x0, self.z0, self.resolution, self.rows, self.cols
-        radius, gaps = self._radius_cells, self._gap_cells
-        length = math.sqrt(dx * dx + dz * dz)
-        per_cell = res / length if length > 0 else math.inf  # fraction of the segment per cell
-        margin = FREE_RADIUS_EPSILON / res
-        n, i = len(fractions), 0
-        covered, reach = True, 0.0  # reach: fraction up to which the discs so far cover the segment
-        while i < n:
-            t = fractions[i]
-            u, v = (ax + dx * t - x0) / res, (az + dz * t - z0) / res  # NavMap.xz_to_cells' arithmetic
-            col, row = math.floor(u), math.floor(v)
-            if not (0 <= row < rows and 0 <= col < cols):
-                return BLOCKED
-            cell = row * cols + col
-            free = radius[cell]
-            if free <= 0:  # outside the mask (every cell in it has radius ≥ 1 − √½ cells)
-                return BLOCKED
-            free -= math.hypot(u - col - 0.5, v - row - 0.5)
-            gap = gaps[cell]
-            free = ((gap if gap > free else free) - margin) * per_cell
-            if free > 0:
-                covered = covered and t - free <= reach
-                reach = t + free
-                i = bisect_left(fractions, reach, i + 1)
-            else:
-                covered, i = False, i + 1
-        return SEGMENT_CLEAR if covered and reach >= 1.0 else SAMPLES_FREE
+        from .lineofsight import trace
+
+        return trace(self.radius_cells, self.gap_cells, self.x0, self.z0, self.resolution, ax, az, dx, dz,
+                     np.asarray(fractions, np.float64))
 
 
 # --------------------------------------------------------------------------------------

@@ -26,16 +26,16 @@ Line of sight is :meth:`NavMap.segment_free` with its default quarter-cell sampl
 (the same sample points per segment, see :func:`_exact_free`), so every returned
 segment passes ``navmap.segment_free(a, b)``, and in addition an exact cell traversal:
 a segment that clips the corner of a blocked cell between two samples is not in sight
-either, so paths never cross a non-navigable cell. A coarser one-cell pass rejects
-most blocked segments first; it only ever rejects.
+either, so paths never cross a non-navigable cell. A coarser one-cell pass, traced
+through the clearance field, rejects most blocked segments first and proves most open
+ones clear. These tests run compiled, one segment at a time (:mod:`a2data.lineofsight`).
 """
 
 from __future__ import annotations
 
 import math
-from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -43,7 +43,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from .errors import InputError
-from .navmap import BLOCKED, FREE_RADIUS_EPSILON, SAMPLES_FREE, SEGMENT_CLEAR, ClearanceField, NavMap
+from .navmap import ClearanceField, NavMap
 
 
 _KERNELS = {"rect": cv2.MORPH_RECT, "ellipse": cv2.MORPH_ELLIPSE}
@@ -112,13 +112,6 @@ class PathConfig:
     prefilter_step_cells: float = 1.0
     """Sampling step (cells) of the cheap pre-check that rejects blocked segments
     before the exact quarter-cell test."""
-    max_points_per_batch: int = 1_000_000
-    """Largest number of sample points one vectorised line-of-sight batch holds."""
-    candidates_per_round: int = 8
-    """Goal-side candidates tested per round of the lazy search."""
-    max_lazy_rounds: int = 4
-    """Rounds of the lazy search before all remaining candidates are tested at once."""
-
     def __post_init__(self) -> None:
         for name in ("simplify_tolerance_cells", "corner_probe_cells", "prefilter_step_cells"):
             if getattr(self, name) <= 0:
@@ -129,8 +122,6 @@ class PathConfig:
             raise InputError(f"PathConfig.kernel_shape must be one of {sorted(_KERNELS)}, got {self.kernel_shape!r}")
         if self.edge_slack_cells < 0:
             raise InputError(f"PathConfig.edge_slack_cells must be >= 0, got {self.edge_slack_cells}")
-        if self.max_points_per_batch < 1 or self.candidates_per_round < 1 or self.max_lazy_rounds < 0:
-            raise InputError("PathConfig batch sizes must be positive")
 
 
 @dataclass(frozen=True)
@@ -141,8 +132,8 @@ class Polyline:
     length : float, sum of segment lengths (m).
 
     Arc length ``s`` runs from 0 at the start to :attr:`arc_lengths` ``[-1]`` (the
-    cumulative sum, equal to ``length`` up to rounding) at the goal. The queries work
-    on plain floats: the expert asks them every step.
+    cumulative sum, equal to ``length`` up to rounding) at the goal. The queries run
+    compiled (:mod:`a2data.pursuit`, which the expert calls every step).
     """
 
     points: np.ndarray
@@ -152,66 +143,38 @@ class Polyline:
         self.points.setflags(write=False)
 
     @cached_property
-    def segment_lengths(self) -> tuple[float, ...]:
-        """(k − 1) length (m) of each segment."""
-        return tuple(np.linalg.norm(np.diff(self.points, axis=0), axis=1).tolist())
+    def segment_lengths(self) -> np.ndarray:
+        """(k − 1,) read-only length (m) of each segment."""
+        lengths = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        lengths.setflags(write=False)
+        return lengths
 
     @cached_property
-    def arc_lengths(self) -> tuple[float, ...]:
-        """(k) arc length (m) at each point: 0, then the running sum of the segment lengths."""
-        return (0.0, *np.cumsum(self.segment_lengths).tolist())
+    def arc_lengths(self) -> np.ndarray:
+        """(k,) read-only arc length (m) at each point: 0, then the running sum of the segment lengths."""
+        arc = np.concatenate([[0.0], np.cumsum(self.segment_lengths)])
+        arc.setflags(write=False)
+        return arc
 
     @cached_property
-    def _coordinates(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        return tuple(self.points[:, 0].tolist()), tuple(self.points[:, 1].tolist())
+    def arc_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(arc lengths, segment lengths, contiguous points): the path as the compiled queries take it."""
+        points = np.ascontiguousarray(self.points, np.float64)
+        points.setflags(write=False)
+        return self.arc_lengths, self.segment_lengths, points
 
     def at(self, s: float) -> tuple[float, float, int]:
         """Point ``(x, z)`` at arc length ``s`` (clamped to the path) and the index of its segment."""
-        xs, zs = self._coordinates
-        return _point_at(self.arc_lengths, self.segment_lengths, xs, zs, s)
+        from .pursuit import point_at
+
+        return point_at(*self.arc_tables, s)
 
     def project(self, x: float, z: float, s_from: float, window: float) -> tuple[float, float]:
         """Arc length in ``[s_from, s_from + window]`` of the path point closest to ``(x, z)``,
         and its distance (m); the first segment wins a tie."""
-        arc, lengths = self.arc_lengths, self.segment_lengths
-        xs, zs = self._coordinates
-        end = arc[-1]
-        s_to = s_from + window
-        s_to = end if s_to > end else s_to
-        best_s, best_d = s_from, math.inf
-        # segments ending before s_from are skipped, and the loop stops past s_to
-        first = bisect_left(arc, s_from) - 1
-        for i in range(first if first > 0 else 0, len(lengths)):
-            a0 = arc[i]
-            if a0 > s_to:
-                break
-            if arc[i + 1] < s_from:
-                continue
-            length = lengths[i]
-            dx, dz = xs[i + 1] - xs[i], zs[i + 1] - zs[i]
-            t = ((x - xs[i]) * dx + (z - zs[i]) * dz) / (length * length) if length > 0 else 0.0
-            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
-            s = a0 + t * length
-            s = s_from if s < s_from else s_to if s > s_to else s
-            px, pz, _ = _point_at(arc, lengths, xs, zs, s)
-            d = math.hypot(x - px, z - pz)
-            if d < best_d:
-                best_s, best_d = s, d
-        return best_s, best_d
+        from .pursuit import project
 
-
-def _point_at(arc: tuple[float, ...], lengths: tuple[float, ...], xs: tuple[float, ...], zs: tuple[float, ...],
-              s: float) -> tuple[float, float, int]:
-    """:meth:`Polyline.at` on the path's tables (arc lengths, segment lengths, x and z of its
-    points), a plain function for the expert's per-step loops."""
-    # conditional expressions clamp like min/max, without their call cost
-    last = len(lengths) - 1
-    s = 0.0 if s < 0.0 else arc[-1] if s > arc[-1] else s
-    i = bisect_right(arc, s) - 1
-    i = 0 if i < 0 else last if i > last else i
-    t = (s - arc[i]) / lengths[i] if lengths[i] > 0 else 0.0
-    t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
-    return xs[i] + t * (xs[i + 1] - xs[i]), zs[i] + t * (zs[i + 1] - zs[i]), i
+        return project(*self.arc_tables, x, z, s_from, window)
 
 
 def polyline_length(points: np.ndarray) -> float:
@@ -220,21 +183,19 @@ def polyline_length(points: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------------------------------
-# Line of sight on a grid, vectorised over many segments of different lengths.
+# Line of sight on a grid (compiled: a2data.lineofsight).
 
 
 @dataclass(frozen=True)
 class _Grid:
     """A boolean mask in the navmap's frame, padded by one blocked cell for cheap lookups,
-    with its clearance field: free radii (m) per cell for tracing segments."""
+    with its clearance field: free radii per cell for tracing segments."""
 
     x0: float
     z0: float
     resolution: float
-    padded: np.ndarray  # (H + 2, W + 2) bool, border False
+    padded: np.ndarray  # (H + 2, W + 2) bool, border False, read-only
     field: ClearanceField
-    radius: np.ndarray  # (H + 2, W + 2) float64 field radius (m), 0 off the mask and on the border
-    gap: np.ndarray  # (H + 2, W + 2) float64 field gap (m), likewise
 
     @classmethod
     def of(cls, navmap: NavMap, mask: np.ndarray, field: ClearanceField | None = None) -> _Grid:
@@ -242,236 +203,31 @@ class _Grid:
         field = field if field is not None else ClearanceField(mask, navmap.x0, navmap.z0, navmap.resolution)
         padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), bool)
         padded[1:-1, 1:-1] = mask
-        radius, gap = np.zeros(padded.shape), np.zeros(padded.shape)
-        radius[1:-1, 1:-1], gap[1:-1, 1:-1] = field.radius, field.gap
-        return cls(navmap.x0, navmap.z0, navmap.resolution, padded, field, radius, gap)
+        padded.setflags(write=False)
+        return cls(navmap.x0, navmap.z0, navmap.resolution, padded, field)
 
-    def cells(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Padded (row, col) indices of points, off-grid clamped onto the blocked border, and
-        the unclamped (row, col) cells (float), with NavMap.xz_to_cells' arithmetic."""
-        h, w = self.padded.shape
-        col = np.floor((x - self.x0) / self.resolution)
-        row = np.floor((z - self.z0) / self.resolution)
-        # np.minimum/np.maximum: np.clip's Python wrapper costs more than the work here
-        padded_col = np.minimum(np.maximum(col + 1, 0), w - 1).astype(np.intp)
-        padded_row = np.minimum(np.maximum(row + 1, 0), h - 1).astype(np.intp)
-        return padded_row, padded_col, row, col
-
-    def lookup(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Mask value at points (off-grid → False)."""
-        row, col, _, _ = self.cells(x, z)
-        return self.padded[row, col]
-
-
-def _sample_counts(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
-    """(n,) int64 ``m_i = max(ceil(|b−a|/step) + 1, 2)`` points per segment."""
-    return np.maximum(np.ceil(np.linalg.norm(b - a, axis=-1) / step).astype(np.int64) + 1, 2)
-
-
-def _ragged_samples(
-    a: np.ndarray, b: np.ndarray, step: float, first: np.ndarray | None = None, stride: int = 1
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sample points of each segment the way ``NavMap.segment_free`` samples a single one.
-
-    a, b : (n, 2). Segment i gets ``m_i = max(ceil(|b−a|/step) + 1, 2)`` points at
-    ``t = k / (m_i − 1)`` (the last exactly 1), i.e. ``np.linspace(0, 1, m_i)``; only
-    ``k = first[i], first[i] + stride, …`` when ``first`` (n,) int is given.
-    Returns x (M,), z (M,), segment index (M,).
-    """
-    delta = b - a
-    total = _sample_counts(a, b, step)
-    first = np.zeros(len(a), np.int64) if first is None else first
-    counts = (total - first + stride - 1) // stride
-    seg = np.repeat(np.arange(len(a)), counts)
-    starts = np.cumsum(counts) - counts
-    k = (np.arange(len(seg)) - starts[seg]) * stride + first[seg]
-    div = (total - 1)[seg].astype(np.float64)
-    t = k * (1.0 / div)
-    t[k == total[seg] - 1] = 1.0
-    x = a[seg, 0] + delta[seg, 0] * t
-    z = a[seg, 1] + delta[seg, 1] * t
-    return x, z, seg
-
-
-def _free(
-    grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, max_points: int,
-    first: np.ndarray | None = None, stride: int = 1,
-) -> np.ndarray:
-    """(n, 2), (n, 2) → (n,) bool: every sample point of segment i (those of
-    :func:`_ragged_samples` with ``first`` and ``stride``) lies in the mask."""
-    n = len(a)
-    result = np.zeros(n, bool)
-    if n == 0:
-        return result
-    first = np.zeros(n, np.int64) if first is None else first
-    cumulative = np.cumsum((_sample_counts(a, b, step) - first + stride - 1) // stride)
-    begin = 0
-    while begin < n:
-        before = cumulative[begin - 1] if begin else 0
-        end = max(int(np.searchsorted(cumulative, before + max_points, side="right")), begin + 1)
-        x, z, seg = _ragged_samples(a[begin:end], b[begin:end], step, first[begin:end], stride)
-        blocked = np.bincount(seg[~grid.lookup(x, z)], minlength=end - begin)
-        result[begin:end] = blocked == 0
-        begin = end
-    return result
-
-
-@lru_cache(maxsize=4096)
-def _fractions(count: int) -> tuple[float, ...]:
-    """The sample fractions of :func:`_ragged_samples` for a segment of ``count`` points."""
-    t = np.arange(count) * (1.0 / float(count - 1))
-    t[-1] = 1.0
-    return tuple(t.tolist())
-
-
-_SCALAR_SEGMENTS = 16
-"""Batches of up to this many segments are traced one by one in plain floats (numpy's
-per-call cost dominates there); larger batches first take the coarse pass at once."""
-
-_SCALAR_SURVIVORS = 64
-"""After the coarse pass, up to this many segments left are traced one by one; more are
-traced vectorised."""
-
-_COARSE_STRIDE = 4
-"""Larger batches first look up every this many samples of every segment at once: a wall
-crossing spans more samples than that, so most blocked segments end there."""
-
-_TRACE_ROUNDS = 8
-"""Rounds of the vectorised trace; the samples a segment has left after them are looked
-up all at once."""
-
-
-def _trace(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, max_points: int) -> np.ndarray:
-    """(n,) int8 :meth:`ClearanceField.trace` outcome of each segment's samples at ``step``
-    (:func:`_ragged_samples`): BLOCKED exactly when :func:`_free` is False, SEGMENT_CLEAR
-    only when the whole continuous segment is clear of cells off the mask."""
-    n = len(a)
-    if n <= _SCALAR_SEGMENTS:
-        return _trace_scalar(grid, a, b, step)
-    outcome = np.full(n, BLOCKED, np.int8)
-    left = np.nonzero(_free(grid, a, b, step, max_points, stride=_COARSE_STRIDE))[0]
-    if len(left) > _SCALAR_SURVIVORS:
-        outcome[left] = _trace_vectorised(grid, a[left], b[left], step, max_points)
-    elif len(left):
-        outcome[left] = _trace_scalar(grid, a[left], b[left], step)
-    return outcome
-
-
-def _trace_scalar(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
-    """:func:`_trace` one segment at a time with :meth:`ClearanceField.trace`."""
-    counts = _sample_counts(a, b, step).tolist()
-    return np.array(
-        [grid.field.trace(ax, az, bx - ax, bz - az, _fractions(m)) for (ax, az), (bx, bz), m in zip(a.tolist(), b.tolist(), counts)],
-        np.int8,
-    )
-
-
-def _trace_vectorised(grid: _Grid, a: np.ndarray, b: np.ndarray, step: float, max_points: int) -> np.ndarray:
-    """:func:`_trace` of every segment, in rounds over all segments at once."""
-    n = len(a)
-    delta = b - a
-    length = np.linalg.norm(delta, axis=-1)
-    last = _sample_counts(a, b, step) - 1
-    with np.errstate(divide="ignore"):
-        per_metre = 1.0 / length  # fraction of the segment per metre (inf for a point)
-    outcome = np.full(n, SEGMENT_CLEAR, np.int8)
-    k = np.zeros(n, np.int64)
-    reach = np.zeros(n)  # fraction up to which the free discs so far cover the segment
-    covered = np.ones(n, bool)
-    active = np.arange(n)
-    for _ in range(_TRACE_ROUNDS):
-        if len(active) == 0:
-            break
-        kk, end = k[active], last[active]
-        t = kk * (1.0 / end.astype(np.float64))
-        t[kk == end] = 1.0
-        x = a[active, 0] + delta[active, 0] * t
-        z = a[active, 1] + delta[active, 1] * t
-        padded_row, padded_col, row, col = grid.cells(x, z)
-        radius = grid.radius[padded_row, padded_col]
-        blocked = radius <= 0
-        offset = np.hypot(x - (grid.x0 + (col + 0.5) * grid.resolution), z - (grid.z0 + (row + 0.5) * grid.resolution))
-        free = np.maximum(radius - offset, grid.gap[padded_row, padded_col])  # see ClearanceField
-        with np.errstate(invalid="ignore"):
-            free = (free - FREE_RADIUS_EPSILON) * per_metre[active]
-            positive = free > 0  # False for nan (a point: 0 · inf)
-        cover = positive & (t - free <= reach[active])
-        covered[active] &= cover
-        reach[active] = np.where(positive, t + free, reach[active])
-        # the next sample not within the free radius: first j with j / (m − 1) ≥ t + free
-        skip = np.ceil(np.minimum(np.where(positive, free, 0.0), 2.0) * end).astype(np.int64)
-        k[active] = kk + np.maximum(skip, 1)
-        outcome[active[blocked]] = BLOCKED
-        finished = ~blocked & (k[active] > end)
-        done = active[finished]
-        outcome[done] = np.where(covered[done] & (reach[done] >= 1.0), SEGMENT_CLEAR, SAMPLES_FREE)
-        active = active[~blocked & ~finished]
-    if len(active):
-        free = _free(grid, a[active], b[active], step, max_points, k[active])
-        outcome[active] = np.where(free, SAMPLES_FREE, BLOCKED)
-    return outcome
-
-
-def _crossings(ua: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Grid lines ``u = i`` (integers) strictly crossed by segments from ``ua`` to ``ub`` (cell units):
-    returns the segment index and ``i`` of every crossing, ragged."""
-    lo, hi = np.floor(np.minimum(ua, ub)), np.floor(np.maximum(ua, ub))
-    counts = (hi - lo).astype(np.int64)
-    seg = np.repeat(np.arange(len(ua)), counts)
-    starts = np.cumsum(counts) - counts
-    line = lo[seg] + 1 + (np.arange(len(seg)) - starts[seg])
-    return seg, line
-
-
-def _supercover_free(grid: _Grid, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n,) bool: no cell the continuous segment passes through is outside the mask.
-
-    Exact cell traversal: besides the end cells, every crossing of a grid line
-    ``x = x0 + i·res`` visits the cells on both sides of it at the crossing's z (and the
-    same for z lines), so a segment that only clips a cell corner is caught too."""
-    h, w = grid.padded.shape
-    ua = (a - np.array([grid.x0, grid.z0])) / grid.resolution  # (n, 2) col, row in cell units
-    ub = (b - np.array([grid.x0, grid.z0])) / grid.resolution
-    blocked = np.zeros(len(a), np.int64)
-
-    def count_blocked(seg: np.ndarray, row: np.ndarray, col: np.ndarray) -> None:
-        r = np.minimum(np.maximum(row + 1, 0), h - 1).astype(np.intp)
-        c = np.minimum(np.maximum(col + 1, 0), w - 1).astype(np.intp)
-        blocked[:] += np.bincount(seg[~grid.padded[r, c]], minlength=len(a))
-
-    ends = np.arange(len(a))
-    count_blocked(ends, np.floor(ua[:, 1]), np.floor(ua[:, 0]))
-    count_blocked(ends, np.floor(ub[:, 1]), np.floor(ub[:, 0]))
-    for axis in (0, 1):  # 0: lines of constant column (x), 1: of constant row (z)
-        seg, line = _crossings(ua[:, axis], ub[:, axis])
-        if len(seg) == 0:
-            continue
-        other = 1 - axis
-        t = (line - ua[seg, axis]) / (ub[seg, axis] - ua[seg, axis])
-        across = np.floor(ua[seg, other] + t * (ub[seg, other] - ua[seg, other]))
-        for side in (line - 1, line):
-            row, col = (across, side) if axis == 0 else (side, across)
-            count_blocked(seg, row, col)
-    return blocked == 0
+    def arguments(self, config: PathConfig) -> tuple:
+        """The grid arguments of the compiled tests (:func:`a2data.lineofsight.segment_free`), up
+        to the segments: padded mask, free radii and gaps (cells), origin, resolution; then
+        the two sampling steps (m), the one-cell pre-check's and the quarter-cell one."""
+        field = self.field
+        return ((self.padded, field.radius_cells, field.gap_cells, self.x0, self.z0, self.resolution),
+                (self.resolution * config.prefilter_step_cells, self.resolution / 4))
 
 
 def _exact_free(grid: _Grid, a: np.ndarray, b: np.ndarray, config: PathConfig) -> np.ndarray:
-    """Line of sight: the segment passes ``navmap.segment_free(a[i], b[i])`` (on ``grid``'s mask,
-    the very same quarter-cell samples) and touches no blocked cell at all (exact traversal).
-    A one-cell pre-check rejects most blocked segments first; it only rejects. It is traced
-    through the clearance field, which also proves most open segments clear of every
-    blocked cell, and those need neither of the two exact tests."""
+    """(n,) bool line of sight ``a[i] → b[i]`` (broadcast, (n, 2) or (2,)): the segment passes
+    ``navmap.segment_free(a[i], b[i])`` (on ``grid``'s mask, the very same quarter-cell
+    samples) and touches no blocked cell at all (exact traversal); see
+    :func:`a2data.lineofsight.segment_free`."""
+    from .lineofsight import segments_free
+
     a = np.asarray(a, np.float64).reshape(-1, 2)
     b = np.asarray(b, np.float64).reshape(-1, 2)
-    a, b = np.broadcast_arrays(a, b)
-    outcome = _trace(grid, a, b, grid.resolution * config.prefilter_step_cells, config.max_points_per_batch)
-    result = outcome != BLOCKED
-    todo = np.nonzero(outcome == SAMPLES_FREE)[0]
-    if len(todo):
-        result[todo] = _supercover_free(grid, a[todo], b[todo])
-        todo = todo[result[todo]]
-        result[todo] = _free(grid, a[todo], b[todo], grid.resolution / 4, config.max_points_per_batch)
-    return result
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    a, b = np.broadcast_to(a, shape), np.broadcast_to(b, shape)  # read-only views
+    (mask_args, steps) = grid.arguments(config)
+    return segments_free(*mask_args, a, b, *steps)
 
 
 # ---------------------------------------------------------------------------------------
@@ -621,8 +377,11 @@ class PathFinder:
         return via[best, np.arange(m)], visible[best]
 
     def _goal_search(self, start_cost: np.ndarray, goals: np.ndarray, island: int) -> tuple[np.ndarray, np.ndarray]:
-        """For goals (n, 2): min over visible nodes j of start_cost[j] + |c_j − g| and its j,
-        testing nodes in increasing order of that (lower-bound) cost."""
+        """For goals (n, 2): min over visible nodes j of start_cost[j] + |c_j − g| and its j:
+        the first node in sight in increasing order of that (lower-bound) cost, so most
+        goals need a handful of tests."""
+        from .lineofsight import first_free
+
         n = len(goals)
         distance = np.full(n, np.inf)
         chosen = np.full(n, -1, np.int64)
@@ -631,23 +390,12 @@ class PathFinder:
             return distance, chosen
         cost = start_cost[candidates][None, :] + np.linalg.norm(goals[:, None, :] - self.nodes[candidates][None], axis=2)
         order = np.argsort(cost, axis=1)
-        pending = np.arange(n)
-        begin, per_round = 0, self.config.candidates_per_round
-        for round_index in range(self.config.max_lazy_rounds + 1):
-            if len(pending) == 0 or begin >= len(candidates):
-                break
-            end = len(candidates) if round_index == self.config.max_lazy_rounds else min(begin + per_round, len(candidates))
-            block = order[pending, begin:end]  # (p, b) indices into candidates
-            goal_rep = np.repeat(pending, block.shape[1])
-            visible = _exact_free(self._nav_grid, goals[goal_rep], self.nodes[candidates[block.ravel()]], self.config)
-            visible = visible.reshape(block.shape)
-            found = visible.any(axis=1)
-            first = np.argmax(visible, axis=1)
-            hit, pick = pending[found], block[found, first[found]]
-            distance[hit] = cost[hit, pick]
-            chosen[hit] = candidates[pick]
-            pending = pending[~found]
-            begin = end
+        mask_args, steps = self._nav_grid.arguments(self.config)
+        first = first_free(*mask_args, goals, self.nodes, candidates[order], *steps)
+        hit = np.nonzero(first >= 0)[0]
+        pick = order[hit, first[hit]]
+        distance[hit] = cost[hit, pick]
+        chosen[hit] = candidates[pick]
         return distance, chosen
 
     def _node_chain(self, first: int, last: int) -> np.ndarray:

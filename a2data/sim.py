@@ -18,7 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, heading_vector, wrap_angle
+from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle
 from .navmap import NavMap
 from .paths import PathFinder
 
@@ -41,30 +41,26 @@ def forward_step(navmap: NavMap, position_xz: np.ndarray, yaw: float, agent: Age
 
 
 def forward_xz(navmap: NavMap, x: float, z: float, yaw: float, agent: AgentConfig) -> tuple[float, float, bool]:
-    """:func:`forward_step` on plain floats → (x, z, collided): what the expert calls per step.
+    """:func:`forward_step` on plain floats → (x, z, collided).
 
     The samples are ``position + (k / substeps) · move``, k = 0 … substeps, tested with
-    :meth:`NavMap.clearance_field`'s exact per-point lookup."""
-    # the cache would merge yaw −0.0 with 0.0, whose heading vectors differ in a zero's sign
-    hx, hz = _heading(yaw) if yaw != 0 else heading_vector(yaw).tolist()
-    mx, mz = agent.forward_step * hx, agent.forward_step * hz
-    if navmap.clearance_field.samples_free(x, z, mx, mz, _substep_fractions(agent.forward_step, agent.collision_substep)):
-        return x + mx, z + mz, False
-    return x, z, True
+    :meth:`NavMap.clearance_field`'s exact per-point lookup; the compiled step
+    (:func:`a2data.lineofsight.forward_xz`) is the one the expert takes."""
+    from .lineofsight import forward_xz as step
 
-
-@lru_cache(maxsize=4096)
-def _heading(yaw: float) -> tuple[float, float]:
-    """:func:`heading_vector` of one yaw as floats, kept: an episode visits a few yaws many times."""
-    hx, hz = heading_vector(yaw).tolist()
-    return hx, hz
+    field = navmap.clearance_field
+    return step(field.radius_cells, field.gap_cells, field.x0, field.z0, field.resolution, float(x), float(z),
+                float(yaw), agent.forward_step, substep_fractions(agent.forward_step, agent.collision_substep))
 
 
 @lru_cache(maxsize=64)
-def _substep_fractions(forward_step: float, collision_substep: float) -> tuple[float, ...]:
-    """(k / substeps for k = 0 … substeps), substeps = ``ceil(forward_step / collision_substep)``."""
+def substep_fractions(forward_step: float, collision_substep: float) -> np.ndarray:
+    """(substeps + 1,) read-only ``k / substeps`` for k = 0 … substeps, substeps =
+    ``ceil(forward_step / collision_substep)``: where a forward move is tested."""
     substeps = max(int(math.ceil(forward_step / collision_substep)), 1)
-    return tuple((np.arange(substeps + 1, dtype=np.float64) / substeps).tolist())
+    fractions = np.arange(substeps + 1, dtype=np.float64) / substeps
+    fractions.setflags(write=False)
+    return fractions
 
 
 def turn(yaw: float, direction: int, agent: AgentConfig) -> float:

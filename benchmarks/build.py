@@ -3,10 +3,11 @@
     python benchmarks/build.py [--houses 4] [--episodes 100] [--scaling-houses 10]
                                [--repeats 2] [--procthor DIR]
 
-1. Per core (the process pinned to one CPU): scene preparation per house (load, maps,
-   entrances, path graphs, renderer), then the **render bound** — goal-view renders
-   plus PNG encodes per second at random navigable poses, the floor of one episode —
-   then each action's episodes/s (proposals, paths, goal views, PNG, expert) and its
+1. Per core (the process pinned to one CPU): loading the compiled (numba) path and expert
+   loops, once per process (a first run compiles them, ~5 CPU-s, and says so); scene
+   preparation per house (load, maps, entrances, path graphs, renderer); the **render
+   bound** — goal-view renders plus PNG encodes per second at random navigable poses, the
+   floor of one episode — then each action's episodes/s (proposals, paths, goal views, PNG, expert) and its
    ratio to that bound, all in the same run.
 2. Whole ``a2data build`` (goPast) with 1 and 2 workers on the same manifest, run
    alternately ``--repeats`` times, each in a fresh process as the command runs, with the
@@ -76,6 +77,15 @@ def render_bound(contexts, renders_per_house: int) -> tuple[float, float]:
 def per_core(houses: int, episodes: int, renders_per_house: int) -> None:
     print(f"per core, {houses} generated houses × {episodes} episodes per action "
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+    clock = Clock()
+    from a2data import lineofsight, pursuit  # what the build's parent imports before its workers fork
+
+    wall, cpu = clock.elapsed()
+    entry_points = (lineofsight.segments_free, lineofsight.first_free, pursuit.point_at, pursuit.follow)
+    compiled = sum(sum(f.stats.cache_misses.values()) for f in entry_points)
+    how = f"compiled now: no cache of {compiled} of them yet" if compiled else "loaded from the cache"
+    print(f"  compiled path and expert loops (numba import + JIT start-up, {how}): "
+          f"{cpu:.2f} CPU-s, {wall:.2f} s once per build (before the workers fork)")
     contexts, prepare = [], []
     for seed in range(2000, 2000 + houses):
         clock = Clock()

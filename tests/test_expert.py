@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from a2data.agent import STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle, wrap_angle_float
+from a2data.agent import STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, wrap_angle
 from a2data.expert import ExpertConfig, follow_path
 from a2data.paths import PathFinder
 from a2data.sim import Simulator
@@ -88,11 +88,13 @@ def test_gives_up_beyond_max_steps():
     assert follow_path(navmap, finder, path, 0.0, None, AGENT, CONFIG) is not None
 
 
-def test_wrap_angle_float_is_wrap_angle_to_the_bit():
+def test_compiled_wrap_is_wrap_angle_to_the_bit():
+    from a2data.pursuit import _wrap
+
     rng = np.random.default_rng(0)
     angles = np.concatenate([rng.uniform(-20, 20, 20000), rng.uniform(-1e-6, 1e-6, 1000),
                              [0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -3 * math.pi, np.nextafter(math.pi, 4)]])
     for angle in angles.tolist():
         expected = float(wrap_angle(angle))
-        got = wrap_angle_float(angle)
+        got = _wrap(angle)
         assert got == expected and math.copysign(1, got) == math.copysign(1, expected), angle

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -159,7 +161,7 @@ def test_graph_paths_are_close_to_the_grid_reference_in_a_house():
 
 def test_polyline_arc_length_queries():
     path = Polyline(np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]]), 7.0)
-    assert path.arc_lengths == (0.0, 3.0, 7.0) and path.segment_lengths == (3.0, 4.0)
+    assert path.arc_lengths.tolist() == [0.0, 3.0, 7.0] and path.segment_lengths.tolist() == [3.0, 4.0]
     assert path.at(1.5) == (1.5, 0.0, 0)
     assert path.at(5.0) == (3.0, 2.0, 1)
     assert path.at(-1.0) == (0.0, 0.0, 0) and path.at(99.0) == (3.0, 4.0, 1)  # clamped to the ends
@@ -171,12 +173,49 @@ def test_polyline_arc_length_queries():
     assert s == 2.0 and d == pytest.approx(np.hypot(1.5, 6.0))
 
 
-@pytest.mark.parametrize("batch", [1, 12, 40, 600])
-def test_traced_line_of_sight_equals_the_three_sampled_tests(batch):
-    """The clearance trace only skips work: the answer is the one-cell pre-check, the exact
-    cell traversal and the quarter-cell samples, whatever the batch size (scalar, coarse
-    pass then scalar, vectorised)."""
-    from a2data.paths import _exact_free, _free, _Grid, _supercover_free
+def test_projection_is_the_closest_path_point_within_the_window():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        points = np.cumsum(rng.normal(0, 1.0, (int(rng.integers(2, 7)), 2)), axis=0)
+        points[rng.integers(len(points))] = points[0] if rng.random() < 0.2 else points[rng.integers(len(points))]
+        path = Polyline(points, float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()))
+        end = path.arc_lengths[-1]
+        x, z = rng.normal(0, 2.0, 2).tolist()
+        s_from, window = float(rng.uniform(0.0, end)), float(rng.uniform(0.1, 3.0))
+        s, d = path.project(x, z, s_from, window)
+        px, pz, _ = path.at(s)
+        assert d == math.hypot(x - px, z - pz) and s_from <= s <= max(min(s_from + window, end), s_from)
+        # no point of the window is closer (dense samples)
+        samples = np.linspace(s_from, max(min(s_from + window, end), s_from), 2001)
+        dense = np.array([path.at(t)[:2] for t in samples.tolist()])
+        assert d <= np.hypot(*(dense - [x, z]).T).min() + 1e-9
+
+
+def _supercover_reference(navmap, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) bool: every cell the segment a[i] → b[i] passes through is navigable; the cells
+    beside each grid-line crossing, vectorised (the compiled test's reference)."""
+    ua = (a - [navmap.x0, navmap.z0]) / navmap.resolution  # col, row in cells
+    ub = (b - [navmap.x0, navmap.z0]) / navmap.resolution
+    free = navmap.is_navigable(navmap.cells_to_xz(np.floor(ua[:, ::-1]))) & navmap.is_navigable(navmap.cells_to_xz(np.floor(ub[:, ::-1])))
+    for axis in (0, 1):
+        lo, hi = np.floor(np.minimum(ua[:, axis], ub[:, axis])), np.floor(np.maximum(ua[:, axis], ub[:, axis]))
+        counts = (hi - lo).astype(np.int64)
+        seg = np.repeat(np.arange(len(a)), counts)
+        line = lo[seg] + 1 + (np.arange(len(seg)) - (np.cumsum(counts) - counts)[seg])
+        t = (line - ua[seg, axis]) / (ub[seg, axis] - ua[seg, axis])
+        across = np.floor(ua[seg, 1 - axis] + t * (ub[seg, 1 - axis] - ua[seg, 1 - axis]))
+        for side in (line - 1, line):
+            cells = np.stack([across, side] if axis == 0 else [side, across], axis=1)
+            blocked = ~navmap.is_navigable(navmap.cells_to_xz(cells))
+            free[np.unique(seg[blocked])] = False
+    return free
+
+
+@pytest.mark.parametrize("batch", [1, 40])
+def test_line_of_sight_is_the_three_sampled_tests(batch):
+    """The compiled clearance trace only skips work: the answer is the one-cell samples, the
+    exact cell traversal and the quarter-cell samples (NavMap.segment_free, a numpy reference)."""
+    from a2data.paths import _exact_free, _Grid
 
     navmap = navmap_from_grid(multi_room(np.random.default_rng(4), 90, 120, 3), x0=0.3, z0=-0.2)
     grid = _Grid.of(navmap, navmap.navigable, navmap.clearance_field)
@@ -187,8 +226,26 @@ def test_traced_line_of_sight_equals_the_three_sampled_tests(batch):
         a = random_free_points(navmap, rng, batch)
         b = np.where(rng.random((batch, 1)) < 0.5, random_free_points(navmap, rng, batch),
                      a + rng.normal(0, 0.4, (batch, 2)))
-        expected = (_free(grid, a, b, navmap.resolution, 10**6) & _supercover_free(grid, a, b)
-                    & _free(grid, a, b, navmap.resolution / 4, 10**6))
+        sampled = np.array([navmap.segment_free(p, q, navmap.resolution) and navmap.segment_free(p, q)
+                            for p, q in zip(a, b)])
+        expected = sampled & _supercover_reference(navmap, a, b)
         np.testing.assert_array_equal(_exact_free(grid, a, b, config), expected)
+        np.testing.assert_array_equal(_exact_free(grid, a[0], b, config), [
+            navmap.segment_free(a[0], q, navmap.resolution) and navmap.segment_free(a[0], q)
+            and _supercover_reference(navmap, a[:1], q[None])[0] for q in b])  # one start, broadcast
         answers.append(expected)
     assert 0.1 < np.mean(np.concatenate(answers)) < 0.9
+
+
+def test_compiled_hypot_is_math_hypot_to_the_bit():
+    from a2data.lineofsight import hypot
+
+    rng = np.random.default_rng(5)
+    for scale in (1e-310, 1e-3, 0.05, 1.0, 30.0, 1e300):
+        x = rng.normal(size=20000) * scale
+        y = x * rng.choice([1.0, 0.1, 1e-3, 1e-20], 20000) * rng.normal(size=20000)
+        for a, b in zip(x.tolist(), y.tolist()):
+            assert hypot(a, b) == math.hypot(a, b), (a, b)
+    for a, b in [(0.0, -0.0), (3.0, 4.0), (5e-324, 5e-324), (1.7e308, 1.7e308), (math.inf, math.nan), (-math.inf, 1.0)]:
+        assert hypot(a, b) == math.hypot(a, b)
+    assert math.isnan(hypot(math.nan, 1.0))
