@@ -12,7 +12,7 @@ correction step libm's ``hypot`` lacks.
 Numba compiles each function on its first call and keeps the machine code in the cache
 beside this file (``__pycache__``; a first run compiles, about 5 CPU-s for both modules,
 later ones load it). The entry points of an episode build, :func:`segments_free`,
-:func:`first_free` and :func:`a2data.pursuit.follow` / :func:`~a2data.pursuit.point_at`,
+:func:`start_costs`, :func:`first_free` and :func:`a2data.pursuit.follow` / :func:`~a2data.pursuit.point_at`,
 carry explicit signatures and load when their module is imported: ``a2data build`` imports
 them before its pool workers fork (:data:`a2data.executors.PRELOAD`), so workers inherit
 them, and callers import these modules lazily, where a loop first needs them (numba's own
@@ -41,6 +41,8 @@ POINTS = types.Array(F8, 2, "A", readonly=True)
 """(n, 2) float64 x-z, any strides (broadcast views too)."""
 INDICES = types.Array(I8, 2, "A", readonly=True)
 """(n, m) int64."""
+MATRIX = types.Array(F8, 2, "A", readonly=True)
+"""(n, m) float64."""
 
 _VELTKAMP = 134217729.0
 """2²⁷ + 1: multiplying by it splits a double into two halves of 26 bits (Veltkamp)."""
@@ -255,13 +257,47 @@ def segment_free(padded, radius_cells, gap_cells, x0, z0, res, ax, az, bx, bz, c
 
 @njit(types.Array(B1, 1, "C")(MASK, FIELD, FIELD, F8, F8, F8, POINTS, POINTS, F8, F8), cache=True)
 def segments_free(padded, radius_cells, gap_cells, x0, z0, res, a, b, coarse_step, fine_step):
-    """(n,) :func:`segment_free` of segments ``a[i] → b[i]``, a and b (n, 2) x-z."""
-    n = len(a)
+    """(n,) :func:`segment_free` of segments ``a[i] → b[i]``, a and b (n, 2) x-z, or one of
+    them (1, 2): the same point for every segment."""
+    n = len(b) if len(a) == 1 else len(a)  # numpy's broadcasting of (1, 2) against (n, 2), n ≥ 0
     result = np.empty(n, np.bool_)
     for i in range(n):
-        result[i] = segment_free(padded, radius_cells, gap_cells, x0, z0, res, a[i, 0], a[i, 1], b[i, 0], b[i, 1],
+        ia, ib = (0 if len(a) == 1 else i), (0 if len(b) == 1 else i)
+        result[i] = segment_free(padded, radius_cells, gap_cells, x0, z0, res, a[ia, 0], a[ia, 1], b[ib, 0], b[ib, 1],
                                  coarse_step, fine_step)
     return result
+
+
+@njit(types.Tuple((types.Array(F8, 1, "C"), types.Array(I8, 1, "C")))(
+    MASK, FIELD, FIELD, F8, F8, F8, F8, F8, POINTS, types.Array(I8, 1, "A", readonly=True), MATRIX, F8, F8), cache=True)
+def start_costs(padded, radius_cells, gap_cells, x0, z0, res, sx, sz, nodes, candidates, distances, coarse_step,
+                fine_step):
+    """(m,) least cost ``|s − c_i| + distances[i, j]`` of reaching each node ``j`` from the start
+    ``(sx, sz)`` through a node ``i`` of ``candidates`` in sight of it (:func:`segment_free`,
+    start → node), and that ``i`` (the first on a tie, as ``np.argmin``); inf and 0 where no
+    candidate is in sight. nodes (m, 2) x-z, distances (m, m)."""
+    m = len(nodes)
+    cost = np.full(m, np.inf)
+    via = np.zeros(m, np.int64)
+    visible = np.empty(len(candidates), np.int64)
+    near = np.empty(len(candidates))
+    count = 0
+    for c in candidates:
+        if segment_free(padded, radius_cells, gap_cells, x0, z0, res, sx, sz, nodes[c, 0], nodes[c, 1], coarse_step,
+                        fine_step):
+            dx, dz = nodes[c, 0] - sx, nodes[c, 1] - sz
+            visible[count], near[count] = c, math.sqrt(dx * dx + dz * dz)
+            count += 1
+    if count == 0:
+        return cost, via
+    for j in range(m):
+        best, least = 0, near[0] + distances[visible[0], j]
+        for i in range(1, count):
+            value = near[i] + distances[visible[i], j]
+            if value < least:
+                best, least = i, value
+        cost[j], via[j] = least, visible[best]
+    return cost, via
 
 
 @njit(types.Array(I8, 1, "C")(MASK, FIELD, FIELD, F8, F8, F8, POINTS, POINTS, INDICES, F8, F8), cache=True)

@@ -216,17 +216,17 @@ class _Grid:
 
 
 def _exact_free(grid: _Grid, a: np.ndarray, b: np.ndarray, config: PathConfig) -> np.ndarray:
-    """(n,) bool line of sight ``a[i] → b[i]`` (broadcast, (n, 2) or (2,)): the segment passes
-    ``navmap.segment_free(a[i], b[i])`` (on ``grid``'s mask, the very same quarter-cell
-    samples) and touches no blocked cell at all (exact traversal); see
-    :func:`a2data.lineofsight.segment_free`."""
+    """(n,) bool line of sight ``a[i] → b[i]`` (a and b (n, 2), or one of them (2,) or (1, 2)
+    for all): the segment passes ``navmap.segment_free(a[i], b[i])`` (on ``grid``'s mask, the
+    very same quarter-cell samples) and touches no blocked cell at all (exact traversal);
+    see :func:`a2data.lineofsight.segment_free`."""
     from .lineofsight import segments_free
 
     a = np.asarray(a, np.float64).reshape(-1, 2)
     b = np.asarray(b, np.float64).reshape(-1, 2)
-    shape = np.broadcast_shapes(a.shape, b.shape)
-    a, b = np.broadcast_to(a, shape), np.broadcast_to(b, shape)  # read-only views
-    (mask_args, steps) = grid.arguments(config)
+    if len(a) != len(b) and 1 not in (len(a), len(b)):
+        raise ValueError(f"line of sight: {len(a)} segment starts for {len(b)} ends")
+    mask_args, steps = grid.arguments(config)
     return segments_free(*mask_args, a, b, *steps)
 
 
@@ -367,14 +367,12 @@ class PathFinder:
 
     def _start_costs(self, start: np.ndarray, island: int) -> tuple[np.ndarray, np.ndarray]:
         """(m,) cost of reaching each node from ``start`` through a visible node, and that node."""
-        m = len(self.nodes)
+        from .lineofsight import start_costs
+
         candidates = np.nonzero(self.node_islands == island)[0]
-        visible = candidates[_exact_free(self._nav_grid, start[None], self.nodes[candidates], self.config)]
-        if len(visible) == 0:
-            return np.full(m, np.inf), np.zeros(m, np.int64)
-        via = np.linalg.norm(self.nodes[visible] - start, axis=1)[:, None] + self.node_distances[visible]
-        best = np.argmin(via, axis=0)
-        return via[best, np.arange(m)], visible[best]
+        mask_args, steps = self._nav_grid.arguments(self.config)
+        return start_costs(*mask_args, float(start[0]), float(start[1]), self.nodes, candidates, self.node_distances,
+                           *steps)
 
     def _goal_search(self, start_cost: np.ndarray, goals: np.ndarray, island: int) -> tuple[np.ndarray, np.ndarray]:
         """For goals (n, 2): min over visible nodes j of start_cost[j] + |c_j − g| and its j:

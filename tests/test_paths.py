@@ -235,6 +235,9 @@ def test_line_of_sight_is_the_three_sampled_tests(batch):
             and _supercover_reference(navmap, a[:1], q[None])[0] for q in b])  # one start, broadcast
         answers.append(expected)
     assert 0.1 < np.mean(np.concatenate(answers)) < 0.9
+    assert _exact_free(grid, a[0], b[:0], config).shape == (0,)  # one start, no ends
+    with pytest.raises(ValueError, match="segment starts"):
+        _exact_free(grid, np.zeros((2, 2)), np.zeros((3, 2)), config)
 
 
 def test_compiled_hypot_is_math_hypot_to_the_bit():
