@@ -4,10 +4,10 @@
 
 As in :mod:`a2data.lineofsight` (whose tests and motion step these loops call), the
 arithmetic is the numpy / Python float arithmetic it replaced, operation for operation,
-so every decision is the same to the bit. The one call back into Python is the aim's
-heading, :func:`a2data.agent.yaw_from_direction` itself: numpy's ``arctan2`` is not
-libm's ``atan2`` on every CPU (AVX-512 builds round some results differently), and the
-heading decides turns. Imported lazily, like :mod:`a2data.lineofsight`.
+so every decision is the same to the bit. The aim heading is libm's ``atan2``, not
+numpy's ``arctan2`` (AVX-512 builds round the last bit of ~7 % of results the other way):
+where that bit could decide a turn, :func:`_aim_error` asks numpy's own. Imported lazily,
+like :mod:`a2data.lineofsight`.
 """
 
 from __future__ import annotations
@@ -105,6 +105,30 @@ def _yaw_towards(dx, dz):
     return yaw
 
 
+AIM_BAND = 1e-9
+"""Half-width (rad) of the bands around the turn decision's thresholds (half a turn, π)
+inside which the aim heading is recomputed with numpy's ``arctan2`` (:func:`_aim_error`);
+far above the last-bit difference between libm's and numpy's results."""
+
+
+@njit(cache=True)
+def _aim_error(aim_yaw, exact, dx, dz, yaw, half_turn):
+    """``wrap(aim_yaw − yaw)`` → (error, aim yaw, exact).
+
+    The aim heading comes from libm's ``atan2``; numpy's ``arctan2``, which
+    :func:`a2data.agent.yaw_from_direction` calls, rounds the last bit of some results the
+    other way (AVX-512 builds). Only two decisions read the error: turn when it exceeds
+    half a turn, to the side of its sign (which flips at ±π). Away from those thresholds a
+    last-bit difference changes neither; within :data:`AIM_BAND` of one the heading of the
+    direction ``(dx, dz)`` is recomputed with numpy's own function (and kept: ``exact``), so
+    every decision is numpy's."""
+    error = _wrap(aim_yaw - yaw)
+    if not exact and (abs(abs(error) - half_turn) < AIM_BAND or math.pi - abs(error) < AIM_BAND):
+        aim_yaw, exact = _yaw_towards(dx, dz), True
+        error = _wrap(aim_yaw - yaw)
+    return error, aim_yaw, exact
+
+
 _STEP_ARGS = (FIELD, FIELD, F8, F8, F8)  # the clearance field in cells, origin, resolution
 
 
@@ -132,7 +156,7 @@ def follow(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, goal_x, g
     quarter = res / 4
     s, best_remaining, stalled = 0.0, math.inf, 0
     aim_known, key_x, key_z, key_s = False, 0.0, 0.0, 0.0  # the pose and arc length the kept aim is for
-    aim_found, aim_yaw = False, 0.0
+    aim_found, aim_yaw, aim_exact, aim_dx, aim_dz = False, 0.0, False, 0.0, 0.0  # heading and direction
     detour = (len(heading_order) - 1) // 2
     yaws = np.empty(len(heading_order))
     while count < max_steps:
@@ -169,12 +193,13 @@ def follow(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, goal_x, g
                 for ahead in lookaheads:
                     cx, cz, _ = point_at(arc, lengths, points, s + ahead)
                     if trace(radius_cells, gap_cells, x0, z0, res, x, z, cx - x, cz - z, fractions) != BLOCKED:
-                        aim_found, aim_yaw = True, _yaw_towards(cx - x, cz - z)
+                        aim_found, aim_dx, aim_dz = True, cx - x, cz - z
+                        aim_yaw, aim_exact = math.atan2(-aim_dx, -aim_dz), False  # yaw_from_direction
                         break
                 aim_known, key_x, key_z, key_s = True, x, z, s
             if not aim_found:
                 return REPLAN, count
-            error = _wrap(aim_yaw - yaw)
+            error, aim_yaw, aim_exact = _aim_error(aim_yaw, aim_exact, aim_dx, aim_dz, yaw, half_turn)
             if abs(error) > half_turn:
                 action = TURN_LEFT if error > 0 else TURN_RIGHT
             else:

@@ -81,7 +81,8 @@ def per_core(houses: int, episodes: int, renders_per_house: int) -> None:
     from a2data import lineofsight, pursuit  # what the build's parent imports before its workers fork
 
     wall, cpu = clock.elapsed()
-    entry_points = (lineofsight.segments_free, lineofsight.first_free, pursuit.point_at, pursuit.follow)
+    entry_points = (lineofsight.segments_free, lineofsight.start_costs, lineofsight.first_free, pursuit.point_at,
+                    pursuit.follow)
     compiled = sum(sum(f.stats.cache_misses.values()) for f in entry_points)
     how = f"compiled now: no cache of {compiled} of them yet" if compiled else "loaded from the cache"
     print(f"  compiled path and expert loops (numba import + JIT start-up, {how}): "

@@ -4,7 +4,8 @@ Builds the navigable map of a generated house (``procedural:<seed>``) when the s
 loader and navmap builder are available, else a synthetic multi-room grid of
 ~250×200 cells, then prints:
 
-* PathFinder build time and graph size,
+* the load time of the compiled (numba) path and expert loops, then PathFinder build
+  time and graph size,
 * shortest_path queries/s and batched geodesic_distance goals/s on random navigable
   start/goal pairs of the largest island,
 * path length / grid-Dijkstra length (8- and 16-connected; both overestimate, by ≤ 8 %
@@ -61,6 +62,11 @@ def main() -> None:
 
     navmap = load_navmap(args.scene, args.synthetic)
     print(f"navigable area {navmap.navigable_area:.1f} m², {len(navmap.island_areas)} islands")
+    t = time.perf_counter()
+    from a2data import pursuit  # noqa: F401  the compiled loops (and a2data.lineofsight), once per process
+
+    print(f"compiled path and expert loops loaded (numba import + JIT start-up; a first run compiles them) "
+          f"in {time.perf_counter() - t:.2f} s")
     t = time.perf_counter()
     finder = PathFinder(navmap, PathConfig())
     build = time.perf_counter() - t

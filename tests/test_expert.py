@@ -98,3 +98,27 @@ def test_compiled_wrap_is_wrap_angle_to_the_bit():
         expected = float(wrap_angle(angle))
         got = _wrap(angle)
         assert got == expected and math.copysign(1, got) == math.copysign(1, expected), angle
+
+
+def test_aim_heading_is_numpys_wherever_it_decides_a_turn():
+    """libm's atan2 gives the aim heading; within AIM_BAND of a decision threshold (half a
+    turn, π) it is recomputed with numpy's arctan2 (yaw_from_direction), so no turn depends
+    on a last-bit difference between the two."""
+    from a2data.agent import yaw_from_direction
+    from a2data.pursuit import AIM_BAND, _aim_error
+
+    half_turn = math.radians(AGENT.turn_deg) / 2
+    rng = np.random.default_rng(1)
+    directions = rng.normal(size=(20000, 2)) * rng.choice([1e-3, 1.0, 30.0], size=(20000, 1))
+    numpy_yaws = yaw_from_direction(directions[:, 0], directions[:, 1])
+    libm_yaws = np.array([math.atan2(-dx, -dz) for dx, dz in directions.tolist()])
+    assert np.abs(numpy_yaws - libm_yaws).max() < AIM_BAND / 1000  # at most a last-bit difference
+    for (dx, dz), libm, exact in zip(directions[:200].tolist(), libm_yaws[:200].tolist(), numpy_yaws[:200].tolist()):
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        error, aim, recomputed = _aim_error(libm, False, dx, dz, yaw, half_turn)  # away from the thresholds
+        assert (error, aim, recomputed) == (float(wrap_angle(libm - yaw)), libm, False) or abs(abs(error) - half_turn) < AIM_BAND
+        for threshold in (half_turn, -half_turn, math.pi):  # the error lands on a threshold: numpy's heading
+            yaw = float(wrap_angle(libm - threshold))
+            error, aim, recomputed = _aim_error(libm, False, dx, dz, yaw, half_turn)
+            assert recomputed and aim == exact and error == float(wrap_angle(exact - yaw))
+            assert _aim_error(aim, True, dx, dz, yaw, half_turn) == (error, aim, True)  # kept, not asked again
