@@ -388,16 +388,19 @@ class _Meta:
                               f"with --resume") from None
 
 
-def _settings_diff(old, new, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two settings dicts."""
+def _settings_diff(old, new, prefix: str = "", removed_ok: bool = False) -> list[str]:
+    """Dotted keys whose values differ between two settings dicts. ``removed_ok``: a key the
+    old dict has and the new one lacks is a setting this version no longer has (configs read
+    from JSON ignore it too), not a difference."""
     if isinstance(old, dict) and isinstance(new, dict):
-        return [d for k in sorted(set(old) | set(new)) for d in _settings_diff(old.get(k), new.get(k), f"{prefix}{k}.")]
+        keys = sorted(set(new) if removed_ok else set(old) | set(new))
+        return [d for k in keys for d in _settings_diff(old.get(k), new.get(k), f"{prefix}{k}.", removed_ok)]
     return [] if old == new else [f"{prefix.rstrip('.')} ({old!r} → {new!r})"]
 
 
 def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes) -> list[str]:
     """What differs between the earlier build of this action and this one (empty: --resume may go on)."""
-    problems = [f"setting {d}" for d in _settings_diff(ours.settings, config.sampling_settings())]
+    problems = [f"setting {d}" for d in _settings_diff(ours.settings, config.sampling_settings(), removed_ok=True)]
     recorded = dict(ours.uris) or {
         **{r["scene_id"]: None for r in old_shards if r["action"] == config.action},
         **{r["scene_id"]: r["uri"] for r in old_scenes if r["action"] == config.action},

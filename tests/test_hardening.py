@@ -20,7 +20,7 @@ import pytest
 
 from a2data import shards as shards_module
 from a2data.cli import main
-from a2data.metadata import read_dataset_info, write_tables
+from a2data.metadata import read_dataset_info, write_dataset_info, write_tables
 from a2data.shards import DatasetLayout, read_scenes_table, read_shards_table
 
 from dataset_fixtures import build_dataset
@@ -162,6 +162,25 @@ def test_resume_with_a_scene_missing_from_the_manifest_refuses_and_deletes_nothi
     assert build(tmp_path, out, "--workers", "1", "--resume", "--episodes-per-scene", "6") == 2
     assert "episodes_per_scene (4 → 6)" in capsys.readouterr().err
     assert shard_bytes(out) == before
+
+
+def test_resume_ignores_settings_this_version_no_longer_has(tmp_path, capsys):
+    """A dataset written by a version with a since-removed setting resumes: the setting can
+    no longer decide anything. A setting that changed value still refuses."""
+    out = tmp_path / "ds"
+    assert build(tmp_path, out, "--workers", "1", "--episodes-per-scene", "2") == 0
+    layout = DatasetLayout(out)
+    info = read_dataset_info(layout)
+    settings = info.actions["goTo"].settings
+    settings["paths"]["max_points_per_batch"] = 4096  # a field older versions wrote
+    write_dataset_info(layout, info)
+    before = shard_bytes(out)
+    assert build(tmp_path, out, "--workers", "1", "--episodes-per-scene", "2", "--resume") == 0
+    assert shard_bytes(out) == before
+    settings["paths"]["wall_margin"] = settings["paths"]["wall_margin"] + 0.05
+    write_dataset_info(layout, info)
+    assert build(tmp_path, out, "--workers", "1", "--episodes-per-scene", "2", "--resume") == 2
+    assert "setting paths.wall_margin" in capsys.readouterr().err
 
 
 # -- 5. one build per folder -------------------------------------------------------------
