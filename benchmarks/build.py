@@ -143,6 +143,8 @@ def scaling(houses: int, episodes: int, repeats: int) -> None:
     """Each build runs in a fresh process, as ``a2data build`` does: this one has made Embree
     scenes by now, and the pool of such a process starts its workers another way
     (:func:`a2data.executors.start_method`)."""
+    from a2data import pursuit  # noqa: F401 — a checkout's first use compiles the loops: not in the timed builds
+
     tmp = Path(tempfile.mkdtemp())
     manifest = tmp / "m.txt"
     manifest.write_text("\n".join(f"procedural:{s}" for s in range(3000, 3000 + houses)))
