@@ -13,6 +13,11 @@
    alternately ``--repeats`` times, each in a fresh process as the command runs, with the
    load average around each run and (with psutil) the CPU seconds of all the build's
    processes: extra CPU with 2 workers is work done again per worker or in the pool's start.
+   Beside them, the machine's own **ceiling**: two independent 1-worker builds of half the
+   houses each (even and odd seeds), started at once and sharing nothing; the 1-worker
+   build's time over the slower of the two is the most any pool could get here, with the
+   imports and scene preparations of each process, the imbalance of the halves and the two
+   cores slowing each other down all in it.
 3. Peak RSS of a one-worker build process on a 12-room two-storey generated house and
    on the largest ProcTHOR house (by floor area) in ``--procthor``.
 
@@ -146,26 +151,47 @@ def scaling(houses: int, episodes: int, repeats: int) -> None:
     from a2data import pursuit  # noqa: F401 — a checkout's first use compiles the loops: not in the timed builds
 
     tmp = Path(tempfile.mkdtemp())
+    seeds = list(range(3000, 3000 + houses))
     manifest = tmp / "m.txt"
-    manifest.write_text("\n".join(f"procedural:{s}" for s in range(3000, 3000 + houses)))
+    manifest.write_text("\n".join(f"procedural:{s}" for s in seeds))
+    halves = [tmp / "even.txt", tmp / "odd.txt"]  # the ceiling's two independent builds
+    for half, part in zip(halves, (seeds[0::2], seeds[1::2])):
+        half.write_text("\n".join(f"procedural:{s}" for s in part))
     print(f"whole build, goPast, {houses} houses × {episodes} episodes, shards of {max(episodes // 2, 1)}")
-    speedups = []
+
+    def launch(workers: int, scenes: Path, out: Path) -> subprocess.Popen:
+        shutil.rmtree(out, ignore_errors=True)
+        command = [sys.executable, __file__, "--one-build", str(workers), str(scenes), str(out), str(episodes)]
+        return subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+
+    def result(process: subprocess.Popen) -> dict:
+        stdout, _ = process.communicate()
+        if process.returncode != 0:
+            raise RuntimeError(f"a timed build failed (exit {process.returncode})")
+        return json.loads(stdout)
+
+    speedups, ceilings = [], []
     for repeat in range(repeats):
         seconds = {}
         for workers in (1, 2):
-            out = tmp / f"w{workers}"
-            shutil.rmtree(out, ignore_errors=True)
             load_before = os.getloadavg()[0]
-            command = [sys.executable, __file__, "--one-build", str(workers), str(manifest), str(out), str(episodes)]
-            result = json.loads(subprocess.run(command, capture_output=True, text=True, check=True).stdout)
-            wall = result["wall"]
-            cpu = "" if result["cpu"] is None else f", {result['cpu']:.1f} CPU-s in all its processes"
+            run = result(launch(workers, manifest, tmp / f"w{workers}"))
+            wall = run["wall"]
+            cpu = "" if run["cpu"] is None else f", {run['cpu']:.1f} CPU-s in all its processes"
             seconds[workers] = wall
             print(f"  run {repeat + 1}, {workers} worker(s): {wall:.1f} s, {houses * episodes / wall:.1f} ep/s{cpu} "
                   f"(load average {load_before:.1f} → {os.getloadavg()[0]:.1f})")
+        # the machine's own ceiling: two 1-worker builds of half the houses each, at once, nothing shared
+        pair = [launch(1, half, tmp / f"half{i}") for i, half in enumerate(halves)]
+        walls = [result(p)["wall"] for p in pair]
         speedups.append(seconds[1] / seconds[2])
-        print(f"  run {repeat + 1}: speed-up 1 → 2 workers {speedups[-1]:.2f}×")
-    print(f"  speed-up: {', '.join(f'{s:.2f}×' for s in speedups)} (cores available: {len(os.sched_getaffinity(0))})")
+        ceilings.append(seconds[1] / max(walls))
+        print(f"  run {repeat + 1}, two independent 1-worker builds of {len(seeds[0::2])} + {len(seeds[1::2])} houses "
+              f"at once: {walls[0]:.1f} s and {walls[1]:.1f} s")
+        print(f"  run {repeat + 1}: speed-up 1 → 2 workers {speedups[-1]:.2f}×; ceiling (1 worker ÷ the pair) "
+              f"{ceilings[-1]:.2f}×; the pool gets {speedups[-1] / ceilings[-1]:.0%} of it")
+    print(f"  speed-up: {', '.join(f'{s:.2f}×' for s in speedups)}; ceiling: {', '.join(f'{c:.2f}×' for c in ceilings)} "
+          f"(cores available: {len(os.sched_getaffinity(0))})")
     shutil.rmtree(tmp)
 
 
