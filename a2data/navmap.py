@@ -17,6 +17,7 @@ Floors are the heights with the most up-facing surface area.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Sequence
@@ -467,6 +468,32 @@ def build_navmaps(
         raise SceneError(f"scene {scene.uri or scene.scene_id}: no navigable floor: the levels found (y = {floors}) have "
                          f"no cell where the agent fits (walls with no floor? a mesh that is not Y-up? try ?up=z)")
     return navmaps
+
+
+_KEPT: dict[int, tuple[AgentConfig, NavMapConfig, tuple[NavMap, ...]]] = {}
+"""Maps kept with a live scene object, by its ``id``; an entry goes with its scene."""
+
+
+def keep_navmaps(scene: Scene, agent: AgentConfig, config: NavMapConfig, navmaps: tuple[NavMap, ...]) -> None:
+    """Keep ``navmaps``, built of ``scene`` with ``agent`` and ``config``, for :func:`scene_navmaps`
+    while this very scene object lives. They are no field of the scene: a scene made from it
+    (``dataclasses.replace``) has maps of its own, and a pickled scene travels without them."""
+    if id(scene) not in _KEPT:
+        weakref.finalize(scene, _KEPT.pop, id(scene), None)
+    _KEPT[id(scene)] = (agent, config, navmaps)
+
+
+def scene_navmaps(
+    scene: Scene, agent: AgentConfig = AgentConfig(), config: NavMapConfig = NavMapConfig(), raycaster=None
+) -> tuple[NavMap, ...]:
+    """:func:`build_navmaps` of the scene, or the maps kept with it (:func:`keep_navmaps`: those
+    ``?regions=infer`` inferred its rooms on) when they were built with an equal ``agent`` and
+    ``config``. ``raycaster`` as in :meth:`MeshQueries.of`: a plain caster of the same mesh
+    gives the same maps, so kept ones stand for any."""
+    kept = _KEPT.get(id(scene))
+    if kept is not None and kept[0] == agent and kept[1] == config:
+        return kept[2]
+    return build_navmaps(scene, agent, config, raycaster)
 
 
 def check_grid_size(scene: Scene, config: NavMapConfig = NavMapConfig()) -> None:

@@ -35,7 +35,7 @@ from scipy import ndimage
 
 from .agent import AgentConfig
 from .errors import InputError
-from .navmap import NavMap, NavMapConfig, rasterise_sections, build_navmaps
+from .navmap import NavMap, NavMapConfig, build_navmaps, keep_navmaps, rasterise_sections, scene_navmaps
 from .raycast import RayCaster
 from .scenes.model import Region, Scene
 from .scenes.uri import REGION_MODES
@@ -419,15 +419,20 @@ def with_inferred_rooms(scene: Scene, mode: str, agent: AgentConfig = AgentConfi
     ``region_id``) are cleared; ``metadata["regions_inferred"]`` says what was done.
 
     Rooms are inferred on maps of ``navmap_config`` (the defaults when a URI asks): their
-    polygons are in metres, so maps of another resolution use them as well."""
+    polygons are in metres, so maps of another resolution use them as well. The maps are
+    kept with the returned scene: :func:`~a2data.navmap.scene_navmaps` (a build's
+    :func:`~a2data.sampling.prepare_scene`) hands them back for the same settings."""
     if mode not in REGION_MODES:
         raise InputError(f"scene {scene.uri or scene.scene_id}: regions={mode!r}, expected one of {', '.join(REGION_MODES)}")
     if mode == "auto" and scene.regions:
         return replace(scene, metadata={**scene.metadata, "regions_inferred": False})
-    navmaps = build_navmaps(scene, agent, navmap_config)
-    regions = infer_rooms(scene, navmaps, config)
+    caster = RayCaster(scene.vertices, scene.faces)  # one Embree scene for the maps and the headers
+    navmaps = build_navmaps(scene, agent, navmap_config, raycaster=caster)
+    regions = infer_rooms(scene, navmaps, config, raycaster=caster)
     objects = tuple(replace(o, region_id=-1) for o in scene.objects)
-    return replace(scene, regions=regions, doors=(), objects=objects, metadata={**scene.metadata, "regions_inferred": True})
+    inferred = replace(scene, regions=regions, doors=(), objects=objects, metadata={**scene.metadata, "regions_inferred": True})
+    keep_navmaps(inferred, agent, navmap_config, navmaps)  # regions do not change the maps
+    return inferred
 
 
 # --------------------------------------------------------------------------------------
@@ -501,7 +506,7 @@ def label_rooms_clip(scene: Scene, config: RoomLabelConfig, navmaps: tuple[NavMa
 
     model, preprocess, _ = load_clip(config.clip_model, config.weights, config.pretrained)
     tokenizer = open_clip.get_tokenizer(config.clip_model)
-    navmaps = build_navmaps(scene, config.agent) if navmaps is None else navmaps
+    navmaps = scene_navmaps(scene, config.agent) if navmaps is None else navmaps
     points = room_viewpoints(scene, navmaps)
     renderer = Renderer(scene, config.agent, RenderConfig())
     yaws = np.arange(config.views) * (2 * np.pi / config.views)

@@ -47,7 +47,7 @@ from a2data.errors import InputError
 from a2data.expert import ExpertConfig
 from a2data.expert_query import CellGraph, ExpertQuery
 from a2data.images import decode_png
-from a2data.navmap import NavMap, NavMapConfig, build_navmaps
+from a2data.navmap import NavMap, NavMapConfig, scene_navmaps
 from a2data.paths import PathConfig, PathFinder
 from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer
@@ -363,7 +363,7 @@ class NavEnv:
         scene = load_scene(self.dataset.scene_uri(scene_id))
         renderer = Renderer(scene, self.render_agent, self._render_config)
         shared = None if self._render_config.robust else renderer.caster
-        navmaps = build_navmaps(scene, self.agent, self._navmap_config, raycaster=shared)
+        navmaps = scene_navmaps(scene, self.agent, self._navmap_config, raycaster=shared)
         levels = {m.level: (m, PathFinder(m, self._path_config)) for m in navmaps if m.navigable.any()}
         embeddings = None
         if self.config.goal.source == "clip":

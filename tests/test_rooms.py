@@ -6,17 +6,22 @@ with no sidecar."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 
 import numpy as np
 import pytest
 import trimesh
 
+from a2data import build, navmap, rooms
+from a2data.agent import AgentConfig
 from a2data.cli import main
 from a2data.entrances import find_entrances, region_mask
 from a2data.errors import InputError
-from a2data.navmap import build_navmaps
+from a2data.navmap import NavMapConfig, build_navmaps
+from a2data.render import RenderConfig
 from a2data.rooms import ROOM_VOCABULARY, RoomConfig, infer_rooms, with_inferred_rooms
+from a2data.sampling import prepare_scene
 from a2data.scenes import Level, Scene, load_scene, parse_uri
 from a2data.scenes.mesh import export_scene, sidecar_path
 from a2data.shards import DatasetLayout, read_scenes_table, read_shard_records
@@ -158,6 +163,82 @@ def test_region_actions_build_on_a_mesh_without_sidecar(tmp_path):
         shard = next((out / "data" / action).rglob("shard-*.parquet"))
         episodes = read_shard_records(shard)
         assert len(episodes) == 3 and all(e.region_label == "room" and e.region_id >= 0 for e in episodes)
+
+
+def _count_map_builds(monkeypatch) -> list[NavMapConfig]:
+    """Patch build_navmaps where it is called; returns the config of every build."""
+    built, real = [], navmap.build_navmaps
+
+    def counted(scene, agent=AgentConfig(), config=NavMapConfig(), raycaster=None):
+        built.append(config)
+        return real(scene, agent, config, raycaster)
+
+    monkeypatch.setattr(navmap, "build_navmaps", counted)
+    monkeypatch.setattr(rooms, "build_navmaps", counted)
+    return built
+
+
+def _same_context(a, b) -> bool:
+    """Equal maps, entrances and region cells of two prepared scenes."""
+    fields = ("navigable", "islands", "surface_y")
+    return (len(a.levels) == len(b.levels)
+            and all(np.array_equal(getattr(x.navmap, f), getattr(y.navmap, f), equal_nan=f == "surface_y")
+                    for x, y in zip(a.levels, b.levels) for f in fields)
+            and [e.to_json() for e in a.entrances] == [e.to_json() for e in b.entrances]
+            and len(a.regions) == len(b.regions)
+            and all(np.array_equal(x.inside_cells, y.inside_cells) for x, y in zip(a.regions, b.regions)))
+
+
+def test_prepare_scene_reuses_the_maps_rooms_were_inferred_on(monkeypatch):
+    built = _count_map_builds(monkeypatch)
+    scene = load_scene("procedural:3?rooms=4&regions=infer")
+    assert len(built) == 1
+    context = prepare_scene(scene)
+    prepare_scene(scene, render_config=RenderConfig(robust=True))
+    assert len(built) == 1
+    # the same maps, entrances and regions as maps built anew, with the renderer's Embree
+    # scene and (robust renderer) with one of their own
+    copy = dataclasses.replace(scene)  # another scene object: nothing kept with it
+    assert _same_context(context, prepare_scene(copy))
+    assert _same_context(context, prepare_scene(copy, render_config=RenderConfig(robust=True)))
+    assert len(built) == 3
+    # other settings build their own maps
+    coarse = prepare_scene(scene, navmap_config=NavMapConfig(resolution=0.1))
+    wide = prepare_scene(scene, agent=AgentConfig(radius=0.2))
+    assert built[3:] == [NavMapConfig(resolution=0.1), NavMapConfig()]
+    assert coarse.levels[0].navmap.resolution == 0.1
+    assert wide.levels[0].navmap.navigable.sum() < context.levels[0].navmap.navigable.sum()
+    # regions=auto on a scene with regions infers nothing and keeps no maps
+    prepare_scene(load_scene("procedural:3?rooms=4&regions=auto"))
+    assert len(built) == 6
+
+
+def test_kept_maps_go_with_their_scene():
+    before = len(navmap._KEPT)
+    scene = with_inferred_rooms(two_rooms(0.9), "infer")
+    assert len(navmap._KEPT) == before + 1
+    assert navmap.scene_navmaps(scene) is navmap._KEPT[id(scene)][2]
+    del scene
+    gc.collect()
+    assert len(navmap._KEPT) == before
+
+
+def test_a_build_of_inferred_rooms_builds_each_scene_s_maps_once(tmp_path, monkeypatch):
+    built = _count_map_builds(monkeypatch)
+    manifest = tmp_path / "m.txt"
+    manifest.write_text("procedural:3?rooms=4&regions=infer\n")
+
+    def build_shards(out):
+        monkeypatch.setattr(build, "_CONTEXTS", build.LRUCache(build._CONTEXT_CACHE_SIZE))
+        assert main(["build", "--action", "goInto", "--scenes", str(manifest), "--out", str(out),
+                     "--episodes-per-scene", "2", "--shard-size", "2", "--workers", "1", "--no-progress"]) == 0
+        return [f.read_bytes() for f in sorted((out / "data").rglob("shard-*.parquet"))]
+
+    reused = build_shards(tmp_path / "reused")
+    assert len(built) == 1
+    monkeypatch.setattr(rooms, "keep_navmaps", lambda *args: None)
+    assert build_shards(tmp_path / "rebuilt") == reused and len(reused) == 1
+    assert len(built) == 3
 
 
 def test_scenes_table_written_before_the_regions_inferred_column_still_reads(tmp_path):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..entrances import MODES, EntranceConfig, find_entrances
 from ..errors import InputError
-from ..navmap import NavMapConfig, build_navmaps, save_navmaps
+from ..navmap import NavMapConfig, save_navmaps, scene_navmaps
 from ..rooms import RoomLabelConfig, label_rooms_clip
 from ..scenes import load_scene
 
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.resolution) and args.resolution > 0):
         raise InputError(f"--resolution must be a finite number > 0 m, got {args.resolution}")
     scene = load_scene(args.uri, base=args.data_root)
-    navmaps = build_navmaps(scene, config=NavMapConfig(resolution=args.resolution))
+    navmaps = scene_navmaps(scene, config=NavMapConfig(resolution=args.resolution))
     if args.room_labels == "clip":
         if not any(r.inferred for r in scene.regions):
             raise InputError("--room-labels clip names inferred rooms; add ?regions=infer (or ?regions=auto) to the scene URI")

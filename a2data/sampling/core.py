@@ -21,7 +21,7 @@ from ..entrances import Entrance, EntranceConfig, find_entrances, region_mask
 from ..errors import InputError
 from ..expert import ExpertConfig, follow_path
 from ..images import encode_png
-from ..navmap import NavMap, NavMapConfig, build_navmaps
+from ..navmap import NavMap, NavMapConfig, scene_navmaps
 from ..paths import PathConfig, PathFinder, Polyline
 from ..records import EpisodeRecord
 from ..render import PoseTrace, RenderConfig, Renderer
@@ -204,10 +204,13 @@ def prepare_scene(
     render_config: RenderConfig = RenderConfig(),
     sampling: SamplingConfig = SamplingConfig(),
 ) -> SceneContext:
-    """Navigable maps, entrances, path finders, region masks and the renderer of a scene."""
+    """Navigable maps, entrances, path finders, region masks and the renderer of a scene.
+
+    The maps of a ``?regions=infer`` scene are the ones its rooms were inferred on when
+    ``agent`` and ``navmap_config`` equal theirs (:func:`~a2data.navmap.scene_navmaps`)."""
     renderer = Renderer(scene, agent, render_config)
     # One Embree scene serves the map and the camera, unless the renderer's is the robust kind.
-    navmaps = build_navmaps(scene, agent, navmap_config, raycaster=None if render_config.robust else renderer.caster)
+    navmaps = scene_navmaps(scene, agent, navmap_config, raycaster=None if render_config.robust else renderer.caster)
     entrances = find_entrances(scene, navmaps, entrance_config)
     levels = tuple(LevelContext.of(m, PathFinder(m, path_config)) for m in navmaps if m.navigable.any())
     by_level = {level.navmap.level: level for level in levels}
