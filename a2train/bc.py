@@ -21,7 +21,9 @@ from a2train.env import DEMONSTRATIONS, NavEnv, dataset_selection
 from a2train.ppo import all_reduce_gradients, broadcast_module, is_distributed
 from a2train.run import Run, all_ranks_sum
 
-BC_STATS = ("loss", "accuracy", "goal_pose_loss")
+BC_STATS = ("loss", "accuracy")
+#: The column a run with the goal-pose loss logs as well (runs without it keep the older columns, so they resume).
+GOAL_POSE_STAT = "goal_pose_loss"
 
 
 @dataclass(frozen=True)
@@ -230,7 +232,7 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
             run.advance(stats.frames)
             if run.log_due():
                 run.log({"epoch": epoch, "loss": stats.loss, "accuracy": stats.accuracy,
-                         "goal_pose_loss": stats.goal_pose_loss}, loss=f"{stats.loss:.3f}", acc=f"{stats.accuracy:.2f}")
+                         GOAL_POSE_STAT: stats.goal_pose_loss}, loss=f"{stats.loss:.3f}", acc=f"{stats.accuracy:.2f}")
             run.checkpoint(optimizer)
             if run.done:
                 break

@@ -37,7 +37,7 @@ from torch import distributed as distrib
 from a2data.errors import InputError
 from a2data.jsontypes import to_json
 from a2train.augment import AugmentConfig
-from a2train.bc import BC_STATS, BCConfig, train_bc
+from a2train.bc import BC_STATS, GOAL_POSE_STAT, BCConfig, train_bc
 from a2train.dagger import DAGGER_STATS, DAggerConfig, train_dagger
 from a2train.env import EnvConfig, GoalConfig, make_vec_env
 from a2train.policy import LEARNED_GOAL_ENCODERS, PRESETS, to_torch
@@ -151,6 +151,8 @@ def finetune(config: FinetuneConfig) -> Path | None:
     ranks, device = init_distributed(config.device)
     try:
         train, stats = TRAINERS[config.algo]
+        if config.algo == "bc" and config.bc.goal_pose_weight:
+            stats = (*stats, GOAL_POSE_STAT)
         run = Run(config, ranks, device, stats)
         try:
             return run.finish(train(run))

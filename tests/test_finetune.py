@@ -93,6 +93,7 @@ def test_bc_with_the_goal_pose_loss_adds_a_head_to_its_init_and_learns_it(datase
     plain = tmp_path / "plain"
     assert main([*base, "--out", str(plain), "--total-steps", "100"]) == 0
     assert "goal_pose.weight" not in read_checkpoint(latest_checkpoint(plain)).state_dict
+    assert "goal_pose_loss" not in open(plain / "metrics.csv").readline()  # the columns runs had before: they resume
     run = tmp_path / "pose"
     assert main([*base, "--out", str(run), "--total-steps", "600", "--goal-pose-weight", "2", "--checkpoint-interval",
                  "1", "--init", str(latest_checkpoint(plain))]) == 0
