@@ -424,14 +424,19 @@ class NavEnv:
         if self.episode is None:
             return 0
         if self._expert is None:
-            spec, scene = self.episode, self._scenes[self.episode.key[0]]
-            navmap, _ = scene.levels[spec.level]
-            if spec.level not in scene.cell_graphs:
-                scene.cell_graphs[spec.level] = CellGraph(navmap)
-            self._expert = ExpertQuery.build(scene.cell_graphs[spec.level], spec.goal_xz, spec.goal_yaw, self.agent,
-                                             self._expert_config).with_trajectory(
-                spec.start_position[[0, 2]], spec.start_yaw, spec.expert_actions)
+            spec = self.episode
+            self._expert = self._expert_query(spec).with_trajectory(spec.start_position[[0, 2]], spec.start_yaw,
+                                                                    spec.expert_actions)
         return self._expert.action(self.sim.state.position_xz, self.sim.state.yaw)
+
+    def _expert_query(self, spec: EpisodeSpec) -> ExpertQuery:
+        """The expert of an episode from any pose: a distance field to its goal on the level's
+        cell graph (built once per level and scene)."""
+        scene = self._scenes[spec.key[0]]
+        if spec.level not in scene.cell_graphs:
+            scene.cell_graphs[spec.level] = CellGraph(scene.levels[spec.level][0])
+        return ExpertQuery.build(scene.cell_graphs[spec.level], spec.goal_xz, spec.goal_yaw, self.agent,
+                                 self._expert_config)
 
     def expert_frames(self, key: EpisodeKey, demonstration: str = "recorded") -> ExpertFrames:
         """Teacher-forcing data of one episode: the views before each expert action.
@@ -448,15 +453,11 @@ class NavEnv:
         if demonstration == "recorded":
             actions = spec.expert_actions.astype(np.int64)
         elif demonstration == "scan":
-            if spec.level not in scene.cell_graphs:
-                scene.cell_graphs[spec.level] = CellGraph(navmap)
-            query = ExpertQuery.build(scene.cell_graphs[spec.level], spec.goal_xz, spec.goal_yaw, self.agent,
-                                      self._expert_config)
-            actions = scan_demonstration(query, spec.start_position[[0, 2]], spec.start_yaw, self.agent)
+            actions = scan_demonstration(self._expert_query(spec), spec.start_position[[0, 2]], spec.start_yaw, self.agent)
         else:
             raise ValueError(f"demonstration must be one of {DEMONSTRATIONS}, got {demonstration!r}")
         positions, yaws, _ = replay_actions(navmap, spec.start_position[[0, 2]], spec.start_yaw, actions, self.agent)
-        rgb = self._scenes[key[0]].renderer.render_agent(positions[:-1], yaws[:-1]).rgb
+        rgb = scene.renderer.render_agent(positions[:-1], yaws[:-1]).rgb
         pose = goal_pose_targets(positions[:-1, [0, 2]], yaws[:-1], spec.goal_xz, spec.goal_yaw)
         return ExpertFrames(rgb, spec.goal, actions, pose)
 
