@@ -36,9 +36,8 @@ from a2train.matrix import parse_navigators
 from a2train.policy import to_torch
 
 
-def closed_loop(policy, config: EnvConfig, episodes: int, deterministic: bool, seed: int) -> np.ndarray:
+def closed_loop(policy, config: EnvConfig, keys: list, deterministic: bool, seed: int) -> np.ndarray:
     """(n, 7) rows: start dtg, closest dtg, final dtg, steps, success, stopped, mean P(STOP)."""
-    keys = select_episodes(list(NavEnv(config).dataset.keys()), episodes)
     env = NavEnv(config, episodes=keys)
     generator = torch.Generator().manual_seed(seed)
     cpu = torch.device("cpu")
@@ -63,12 +62,10 @@ def closed_loop(policy, config: EnvConfig, episodes: int, deterministic: bool, s
     return np.array(rows, float)
 
 
-def bearing_errors(policy, config: EnvConfig, episodes: int) -> tuple[np.ndarray, np.ndarray] | None:
+def bearing_errors(policy, env: NavEnv, keys: list) -> tuple[np.ndarray, np.ndarray] | None:
     """Goal-pose head's bearing error (rad) on expert frames, and a first-step flag; None without a head."""
     if not policy.cfg.goal_pose_head:
         return None
-    env = NavEnv(config)
-    keys = select_episodes(list(env.dataset.keys()), episodes)
     errors, first = [], []
     for i in range(0, len(keys), 8):
         batch = bc_batch([env.expert_frames(k) for k in keys[i:i + 8]], None, torch.device("cpu"), goal_pose=True)
@@ -101,8 +98,10 @@ def main() -> None:
         policy.eval()
         config = EnvConfig(args.data, args.action, split=args.split, goal=GoalConfig(source="learned"),
                            image_size=policy.cfg.image_size)
-        r = closed_loop(policy, config, args.episodes, args.deterministic, args.seed)
-        success_m = NavEnv(config).agent.success_distance
+        probe = NavEnv(config)
+        keys = select_episodes(list(probe.dataset.keys()), args.episodes)
+        r = closed_loop(policy, config, keys, args.deterministic, args.seed)
+        success_m = probe.agent.success_distance
         print(f"{name} ({path}), {len(r)} {args.action} episodes, split {args.split}")
         print(f"  SR {r[:, 4].mean():.2f}   oracle SR {(r[:, 1] < success_m).mean():.2f}   "
               f"ended by STOP {r[:, 5].mean():.2f}   steps median {np.median(r[:, 3]):.0f}   "
@@ -114,7 +113,7 @@ def main() -> None:
             if m.any():
                 print(f"  start {lo}-{hi} m: {m.sum():3d} episodes, SR {r[m, 4].mean():.2f}, "
                       f"oracle SR {(r[m, 1] < success_m).mean():.2f}")
-        bearing = bearing_errors(policy, config, args.episodes)
+        bearing = bearing_errors(policy, probe, keys)
         if bearing is not None:
             e, first = bearing
             print(f"  goal-pose head, bearing error median: first step {np.degrees(np.median(e[first])):.0f}°, "
