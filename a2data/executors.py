@@ -126,12 +126,12 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
-PRELOAD = ("a2data.build", "a2data.pursuit", "trimesh", "scipy.ndimage", "pandas")
+PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "trimesh", "scipy.ndimage", "pandas")
 """Modules imported once before the workers start (in the fork server, or in this process
 before it forks), those installed: a worker imports trimesh (~0.5 CPU-s) and scipy.ndimage
-on its first scene otherwise, the compiled path and expert loops (numba and their cached
-machine code, ~0.4 CPU-s; :mod:`a2data.pursuit` imports :mod:`a2data.lineofsight`) on its
-first path, and pyarrow imports pandas (~0.4 CPU-s) on the first shard it writes, once per
+on its first scene otherwise, the compiled path, expert and shading loops (numba and their
+cached machine code, ~0.4 CPU-s; :mod:`a2data.pursuit` imports :mod:`a2data.lineofsight`) on
+its first path and goal view, and pyarrow imports pandas (~0.4 CPU-s) on the first shard it writes, once per
 worker."""
 
 

@@ -34,10 +34,6 @@ from .scenes.model import Scene
 
 SHADING_MODES = ("none", "lambert")
 
-#: Below this fraction of textured / vertex-interpolated hits, only those are
-#: recomputed on top of the flat colours; above it, every hit is (fewer gathers).
-SPARSE_SHADING_FRACTION = 0.5
-
 #: How far the 3×3 block of a pose may be from orthonormal (max |RᵀR − I|).
 ROTATION_TOLERANCE = 1e-4
 
@@ -174,8 +170,8 @@ class _Shader:
             kind[textured] = TEXTURED
             # All textures as one texel array, texture t from row offset[t]: every
             # textured hit is looked up in one gather, however many textures.
-            texels = np.ascontiguousarray(np.concatenate([t.reshape(-1, 3) for t in scene.textures]))
-            self.texels = texels.view("V3").reshape(-1)  # (Σ h·w,)
+            self.texels_rgb = np.ascontiguousarray(np.concatenate([t.reshape(-1, 3) for t in scene.textures]))
+            self.texels = self.texels_rgb.view("V3").reshape(-1)  # (Σ h·w,)
             shapes = np.array([t.shape[:2] for t in scene.textures], np.int64)  # (t, 2) h, w
             offsets = np.concatenate([[0], np.cumsum(shapes.prod(axis=1))[:-1]])
             material = np.append(np.where(textured, scene.face_material, 0), 0)  # (m + 1,)
@@ -191,8 +187,19 @@ class _Shader:
         self.kind = np.append(kind, np.int8(FLAT))  # (m + 1,)
         self.any_varying = bool(np.any(kind != FLAT))
         self.flat = np.concatenate([flat, background[None]])  # (m + 1, 3) float32
-        self.flat_rgb = np.ascontiguousarray(_to_uint8(self.flat)).view("V3").reshape(-1)  # (m + 1,)
+        self.flat_u8 = np.ascontiguousarray(_to_uint8(self.flat))  # (m + 1, 3)
+        self.flat_rgb = self.flat_u8.view("V3").reshape(-1)  # (m + 1,)
         self.object_ids = np.append(scene.face_object_ids, np.int32(MISS))  # (m + 1,)
+        # The compiled unlit lookup's tables (:func:`a2data.shade.shade_unlit`), a 1-column
+        # stand-in for those the scene lacks.
+        empty3, empty2 = np.zeros((3, 1), np.float32), np.zeros((2, 1), np.float32)
+        corner = self.corner_colors or (empty3, empty3, empty3)
+        if self.has_textures:
+            texel = (*self.corner_texel, self.texture_height, self.texture_width, self.texel_offset, self.texels_rgb)
+        else:
+            texel = (empty2, empty2, empty2, np.ones(1, np.int32), np.ones(1, np.int32), np.zeros(1, np.int64),
+                     np.zeros((1, 3), np.uint8))
+        self._unlit_tables = (self.kind, self.flat_u8, self.corner_colors is not None, *corner, self.has_textures, *texel)
         self.normals = None  # (m + 1, 3) float32 unit face normals, for "lambert"
         if config.shading == "lambert":
             normals, _ = face_normals(scene.vertices, scene.faces)
@@ -201,41 +208,28 @@ class _Shader:
     def shade(self, prim_ids: np.ndarray, u: np.ndarray, v: np.ndarray, directions: np.ndarray, out: np.ndarray) -> None:
         """Write into ``out`` (k, 3) uint8 (C-contiguous) the colours of rays that hit
         faces ``prim_ids`` (k,) (−1: miss, background) at barycentrics ``u``, ``v``
-        (k,); ``directions`` (k, 3) world ray directions (only read by ``lambert``)."""
-        out_rgb = out.view("V3").reshape(-1)
-        prim_ids = prim_ids.astype(np.intp)  # gathers with intp indices skip a conversion each
+        (k,); ``directions`` (k, 3) world ray directions (only read by ``lambert``).
+
+        Unlit, flat colours alone are one gather of 3-byte items; textures and vertex
+        colours go through the compiled lookup (:func:`a2data.shade.shade_unlit`, the same
+        float32 arithmetic as :meth:`_colors`, to the bit); ``lambert`` shades every ray
+        with :meth:`_colors` and the headlight term."""
         if self.normals is None:
-            np.take(self.flat_rgb, prim_ids, out=out_rgb)
             if not self.any_varying:
+                np.take(self.flat_rgb, prim_ids.astype(np.intp), out=out.view("V3").reshape(-1))
                 return
-            kind = np.take(self.kind, prim_ids)
-            if self.corner_colors is None:
-                # Textures alone need no arithmetic on colours: copy texels as bytes.
-                textured = kind != FLAT
-                count = int(np.count_nonzero(textured))
-                if count >= SPARSE_SHADING_FRACTION * len(prim_ids):
-                    # every ray: the texel index of a flat face or a miss is in range, and unused
-                    with np.errstate(invalid="ignore"):  # flat faces may have no real uv
-                        index = self._texel_index(prim_ids, u, v)
-                    np.copyto(out_rgb, self.texels[index], where=textured)
-                elif count:
-                    textured = np.flatnonzero(textured)
-                    out_rgb[textured] = self.texels[self._texel_index(prim_ids[textured], u[textured], v[textured])]
-                return
-            varying = np.flatnonzero(kind)
-            if len(varying) < SPARSE_SHADING_FRACTION * len(prim_ids):
-                if len(varying):
-                    faces = prim_ids[varying]
-                    out[varying] = _to_uint8(self._colors(faces, u[varying], v[varying], kind[varying]))
-                return
-        # Dense: every ray (lambert, or mostly textured / interpolated hits).
+            from .shade import shade_unlit
+
+            shade_unlit(np.ascontiguousarray(prim_ids, np.int32), np.ascontiguousarray(u, np.float32),
+                        np.ascontiguousarray(v, np.float32), *self._unlit_tables, out)
+            return
+        prim_ids = prim_ids.astype(np.intp)  # gathers with intp indices skip a conversion each
         colors = self._colors(prim_ids, u, v, np.take(self.kind, prim_ids))
-        if self.normals is not None:
-            d = directions
-            cosine = np.abs(np.einsum("kj,kj->k", np.take(self.normals, prim_ids, axis=0), d)) / np.linalg.norm(d, axis=1)
-            light = self.config.ambient + (1.0 - self.config.ambient) * cosine
-            light[prim_ids == MISS] = 1.0  # the background is not lit
-            colors *= light[:, None]
+        d = directions
+        cosine = np.abs(np.einsum("kj,kj->k", np.take(self.normals, prim_ids, axis=0), d)) / np.linalg.norm(d, axis=1)
+        light = self.config.ambient + (1.0 - self.config.ambient) * cosine
+        light[prim_ids == MISS] = 1.0  # the background is not lit
+        colors *= light[:, None]
         out[:] = _to_uint8(colors)
 
     def _colors(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray, kind: np.ndarray) -> np.ndarray:

@@ -393,3 +393,35 @@ def test_row_slices_cover_rows_in_few_slices():
     assert covered(range(1, 48, 2)) == (list(range(1, 48, 2)), 1)
     assert covered([3, 4, 5, 9, 12, 13]) == ([3, 4, 5, 9, 12, 13], 3)
     assert covered([7]) == ([7], 1) and covered([]) == ([], 0)
+
+
+@pytest.mark.parametrize("colours", ["textures", "vertex colours", "both"])
+def test_compiled_unlit_lookup_equals_the_float32_colours_to_the_bit(colours):
+    """The unlit shader's compiled lookup gives, for every kind of face (flat, vertex
+    colours, textures of power-of-two and other sizes, uvs far outside [0, 1] both ways),
+    exactly the bytes of the numpy float32 colours lambert shading starts from."""
+    rng = np.random.default_rng(3)
+    m = 600
+    vertices = rng.uniform(-3, 3, (3 * m, 3))
+    faces = np.arange(3 * m).reshape(m, 3)
+    textured = colours != "vertex colours"
+    scene = Scene(
+        "mixed", "test", vertices, faces, np.arange(m) % 5,
+        face_colors=rng.integers(0, 256, (m, 3)).astype(np.uint8),
+        vertex_colors=None if colours == "textures" else rng.integers(0, 256, (3 * m, 3)).astype(np.uint8),
+        uv=rng.uniform(-40, 40, (3 * m, 2)).astype(np.float32) if textured else None,
+        face_material=np.where(rng.random(m) < 0.7, rng.integers(0, 2, m), -1) if textured else None,
+        textures=(checker_texture(4, 8), rng.integers(0, 256, (5, 3, 3)).astype(np.uint8)) if textured else (),
+    )
+    shader = Renderer(scene, AGENT)._shader
+    k = 50_000
+    prim_ids = rng.integers(-1, m, k).astype(np.int32)
+    u = rng.random(k, dtype=np.float32)
+    v = (rng.random(k, dtype=np.float32) * (1 - u)).astype(np.float32)
+    compiled = np.empty((k, 3), np.uint8)
+    shader.shade(prim_ids, u, v, None, compiled)
+    faces_hit = prim_ids.astype(np.intp)
+    reference = render_module._to_uint8(shader._colors(faces_hit, u, v, np.take(shader.kind, faces_hit)))
+    assert shader.any_varying
+    assert np.array_equal(compiled, reference)
+    assert np.array_equal(compiled[prim_ids == -1], np.zeros((np.count_nonzero(prim_ids == -1), 3), np.uint8))
