@@ -110,9 +110,10 @@ class NavMap:
     def xz_to_cells(self, xz: np.ndarray) -> np.ndarray:
         """(n, 2) x-z metres → (n, 2) int (row, col) of the containing cell (may be off-grid)."""
         xz = np.asarray(xz, dtype=np.float64)
-        col = np.floor((xz[..., 0] - self.x0) / self.resolution)
-        row = np.floor((xz[..., 1] - self.z0) / self.resolution)
-        return np.stack([row, col], axis=-1).astype(np.int64)
+        cells = np.empty(xz.shape, np.int64)  # the assignments cast as astype(np.int64) does
+        cells[..., 0] = np.floor((xz[..., 1] - self.z0) / self.resolution)
+        cells[..., 1] = np.floor((xz[..., 0] - self.x0) / self.resolution)
+        return cells
 
     def cells_to_xz(self, cells: np.ndarray) -> np.ndarray:
         """(n, 2) int (row, col) → (n, 2) x-z metres of the cell centres."""
@@ -142,8 +143,8 @@ class NavMap:
         """(n, 2) x-z → (n,) walking-surface y (the level's floor height where unknown)."""
         cells = self.xz_to_cells(xz)
         h, w = self.shape
-        rows = np.clip(cells[..., 0], 0, h - 1)
-        cols = np.clip(cells[..., 1], 0, w - 1)
+        rows = np.minimum(np.maximum(cells[..., 0], 0), h - 1)  # clipped (np.clip's wrapper costs more)
+        cols = np.minimum(np.maximum(cells[..., 1], 0), w - 1)
         y = self.surface_y[rows, cols].astype(np.float64)
         return np.where(np.isfinite(y), y, self.floor_y)
 

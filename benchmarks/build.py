@@ -1,14 +1,17 @@
 """Episode sampling speed, against the render bound, and whole-build scaling and memory.
 
-    python benchmarks/build.py [--houses 4] [--episodes 100] [--scaling-houses 10]
+    python benchmarks/build.py [--houses 4] [--episodes 100] [--passes 3] [--scaling-houses 10]
                                [--repeats 2] [--procthor DIR]
 
-1. Per core (the process pinned to one CPU): loading the compiled (numba) path and expert
-   loops, once per process (a first run compiles them, ~5 CPU-s, and says so); scene
+1. Per core (the process pinned to one CPU): loading the compiled (numba) path, expert and
+   shading loops, once per process (a first run compiles them, ~6 CPU-s, and says so); scene
    preparation per house (load, maps, entrances, path graphs, renderer); the **render
    bound** — goal-view renders plus PNG encodes per second at random navigable poses, the
    floor of one episode — then each action's episodes/s (proposals, paths, goal views, PNG, expert) and its
-   ratio to that bound, all in the same run.
+   ratio to that bound, all in the same run. ``--passes`` times the very same renders and
+   episodes again, interleaved: the best pass is the code's own speed (on a shared machine
+   its neighbours only ever add time), the median what one pass sees; each ratio divides by
+   the bound's same statistic.
 2. Whole ``a2data build`` (goPast) with 1 and 2 workers on the same manifest, run
    alternately ``--repeats`` times, each in a fresh process as the command runs, with the
    load average around each run and (with psutil) the CPU seconds of all the build's
@@ -59,10 +62,8 @@ class Clock:
         return time.perf_counter() - self.wall, time.process_time() - self.cpu
 
 
-def render_bound(contexts, renders_per_house: int) -> tuple[float, float]:
-    """Goal-view renders + PNG encodes per (CPU, wall) second at random navigable poses, the
-    way the samplers render an accepted goal view (every ray traced, shaded, no depth or
-    object-id image)."""
+def bound_poses(contexts, renders_per_house: int) -> list:
+    """Random navigable goal-view poses, ``renders_per_house`` per house: (context, feet, yaw)."""
     poses = []
     for i, context in enumerate(contexts):
         rng = np.random.default_rng(i)
@@ -72,6 +73,13 @@ def render_bound(contexts, renders_per_house: int) -> tuple[float, float]:
             xz = level.navmap.cells_to_xz(cell)
             y = float(level.navmap.height_at(xz[None])[0])
             poses.append((context, np.array([xz[0], y, xz[1]]), float(rng.uniform(-np.pi, np.pi))))
+    return poses
+
+
+def render_bound(poses) -> tuple[float, float]:
+    """Goal-view renders + PNG encodes per (CPU, wall) second at ``poses``, the way the
+    samplers render an accepted goal view (every ray traced, shaded, no depth or object-id
+    image)."""
     clock = Clock()
     for context, position, yaw in poses:
         encode_png(context.renderer.trace_agent(position, yaw).rgb())
@@ -79,8 +87,20 @@ def render_bound(contexts, renders_per_house: int) -> tuple[float, float]:
     return len(poses) / cpu, len(poses) / wall
 
 
-def per_core(houses: int, episodes: int, renders_per_house: int) -> None:
-    print(f"per core, {houses} generated houses × {episodes} episodes per action "
+def sample_all(contexts, action: str, episodes: int) -> tuple[float, float, float]:
+    """(episodes per CPU-s, per s, proposals per episode) of ``action`` over ``contexts``."""
+    clock = Clock()
+    made = rejected = 0
+    for i, context in enumerate(contexts):
+        records, stats = sample_episodes(context, action, episodes, 0, seed=i)
+        made += len(records)
+        rejected += sum(stats.values())
+    wall, cpu = clock.elapsed()
+    return made / cpu, made / wall, (made + rejected) / made
+
+
+def per_core(houses: int, episodes: int, renders_per_house: int, passes: int) -> None:
+    print(f"per core, {houses} generated houses × {episodes} episodes per action, {passes} passes "
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
     clock = Clock()
     from a2data import lineofsight, pursuit, shade  # what the build's parent imports before its workers fork
@@ -100,19 +120,27 @@ def per_core(houses: int, episodes: int, renders_per_house: int) -> None:
     wall, cpu = np.mean(prepare, axis=0)
     print(f"  scene preparation (load + navmaps + entrances + path graphs + renderer): "
           f"{cpu:.2f} CPU-s, {wall:.2f} s per house (once per scene per worker)")
-    bound_cpu, bound_wall = render_bound(contexts, renders_per_house)
-    print(f"  render bound (goal-view render + PNG encode): {bound_cpu:.0f} per CPU-s, {bound_wall:.0f} per s")
-    print(f"  {'action':<10}{'ep/CPU-s':>10}{'÷ bound':>9}{'ep/s':>8}{'÷ bound':>9}{'proposals/ep':>14}")
+    # Every pass times the same renders and the same episodes (same seeds), so the passes
+    # differ only by what the machine does beside them: the best pass is the code's own
+    # speed (timeit's convention), the median what a run of it sees here.
+    poses = bound_poses(contexts, renders_per_house)
+    bound, rates, proposals = [], {action: [] for action in ACTIONS}, {}
+    for _ in range(passes):
+        bound.append(render_bound(poses))
+        for action in ACTIONS:
+            per_cpu, per_wall, proposals[action] = sample_all(contexts, action, episodes)
+            rates[action].append((per_cpu, per_wall))
+    bound = np.array(bound)
+    best_bound, median_bound = bound[:, 0].max(), np.median(bound[:, 0])
+    print(f"  render bound (goal-view render + PNG encode): {best_bound:.0f} per CPU-s best, "
+          f"{median_bound:.0f} median, {np.median(bound[:, 1]):.0f} per s median")
+    print(f"  {'action':<10}{'ep/CPU-s':>10}{'÷ bound':>9}{'median':>8}{'÷ bound':>9}{'ep/s':>8}{'proposals/ep':>14}"
+          f"   (best pass, then median; ÷ the same statistic of the bound)")
     for action in ACTIONS:
-        clock = Clock()
-        made = rejected = 0
-        for i, context in enumerate(contexts):
-            records, stats = sample_episodes(context, action, episodes, 0, seed=i)
-            made += len(records)
-            rejected += sum(stats.values())
-        wall, cpu = clock.elapsed()
-        print(f"  {action:<10}{made / cpu:>10.1f}{made / cpu / bound_cpu:>9.2f}{made / wall:>8.1f}"
-              f"{made / wall / bound_wall:>9.2f}{(made + rejected) / made:>14.2f}")
+        r = np.array(rates[action])
+        best, median = r[:, 0].max(), np.median(r[:, 0])
+        print(f"  {action:<10}{best:>10.1f}{best / best_bound:>9.2f}{median:>8.1f}{median / median_bound:>9.2f}"
+              f"{np.median(r[:, 1]):>8.1f}{proposals[action]:>14.2f}")
 
 
 def tree_cpu() -> float | None:
@@ -252,6 +280,8 @@ def main() -> None:
     parser.add_argument("--houses", type=int, default=4, help="houses of the per-core figures")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per house and action")
     parser.add_argument("--renders", type=int, default=100, help="renders per house of the render bound")
+    parser.add_argument("--passes", type=int, default=3,
+                        help="passes over the same renders and episodes of the per-core figures (best and median)")
     parser.add_argument("--scaling-houses", type=int, default=10, help="houses of the 1 → 2 worker build")
     parser.add_argument("--repeats", type=int, default=2, help="alternating 1- and 2-worker builds")
     parser.add_argument("--procthor", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared/data/procthor",
@@ -267,7 +297,7 @@ def main() -> None:
     if "per-core" not in args.skip:
         cores = sorted(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {cores[0]})  # the per-core figures use one core
-        per_core(args.houses, args.episodes, args.renders)
+        per_core(args.houses, args.episodes, args.renders, args.passes)
         os.sched_setaffinity(0, set(cores))
     if "scaling" not in args.skip:
         scaling(args.scaling_houses, args.episodes, args.repeats)
