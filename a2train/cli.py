@@ -362,7 +362,8 @@ COMMANDS = {
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    """The argument parser; with ``only``, just that command gets its options (``parse`` then needs no torch)."""
+    """The argument parser; with ``only``, just that command gets its options (``parse`` then needs
+    no torch; ``""``: none, enough for the command list, ``--help`` and ``--version``)."""
     from a2data import __version__
     from a2data.cli.parser import CommandParser
 
@@ -378,7 +379,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(argv[0] if argv and argv[0] in COMMANDS else None).parse_args(argv)
+    args = build_parser(argv[0] if argv and argv[0] in COMMANDS else "").parse_args(argv)
     try:
         return int(COMMANDS[args.command][2](args) or 0)
     except InputError as error:

@@ -58,3 +58,22 @@ def test_a_mistyped_command_or_choice_gets_the_closest_one(capsys):
     assert err.rstrip().endswith("(did you mean finetune?)")
     err = usage_error(a2data_main, ["zzzz"], capsys)
     assert "invalid choice" in err and "did you mean" not in err
+
+
+def test_a_command_line_imports_only_its_own_command_module():
+    """``a2data build …`` imports the build command's module, not Rerun's viewer or CLIP's
+    embedder; ``a2data --help`` none of them (each costs a second or more)."""
+    import subprocess
+    import sys
+
+    script = ("import sys\nfrom a2data.cli import main\n"
+              "try:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+              "print('modules:', *sorted(m for m in sys.modules if m.startswith('a2data.cli.')))")
+
+    def command_modules(*argv: str) -> set[str]:
+        out = subprocess.run([sys.executable, "-c", script, *argv], capture_output=True, text=True, check=True).stdout
+        return set(out.splitlines()[-1].split()[1:])
+
+    assert command_modules("build", "--help") == {"a2data.cli.build", "a2data.cli.parser"}
+    assert command_modules("--help") == {"a2data.cli.parser"}
+    assert command_modules("view", "--help") == {"a2data.cli.view", "a2data.cli.parser"}

@@ -31,7 +31,11 @@ def report_problems(command: str, problems: list[str]) -> int:
     return 1 if problems else 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser; with ``only``, just that command's module is imported and gets its
+    options (``""``: none, enough for the command list, ``--help`` and ``--version``). A
+    command module imports what it runs on (the build's scene and path code, Rerun, CLIP …):
+    a second or more each, which one command line should not pay for all of them."""
     from .. import __version__
     from .parser import CommandParser
 
@@ -39,15 +43,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"a2data {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, help_text in COMMANDS.items():
-        module = importlib.import_module(f".{name}", __name__)
-        module.add_arguments(sub.add_parser(name, help=help_text, description=help_text))
+        command = sub.add_parser(name, help=help_text, description=help_text)
+        if only is None or only == name:
+            importlib.import_module(f".{name}", __name__).add_arguments(command)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     from ..errors import InputError
 
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else "")
     args = parser.parse_args(argv)
     module = importlib.import_module(f".{args.command}", __name__)
     try:
