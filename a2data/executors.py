@@ -126,13 +126,14 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
-PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "trimesh", "scipy.ndimage", "pandas")
+PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "trimesh", "scipy.ndimage",
+           "pandas")
 """Modules imported once before the workers start (in the fork server, or in this process
 before it forks), those installed: a worker imports trimesh (~0.5 CPU-s) and scipy.ndimage
-on its first scene otherwise, the compiled path, expert and shading loops (numba and their
-cached machine code, ~0.4 CPU-s; :mod:`a2data.pursuit` imports :mod:`a2data.lineofsight`) on
-its first path and goal view, and pyarrow imports pandas (~0.4 CPU-s) on the first shard it writes, once per
-worker."""
+on its first scene otherwise, the compiled path, expert, shading and PNG-filter loops (numba
+and their cached machine code, ~0.4 CPU-s; :mod:`a2data.pursuit` imports
+:mod:`a2data.lineofsight`) on its first path and goal view, and pyarrow imports pandas
+(~0.4 CPU-s) on the first shard it writes, once per worker."""
 
 
 def _preload() -> list[str]:

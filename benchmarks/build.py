@@ -103,14 +103,14 @@ def per_core(houses: int, episodes: int, renders_per_house: int, passes: int) ->
     print(f"per core, {houses} generated houses × {episodes} episodes per action, {passes} passes "
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
     clock = Clock()
-    from a2data import lineofsight, pursuit, shade  # what the build's parent imports before its workers fork
+    from a2data import lineofsight, pngrows, pursuit, shade  # what the build's parent imports before its workers fork
 
     wall, cpu = clock.elapsed()
     entry_points = (lineofsight.segments_free, lineofsight.start_costs, lineofsight.first_free, pursuit.point_at,
-                    pursuit.follow, shade.shade_unlit)
+                    pursuit.follow, shade.shade_unlit, pngrows.filter_rows)
     compiled = sum(sum(f.stats.cache_misses.values()) for f in entry_points)
     how = f"compiled now: no cache of {compiled} of them yet" if compiled else "loaded from the cache"
-    print(f"  compiled path, expert and shading loops (numba import + JIT start-up, {how}): "
+    print(f"  compiled path, expert, shading and PNG loops (numba import + JIT start-up, {how}): "
           f"{cpu:.2f} CPU-s, {wall:.2f} s once per build (before the workers fork)")
     contexts, prepare = [], []
     for seed in range(2000, 2000 + houses):

@@ -3,8 +3,8 @@
 Refactors and speed work must keep every episode exactly as it was. A change that
 alters episodes on purpose (a fix) updates the digests below, and its commit message
 says why. The digests are for this project's reference environment (the pinned
-torch/numpy/opencv/embree of the README's install); other library builds may encode
-PNGs or round floats differently.
+torch/numpy/embree and zlib of the README's install); another zlib may compress the
+PNGs differently, other library builds round floats differently.
 """
 
 from __future__ import annotations
