@@ -20,7 +20,10 @@
    houses each (even and odd seeds), started at once and sharing nothing; the 1-worker
    build's time over the slower of the two is the most any pool could get here, with the
    imports and scene preparations of each process, the imbalance of the halves and the two
-   cores slowing each other down all in it.
+   cores slowing each other down all in it. And the serial part: the seconds the 1-worker
+   build spends importing before its first scene (numba and the compiled loops, trimesh,
+   scipy, pandas through pyarrow), paid once by any build, and the speed-up that leaves
+   possible (Amdahl).
 3. Peak RSS of a one-worker build process on a 12-room two-storey generated house and
    on the largest ProcTHOR house (by floor area) in ``--procthor``.
 
@@ -112,6 +115,16 @@ def per_core(houses: int, episodes: int, renders_per_house: int, passes: int) ->
     how = f"compiled now: no cache of {compiled} of them yet" if compiled else "loaded from the cache"
     print(f"  compiled path, expert, shading and PNG loops (numba import + JIT start-up, {how}): "
           f"{cpu:.2f} CPU-s, {wall:.2f} s once per build (before the workers fork)")
+    import importlib
+
+    from a2data.executors import _preload
+
+    clock = Clock()
+    for name in _preload():  # the rest of what the parent imports before its workers fork
+        importlib.import_module(name)
+    wall, cpu = clock.elapsed()
+    print(f"  the other imports before the workers fork (trimesh, scipy.ndimage, pandas): "
+          f"{cpu:.2f} CPU-s, {wall:.2f} s once per build")
     contexts, prepare = [], []
     for seed in range(2000, 2000 + houses):
         clock = Clock()
@@ -164,12 +177,21 @@ def tree_cpu() -> float | None:
 def one_build(workers: int, manifest: Path, out: Path, episodes: int) -> None:
     """``--one-build``: one goPast build of the manifest, then its wall seconds and the CPU
     seconds of all its processes as JSON (run by :func:`scaling` in a fresh process)."""
+    import importlib
+
+    from a2data.executors import _preload
+
     clock, cpu_before = Clock(), tree_cpu()
+    # What any build imports before its first episode, first and timed on its own: the pool
+    # imports it before it forks, a 1-worker build on its first scene, path and shard.
+    for name in _preload():
+        importlib.import_module(name)
+    imports, _ = clock.elapsed()
     build(BuildConfig("goPast", manifest, out, episodes_per_scene=episodes, shard_size=max(episodes // 2, 1),
                       workers=workers, progress=False), log=lambda *_: None)
     wall, _ = clock.elapsed()
     cpu_after = tree_cpu()
-    print(json.dumps({"wall": wall, "cpu": None if cpu_before is None else cpu_after - cpu_before}))
+    print(json.dumps({"wall": wall, "imports": imports, "cpu": None if cpu_before is None else cpu_after - cpu_before}))
 
 
 def scaling(houses: int, episodes: int, repeats: int) -> None:
@@ -200,13 +222,13 @@ def scaling(houses: int, episodes: int, repeats: int) -> None:
 
     speedups, ceilings = [], []
     for repeat in range(repeats):
-        seconds = {}
+        seconds, imports = {}, {}
         for workers in (1, 2):
             load_before = os.getloadavg()[0]
             run = result(launch(workers, manifest, tmp / f"w{workers}"))
             wall = run["wall"]
             cpu = "" if run["cpu"] is None else f", {run['cpu']:.1f} CPU-s in all its processes"
-            seconds[workers] = wall
+            seconds[workers], imports[workers] = wall, run["imports"]
             print(f"  run {repeat + 1}, {workers} worker(s): {wall:.1f} s, {houses * episodes / wall:.1f} ep/s{cpu} "
                   f"(load average {load_before:.1f} → {os.getloadavg()[0]:.1f})")
         # the machine's own ceiling: two 1-worker builds of half the houses each, at once, nothing shared
@@ -214,6 +236,10 @@ def scaling(houses: int, episodes: int, repeats: int) -> None:
         walls = [result(p)["wall"] for p in pair]
         speedups.append(seconds[1] / seconds[2])
         ceilings.append(seconds[1] / max(walls))
+        serial = imports[1]
+        print(f"  run {repeat + 1}: the 1-worker build spent {serial:.2f} s importing before its first scene, which no "
+              f"pool shares out: 2 workers can do at most {seconds[1] / (serial + (seconds[1] - serial) / 2):.2f}× "
+              f"(Amdahl)")
         print(f"  run {repeat + 1}, two independent 1-worker builds of {len(seeds[0::2])} + {len(seeds[1::2])} houses "
               f"at once: {walls[0]:.1f} s and {walls[1]:.1f} s")
         print(f"  run {repeat + 1}: speed-up 1 → 2 workers {speedups[-1]:.2f}×; ceiling (1 worker ÷ the pair) "
