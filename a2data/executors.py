@@ -126,18 +126,17 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
-PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "trimesh", "scipy.ndimage",
-           "pandas")
+PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "trimesh", "scipy.ndimage")
 """Modules imported once before the workers start (in the fork server, or in this process
-before it forks), those installed: a worker imports trimesh (~0.5 CPU-s) and scipy.ndimage
-on its first scene otherwise, the compiled path, expert, shading and PNG-filter loops (numba
-and their cached machine code, ~0.4 CPU-s; :mod:`a2data.pursuit` imports
-:mod:`a2data.lineofsight`) on its first path and goal view, and pyarrow imports pandas
-(~0.4 CPU-s) on the first shard it writes, once per worker."""
+before it forks): a worker imports trimesh (~0.5 CPU-s) and scipy.ndimage on its first
+scene otherwise, and the compiled path, expert, shading and PNG-filter loops (numba and
+their cached machine code, ~0.5 CPU-s; :mod:`a2data.pursuit` imports
+:mod:`a2data.lineofsight`) on its first path and goal view. Shards and meta tables are
+built without pyarrow's pandas import (:mod:`a2data.arrow`)."""
 
 
 def _preload() -> list[str]:
-    """:data:`PRELOAD`, less the modules not installed (pandas is optional)."""
+    """:data:`PRELOAD`, less the modules not installed."""
     return [name for name in PRELOAD if importlib.util.find_spec(name) is not None]
 
 

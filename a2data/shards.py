@@ -33,6 +33,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from a2data.arrow import arrow_array
 from a2data.atomic import atomic_write, sha256_file
 from a2data.errors import DatasetError
 from a2data.jsontypes import to_json
@@ -67,6 +68,8 @@ ROTATION = pa.list_(pa.float64(), 4)
 """(4,) float64 quaternion ``[x, y, z, w]``."""
 IMAGE = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
 """HF ``datasets`` Image storage: encoded bytes (PNG) and an optional path (null here)."""
+_NUMPY_OF = {pa.int8(): np.int8, pa.int32(): np.int32}
+"""numpy dtype of an empty list column's values (entrance ids, expert actions)."""
 
 _EPISODE_FIELDS = [
     pa.field("episode_id", pa.int64()),
@@ -285,27 +288,29 @@ class DatasetLayout:
 
 
 def _column_to_arrow(values: list, arrow_type: pa.DataType) -> pa.Array:
-    """One column from per-record values, vectorised over records."""
+    """One column from per-record values, vectorised over records (:mod:`a2data.arrow`:
+    no pandas import)."""
     n = len(values)
     if arrow_type == IMAGE:
         return pa.StructArray.from_arrays(
-            [pa.array(values, pa.binary()), pa.nulls(n, pa.string())], fields=list(IMAGE)
+            [arrow_array(values, pa.binary()), pa.nulls(n, pa.string())], fields=list(IMAGE)
         )
     if pa.types.is_fixed_size_list(arrow_type):
         k = arrow_type.list_size
         flat = np.stack(values).reshape(-1) if n else np.empty(0)
-        return pa.FixedSizeListArray.from_arrays(pa.array(flat, arrow_type.value_type), k)
+        return pa.FixedSizeListArray.from_arrays(arrow_array(flat, arrow_type.value_type), k)
     if pa.types.is_list(arrow_type):
         inner = arrow_type.value_type
         lengths = np.fromiter((len(v) for v in values), dtype=np.int64, count=n)
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
         if pa.types.is_fixed_size_list(inner):
             flat = np.concatenate([v.reshape(-1) for v in values]) if n else np.empty(0)
-            child = pa.FixedSizeListArray.from_arrays(pa.array(flat, inner.value_type), inner.list_size)
+            child = pa.FixedSizeListArray.from_arrays(arrow_array(flat, inner.value_type), inner.list_size)
         else:
-            child = pa.array(np.concatenate(values) if n else np.empty(0), inner)
-        return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), child)
-    return pa.array(values, arrow_type)
+            flat = np.concatenate(values) if n else np.empty(0, _NUMPY_OF[inner])
+            child = arrow_array(flat, inner)
+        return pa.ListArray.from_arrays(arrow_array(offsets, pa.int32()), child)
+    return arrow_array(values, arrow_type)
 
 
 def records_to_table(records: Sequence[EpisodeRecord]) -> pa.Table:
@@ -537,7 +542,8 @@ def _rows_table(rows: Iterable[Mapping], schema: pa.Schema, key: Sequence[str], 
         duplicates = sorted({k for k in keys if keys.count(k) > 1})
         raise ValueError(f"rows repeat the key {tuple(key)}: {duplicates[:5]}")
     rows = [rows[i] for i in sorted(range(len(rows)), key=keys.__getitem__)]
-    return pa.Table.from_pylist(rows, schema=schema)
+    columns = [arrow_array([row.get(f.name) for row in rows], f.type) for f in schema]
+    return pa.Table.from_arrays(columns, schema=schema)
 
 
 def write_scenes_table(layout: DatasetLayout, rows: Iterable[Mapping], fmt: ParquetFormat = PARQUET_FORMAT) -> None:

@@ -20,6 +20,7 @@ from typing import Sequence
 import numpy as np
 import pyarrow as pa
 
+from ..arrow import arrow_array
 from ..errors import DatasetError
 from ..shards import (
     EPISODE_SCHEMA,
@@ -170,10 +171,10 @@ def vln_table(records: Sequence[VLNRecord]) -> pa.Table:
     """Arrow table of :data:`VLN_SCHEMA`, one row per record."""
     base = records_to_table([r.episode for r in records])
     def lists(fn, arrow_type):
-        return pa.array([[fn(s) for s in r.subtasks] for r in records], arrow_type)
+        return arrow_array([[fn(s) for s in r.subtasks] for r in records], arrow_type)
     vectors = lambda name: lambda s: getattr(s, name).tolist()  # noqa: E731
     extra = [
-        pa.array([r.instruction for r in records], pa.string()),
+        arrow_array([r.instruction for r in records], pa.string()),
         lists(lambda s: s.action, VLN_FIELDS[1].type),
         lists(lambda s: s.landmark, VLN_FIELDS[2].type),
         lists(lambda s: s.kind, VLN_FIELDS[3].type),
