@@ -126,13 +126,15 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
-PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "trimesh", "scipy.ndimage")
+PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "scipy.ndimage")
 """Modules imported once before the workers start (in the fork server, or in this process
-before it forks): a worker imports trimesh (~0.5 CPU-s) and scipy.ndimage on its first
-scene otherwise, and the compiled path, expert, shading and PNG-filter loops (numba and
-their cached machine code, ~0.5 CPU-s; :mod:`a2data.pursuit` imports
-:mod:`a2data.lineofsight`) on its first path and goal view. Shards and meta tables are
-built without pyarrow's pandas import (:mod:`a2data.arrow`)."""
+before it forks): a worker imports scipy.ndimage on its first scene otherwise, and the
+compiled path, expert, shading and PNG-filter loops (numba and their cached machine code,
+~0.5 CPU-s; :mod:`a2data.pursuit` imports :mod:`a2data.lineofsight`) on its first path and
+goal view. A build of generated houses needs neither trimesh (the furniture primitives are
+stored, cross-sections are :mod:`a2data.sections`) nor pandas (shards and meta tables are
+built by :mod:`a2data.arrow`); a mesh scene's worker imports trimesh to load it, in
+parallel with the other workers."""
 
 
 def _preload() -> list[str]:

@@ -338,17 +338,19 @@ def find_floor_levels(scene: Scene, config: NavMapConfig = NavMapConfig()) -> tu
 
 
 def rasterise_sections(mesh, heights: list[float], shape, x0: float, z0: float, res: float) -> np.ndarray:
-    """Cells crossed by the mesh's horizontal cross-sections at ``heights`` → (H, W) bool.
+    """Cells crossed by the horizontal cross-sections (:func:`a2data.sections.plane_sections`)
+    at ``heights`` of ``mesh`` (anything with ``vertices`` and ``faces``: a
+    :class:`~a2data.scenes.Scene`) → (H, W) bool.
 
     The grid is (H, W) = ``shape`` with cell (row, col) centred at
     ``(x0 + (col + ½)·res, z0 + (row + ½)·res)``; the map builder uses it for zero-thickness
     walls, room inference for full-height structure beside a passage."""
-    import trimesh
+    from .sections import plane_sections
 
     blocked = np.zeros(shape, dtype=np.uint8)
     shift = 4  # sub-pixel precision bits for cv2.polylines
     for y in heights:
-        segments = trimesh.intersections.mesh_plane(mesh, plane_normal=[0.0, 1.0, 0.0], plane_origin=[0.0, y, 0.0])
+        segments = plane_sections(mesh.vertices, mesh.faces, y)
         if len(segments) == 0:
             continue
         # pixel coordinates (col, row) of the segment ends, cell centres at integers
@@ -361,11 +363,11 @@ def rasterise_sections(mesh, heights: list[float], shape, x0: float, z0: float, 
 
 @dataclass(frozen=True)
 class MeshQueries:
-    """What every level's map of one scene queries: its Embree scene, the trimesh for
-    cross-sections, and per-face unit normals and closedness. Built once per scene."""
+    """What every level's map of one scene queries: its Embree scene, the mesh for
+    cross-sections (the scene), and per-face unit normals and closedness. Built once per scene."""
 
     caster: RayCaster
-    mesh: object
+    mesh: Scene
     normals: np.ndarray
     closed: np.ndarray
 
@@ -375,7 +377,7 @@ class MeshQueries:
         (e.g. a renderer's) to share instead of building a second Embree scene."""
         caster = raycaster if raycaster is not None else RayCaster(scene.vertices, scene.faces)
         normals, _ = face_normals(scene.vertices, scene.faces)
-        return cls(caster, scene.to_trimesh(), normals, closed_faces(scene.vertices, scene.faces))
+        return cls(caster, scene, normals, closed_faces(scene.vertices, scene.faces))
 
 
 def build_navmap(

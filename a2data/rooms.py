@@ -402,7 +402,7 @@ def infer_rooms(scene: Scene, navmaps: tuple[NavMap, ...] | None = None, config:
     """
     navmaps = build_navmaps(scene) if navmaps is None else navmaps
     caster = raycaster if raycaster is not None else RayCaster(scene.vertices, scene.faces)
-    mesh = scene.to_trimesh()
+    mesh = scene  # cross-sections of its vertices and faces
     regions: list[Region] = []
     for navmap in sorted(navmaps, key=lambda m: m.level):
         overhead = overhead_heights(navmap, caster) if config.use_headers else None

@@ -21,8 +21,8 @@
    build's time over the slower of the two is the most any pool could get here, with the
    imports and scene preparations of each process, the imbalance of the halves and the two
    cores slowing each other down all in it. And the serial part: the seconds the 1-worker
-   build spends importing before its first scene (numba and the compiled loops, trimesh,
-   scipy), paid once by any build, and the speed-up that leaves possible (Amdahl).
+   build spends importing before its first scene (numba and the compiled loops, scipy),
+   paid once by any build, and the speed-up that leaves possible (Amdahl).
 3. Peak RSS of a one-worker build process on a 12-room two-storey generated house and
    on the largest ProcTHOR house (by floor area) in ``--procthor``.
 
@@ -122,7 +122,7 @@ def per_core(houses: int, episodes: int, renders_per_house: int, passes: int) ->
     for name in _preload():  # the rest of what the parent imports before its workers fork
         importlib.import_module(name)
     wall, cpu = clock.elapsed()
-    print(f"  the other imports before the workers fork (trimesh, scipy.ndimage): "
+    print(f"  the other imports before the workers fork (scipy.ndimage): "
           f"{cpu:.2f} CPU-s, {wall:.2f} s once per build")
     contexts, prepare = [], []
     for seed in range(2000, 2000 + houses):

@@ -1,11 +1,8 @@
 """Arrow arrays built from buffers (a2data/arrow.py): equal to pyarrow.array's for every
-type the shards, meta and VLN tables use, nulls included; values a type cannot hold
-raise; and a build writes its shards without importing pandas."""
+type the shards, meta and VLN tables use, nulls included; and values a type cannot hold
+raise."""
 
 from __future__ import annotations
-
-import subprocess
-import sys
 
 import numpy as np
 import pyarrow as pa
@@ -51,15 +48,3 @@ def test_arrays_equal_pyarrow_array(values, arrow_type):
 def test_values_the_type_cannot_hold_raise(values, arrow_type):
     with pytest.raises((TypeError, ValueError)):
         arrow_array(values, arrow_type)
-
-
-def test_a_build_writes_its_shards_and_meta_without_importing_pandas(tmp_path):
-    manifest = tmp_path / "m.txt"
-    manifest.write_text("procedural:4?rooms=3\n")
-    script = ("import sys\nfrom a2data.cli import main\n"
-              f"code = main(['build', '--action', 'goTo', '--scenes', {str(manifest)!r}, '--out', "
-              f"{str(tmp_path / 'out')!r}, '--episodes-per-scene', '2', '--workers', '1', '--no-progress'])\n"
-              "print('exit', code, 'pandas', 'pandas' in sys.modules)")
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-    assert result.stdout.splitlines()[-1] == "exit 0 pandas False", result.stderr[-2000:]
-    assert list((tmp_path / "out" / "data" / "goTo").rglob("*.parquet"))

@@ -372,3 +372,17 @@ def test_builds_in_one_process_with_other_settings_prepare_the_scene_anew(tmp_pa
         assert run_build(config, log=lambda *_: None) == 0
         areas.append(read_scenes_table(DatasetLayout(out))[0]["navigable_area_m2"])
     assert areas[1] < areas[0] - 1.0 and areas[2] == areas[0]
+
+
+def test_a_build_of_generated_houses_imports_neither_trimesh_nor_pandas(tmp_path):
+    """The serial start-up of every build process: generated houses need no trimesh (stored
+    primitives, own cross-sections) and shards no pandas (arrays built from buffers)."""
+    manifest = tmp_path / "m.txt"
+    manifest.write_text("procedural:4?rooms=3\n")
+    script = ("import sys\nfrom a2data.cli import main\n"
+              f"code = main(['build', '--action', 'goTo', '--scenes', {str(manifest)!r}, '--out', "
+              f"{str(tmp_path / 'out')!r}, '--episodes-per-scene', '2', '--workers', '1', '--no-progress'])\n"
+              "print('exit', code, 'imported', *sorted({'trimesh', 'pandas'} & set(sys.modules)))")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert result.stdout.splitlines()[-1] == "exit 0 imported", result.stderr[-2000:]
+    assert list((tmp_path / "out" / "data" / "goTo").rglob("*.parquet"))

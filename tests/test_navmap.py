@@ -151,3 +151,34 @@ def test_clearance_field_answers_exactly_as_is_navigable():
         assert field.samples_free(ax, az, dx, dz, fractions.tolist()) == expected, (ax, az, dx, dz, n)
         answers.append(expected)
     assert 0.2 < np.mean(answers) < 0.8  # both answers are exercised
+
+
+def test_cross_sections_are_trimeshs_mesh_plane_to_the_bit():
+    """a2data.sections.plane_sections against trimesh.intersections.mesh_plane: generated
+    houses at every vertex height and between, and random meshes with vertices on the plane
+    and within its tolerance (the through-vertex, along-edge and in-plane cases)."""
+    import trimesh
+
+    from a2data.scenes import load_scene
+    from a2data.sections import plane_sections
+
+    rng = np.random.default_rng(0)
+    meshes = []
+    for uri in ("procedural:1", "procedural:2?rooms=6&floors=2"):
+        scene = load_scene(uri)
+        heights = np.concatenate([np.unique(scene.vertices[:, 1])[:25], rng.uniform(0, 5, 10)])
+        meshes.append((scene.vertices, scene.faces, heights))
+    for _ in range(60):
+        vertices = rng.integers(-3, 4, (30, 3)).astype(float) * 0.5
+        vertices[rng.random(30) < 0.2, 1] += rng.choice([1e-9, -1e-9, 2e-8, -2e-8])
+        meshes.append((vertices, rng.integers(0, 30, (60, 3)), [0.0, 0.5, -0.5]))
+    cases = set()
+    for vertices, faces, heights in meshes:
+        mesh = trimesh.Trimesh(vertices, faces, process=False)
+        for y in heights:
+            expected = trimesh.intersections.mesh_plane(mesh, plane_normal=[0.0, 1.0, 0.0], plane_origin=[0.0, y, 0.0])
+            got = plane_sections(vertices, faces, float(y))
+            assert got.shape == expected.shape and np.array_equal(got, expected), y
+            on_plane = np.abs(np.asarray(vertices, float)[np.asarray(faces)][..., 1] - y) <= 1e-8
+            cases |= set(on_plane.sum(axis=1).tolist())
+    assert cases == {0, 1, 2, 3}  # faces with no, one, two and three vertices on a plane were cut

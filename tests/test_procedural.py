@@ -390,3 +390,26 @@ def test_bad_options_name_uri_and_option(query, option):
 def test_negative_seed_is_refused():
     with pytest.raises(SceneError, match="seed"):
         load(parse_uri("procedural:-1"))
+
+
+def test_stored_furniture_primitives_are_trimeshs_primitives():
+    """The stored unit-cube primitives (a2data/scenes/primitives.npz) are trimesh's own box,
+    icosphere and cylinders, vertex for vertex and face for face."""
+    import trimesh
+
+    from a2data.scenes.furniture import CYLINDER_SECTIONS, SPHERE_SUBDIVISIONS, _unit_soup
+
+    meshes = {
+        "box": trimesh.creation.box(),
+        "sphere": trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=0.5),
+        "cylinder_z": trimesh.creation.cylinder(radius=0.5, height=1.0, sections=CYLINDER_SECTIONS),
+    }
+    soups = {kind: np.asarray(m.vertices)[np.asarray(m.faces)] + 0.5 for kind, m in meshes.items()}
+    cylinder = meshes["cylinder_z"]
+    y_up = cylinder.vertices[:, [0, 2, 1]] * np.array([1.0, 1.0, -1.0])  # axis z -> y
+    soups["cylinder_y"] = y_up[np.asarray(cylinder.faces)] + 0.5
+    for kind, soup in soups.items():
+        stored = _unit_soup(kind)
+        assert stored.dtype == np.float64 and not stored.flags.writeable
+        assert np.array_equal(stored, soup), kind
+        assert stored.min() >= 0.0 and stored.max() <= 1.0

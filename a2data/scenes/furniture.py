@@ -22,9 +22,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from ..errors import InputError
 from ..polygons import OVERLAP_TOLERANCE, rect_inside_cells, rects_distance, rects_overlap, signed_area
@@ -149,18 +149,21 @@ class PlacedPiece:
 
 
 # -- primitives --------------------------------------------------------------------
+PRIMITIVES = Path(__file__).with_name("primitives.npz")
+"""Triangle soups (k, 3, 3) float64 of the primitives filling the unit cube [0, 1]³:
+"box" (12 triangles), "sphere" (an icosphere of SPHERE_SUBDIVISIONS = 1, 80), "cylinder_z"
+and "cylinder_y" (CYLINDER_SECTIONS = 16 sections, axis z or y, 64). They are trimesh 4's
+``creation.box()``, ``icosphere(1, radius=0.5)`` and ``cylinder(0.5, 1.0, sections=16)``
+(y-axis: (x, y, z) → (x, z, −y)) shifted by +0.5, stored so that generated houses do not
+change with trimesh's version, and a build need not import trimesh (~0.5 s) to furnish
+them; ``tests/test_procedural.py`` checks them against trimesh."""
+
+
 @lru_cache(maxsize=None)
 def _unit_soup(kind: str) -> np.ndarray:
-    """Triangles (k, 3, 3) of a primitive filling the unit cube [0, 1]^3."""
-    if kind == "box":
-        mesh = trimesh.creation.box()
-    elif kind == "sphere":
-        mesh = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=0.5)
-    else:
-        mesh = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=CYLINDER_SECTIONS)
-        if kind == "cylinder_y":  # axis z -> y: rotate -90 degrees about x, (x, y, z) -> (x, z, -y)
-            mesh.vertices = mesh.vertices[:, [0, 2, 1]] * np.array([1.0, 1.0, -1.0])
-    soup = np.asarray(mesh.vertices)[np.asarray(mesh.faces)] + 0.5
+    """Triangles (k, 3, 3) of a primitive filling the unit cube [0, 1]^3 (:data:`PRIMITIVES`)."""
+    with np.load(PRIMITIVES) as stored:
+        soup = np.ascontiguousarray(stored[kind])
     soup.setflags(write=False)
     return soup
 
