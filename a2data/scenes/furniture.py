@@ -152,7 +152,7 @@ class PlacedPiece:
 PRIMITIVES = Path(__file__).with_name("primitives.npz")
 """Triangle soups (k, 3, 3) float64 of the primitives filling the unit cube [0, 1]³:
 "box" (12 triangles), "sphere" (an icosphere of SPHERE_SUBDIVISIONS = 1, 80), "cylinder_z"
-and "cylinder_y" (CYLINDER_SECTIONS = 16 sections, axis z or y, 64). They are trimesh 4's
+and "cylinder_y" (CYLINDER_SECTIONS = 16 sections, axis z or y, 64). They are trimesh's (5.2)
 ``creation.box()``, ``icosphere(1, radius=0.5)`` and ``cylinder(0.5, 1.0, sections=16)``
 (y-axis: (x, y, z) → (x, z, −y)) shifted by +0.5, stored so that generated houses do not
 change with trimesh's version, and a build need not import trimesh (~0.5 s) to furnish
