@@ -3,7 +3,8 @@
 Each row is filtered five ways (None, Sub, Up, Average, Paeth; PNG spec §9) and the one
 with the least sum of its bytes read as signed magnitudes (``v`` for ``v < 128``, else
 ``256 − v``) is kept, the earlier filter winning a tie: the heuristic of libpng 1.6's
-``png_write_find_filter`` with every filter allowed, its default for 8-bit colour, so
+``png_write_find_filter`` with its default for 8-bit colour, every filter allowed (less
+those libpng leaves out for an image one row high or one pixel wide), so
 :func:`a2data.images.encode_png` writes the bytes libpng would. The row above the first
 is zeros. Imported lazily, like :mod:`a2data.lineofsight`.
 """

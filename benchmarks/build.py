@@ -3,8 +3,8 @@
     python benchmarks/build.py [--houses 4] [--episodes 100] [--passes 3] [--scaling-houses 10]
                                [--repeats 2] [--procthor DIR]
 
-1. Per core (the process pinned to one CPU): loading the compiled (numba) path, expert and
-   shading loops, once per process (a first run compiles them, ~6 CPU-s, and says so); scene
+1. Per core (the process pinned to one CPU): loading the compiled (numba) path, expert,
+   shading and PNG loops, once per process (a first run compiles them, ~6 CPU-s, and says so); scene
    preparation per house (load, maps, entrances, path graphs, renderer); the **render
    bound** — goal-view renders plus PNG encodes per second at random navigable poses, the
    floor of one episode — then each action's episodes/s (proposals, paths, goal views, PNG, expert) and its

@@ -34,8 +34,8 @@ def report_problems(command: str, problems: list[str]) -> int:
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The argument parser; with ``only``, just that command's module is imported and gets its
     options (``""``: none, enough for the command list, ``--help`` and ``--version``). A
-    command module imports what it runs on (the build's scene and path code, Rerun, CLIP …):
-    a second or more each, which one command line should not pay for all of them."""
+    command module imports what it runs on (the build's scene and path code, Rerun, CLIP …),
+    a second or more each, and one command line should not pay for all of them."""
     from .. import __version__
     from .parser import CommandParser
 
