@@ -87,24 +87,24 @@ def arrow_array(values: Sequence[Any] | np.ndarray, arrow_type: pa.DataType) -> 
         return pa.ListArray.from_arrays(pa.Array.from_buffers(pa.int32(), n + 1, [None, pa.py_buffer(offsets)]), child)
     if pa.types.is_struct(arrow_type):
         children = [arrow_array([None if v is None else v.get(f.name) for v in values], f.type) for f in arrow_type]
-        nulls = any(v is None for v in values)
-        return pa.StructArray.from_arrays(children, fields=list(arrow_type), mask=_null_mask(values) if nulls else None)
+        missing = _missing(values)
+        mask = pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(np.packbits(missing, bitorder="little"))])
+        return pa.StructArray.from_arrays(children, fields=list(arrow_type), mask=mask if missing.any() else None)
     raise TypeError(f"arrow_array: no conversion to {arrow_type}")
+
+
+def _missing(values: Sequence[Any]) -> np.ndarray:
+    """(n,) bool: which of ``values`` are None (nulls)."""
+    return np.fromiter((v is None for v in values), bool, count=len(values))
 
 
 def _validity(values: Sequence[Any]) -> tuple[pa.Buffer | None, int]:
     """Arrow validity bitmap of ``values`` (None where none is null) and the null count."""
-    missing = np.fromiter((v is None for v in values), bool, count=len(values))
+    missing = _missing(values)
     nulls = int(missing.sum())
     if not nulls:
         return None, 0
     return pa.py_buffer(np.packbits(~missing, bitorder="little")), nulls
-
-
-def _null_mask(values: Sequence[Any]) -> pa.Array:
-    """Boolean mask array, true where a value is None (a struct array's nulls)."""
-    missing = np.fromiter((v is None for v in values), bool, count=len(values))
-    return pa.Array.from_buffers(pa.bool_(), len(values), [None, pa.py_buffer(np.packbits(missing, bitorder="little"))])
 
 
 def _offsets(lengths: Sequence[int]) -> np.ndarray:

@@ -142,6 +142,12 @@ def _preload() -> list[str]:
     return [name for name in PRELOAD if importlib.util.find_spec(name) is not None]
 
 
+def preload() -> None:
+    """Import :data:`PRELOAD` in this process (what a pool imports before its workers fork)."""
+    for name in _preload():
+        importlib.import_module(name)
+
+
 def start_method() -> str:
     """How pool workers start: ``fork`` on Linux while this process has made no Embree scene
     (the ``a2data build`` command: workers start at once, with everything imported), else
@@ -164,8 +170,7 @@ class _Pool:
         if ctx.get_start_method() == "forkserver":
             ctx.set_forkserver_preload(_preload())
         else:
-            for name in _preload():  # once here, before the fork, not once per worker
-                importlib.import_module(name)
+            preload()  # once here, before the fork, not once per worker
         self.queue = ctx.Queue()
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                             initargs=(self.queue, os.getpid()))

@@ -114,13 +114,10 @@ def per_core(houses: int, episodes: int, renders_per_house: int, passes: int) ->
     how = f"compiled now: no cache of {compiled} of them yet" if compiled else "loaded from the cache"
     print(f"  compiled path, expert, shading and PNG loops (numba import + JIT start-up, {how}): "
           f"{cpu:.2f} CPU-s, {wall:.2f} s once per build (before the workers fork)")
-    import importlib
-
-    from a2data.executors import _preload
+    from a2data.executors import preload
 
     clock = Clock()
-    for name in _preload():  # the rest of what the parent imports before its workers fork
-        importlib.import_module(name)
+    preload()  # the rest of what the parent imports before its workers fork
     wall, cpu = clock.elapsed()
     print(f"  the other imports before the workers fork (scipy.ndimage): "
           f"{cpu:.2f} CPU-s, {wall:.2f} s once per build")
@@ -176,15 +173,12 @@ def tree_cpu() -> float | None:
 def one_build(workers: int, manifest: Path, out: Path, episodes: int) -> None:
     """``--one-build``: one goPast build of the manifest, then its wall seconds and the CPU
     seconds of all its processes as JSON (run by :func:`scaling` in a fresh process)."""
-    import importlib
-
-    from a2data.executors import _preload
+    from a2data.executors import preload
 
     clock, cpu_before = Clock(), tree_cpu()
     # What any build imports before its first episode, first and timed on its own: the pool
     # imports it before it forks, a 1-worker build on its first scene, path and shard.
-    for name in _preload():
-        importlib.import_module(name)
+    preload()
     imports, _ = clock.elapsed()
     build(BuildConfig("goPast", manifest, out, episodes_per_scene=episodes, shard_size=max(episodes // 2, 1),
                       workers=workers, progress=False), log=lambda *_: None)
