@@ -101,8 +101,8 @@ def sample_all(contexts, action: str, episodes: int) -> tuple[float, float, floa
     return made / cpu, made / wall, (made + rejected) / made
 
 
-def per_core(houses: int, episodes: int, renders_per_house: int, passes: int) -> None:
-    print(f"per core, {houses} generated houses × {episodes} episodes per action, {passes} passes "
+def per_core(houses: int, episodes: int, renders_per_house: int, passes: int, first_seed: int = 2000) -> None:
+    print(f"per core, {houses} generated houses (procedural:{first_seed}…) × {episodes} episodes per action, {passes} passes "
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
     clock = Clock()
     from a2data import lineofsight, pngrows, pursuit, shade  # what the build's parent imports before its workers fork
@@ -122,7 +122,7 @@ def per_core(houses: int, episodes: int, renders_per_house: int, passes: int) ->
     print(f"  the other imports before the workers fork (scipy.ndimage): "
           f"{cpu:.2f} CPU-s, {wall:.2f} s once per build")
     contexts, prepare = [], []
-    for seed in range(2000, 2000 + houses):
+    for seed in range(first_seed, first_seed + houses):
         clock = Clock()
         contexts.append(prepare_scene(load_scene(f"procedural:{seed}")))
         prepare.append(clock.elapsed())
@@ -297,6 +297,8 @@ def memory(episodes: int, procthor: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--houses", type=int, default=4, help="houses of the per-core figures")
+    parser.add_argument("--house-seed", type=int, default=2000,
+                        help="seed of the first generated house of the per-core figures (procedural:<seed>, …)")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per house and action")
     parser.add_argument("--renders", type=int, default=100, help="renders per house of the render bound")
     parser.add_argument("--passes", type=int, default=3,
@@ -316,7 +318,7 @@ def main() -> None:
     if "per-core" not in args.skip:
         cores = sorted(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {cores[0]})  # the per-core figures use one core
-        per_core(args.houses, args.episodes, args.renders, args.passes)
+        per_core(args.houses, args.episodes, args.renders, args.passes, args.house_seed)
         os.sched_setaffinity(0, set(cores))
     if "scaling" not in args.skip:
         scaling(args.scaling_houses, args.episodes, args.repeats)
