@@ -282,7 +282,11 @@ def _slab(xz: np.ndarray, bottom_y: float, thickness: float):
 
     # Cross-section (X, Y) = (x, −z), extruded along +Z, then (X, Y, Z) → (X, Z + bottom, −Y):
     # a proper rotation about +X, so the solid keeps its outward normals.
-    section = manifold3d.CrossSection([np.stack([xz[:, 0], -xz[:, 1]], axis=1)], manifold3d.FillRule.EvenOdd)
+    contours = [np.stack([xz[:, 0], -xz[:, 1]], axis=1)]
+    if hasattr(manifold3d.CrossSection, "even_odd"):  # manifold3d >= 4: a constructor per fill rule
+        section = manifold3d.CrossSection.even_odd(contours)
+    else:  # manifold3d 3: the rule is an argument
+        section = manifold3d.CrossSection(contours, manifold3d.FillRule.EvenOdd)
     solid = section.extrude(thickness)
     matrix = np.array([[1.0, 0, 0, 0], [0, 0, 1, bottom_y], [0, -1, 0, 0]])
     return solid.transform(matrix)
