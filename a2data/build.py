@@ -34,6 +34,7 @@ from .executors import probe_ray, run_local, run_ray
 from .expert import ExpertConfig
 from .navmap import NavMapConfig
 from .paths import PathConfig
+from .provenance import differences, environment
 from .render import RenderConfig
 from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
 from .scenes import SceneURI, load_scene, read_manifest
@@ -401,6 +402,11 @@ def _settings_diff(old, new, prefix: str = "", removed_ok: bool = False) -> list
 def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes) -> list[str]:
     """What differs between the earlier build of this action and this one (empty: --resume may go on)."""
     problems = [f"setting {d}" for d in _settings_diff(ours.settings, config.sampling_settings(), removed_ok=True)]
+    # The CPU level is recorded, not compared: no result should depend on it (a2data.hitrefine).
+    versions = differences({k: v for k, v in ours.environment.items() if k != "cpu"})
+    if versions:
+        problems.append(f"versions {'; '.join(versions)} (shards of two environments may differ in their bytes: "
+                        f"install the recorded versions, as requirements/lock.txt pins them)")
     recorded = dict(ours.uris) or {
         **{r["scene_id"]: None for r in old_shards if r["action"] == config.action},
         **{r["scene_id"]: r["uri"] for r in old_scenes if r["action"] == config.action},
@@ -534,6 +540,7 @@ def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, sta
         manifest=str(Path(config.scenes).resolve()),
         data_root=str(Path(config.data_root).resolve()) if config.data_root is not None else None,
         settings=config.sampling_settings(), complete=False, uris={u.scene_id: u.canonical for u in uris},
+        environment=environment(),
     )
     meta = _Meta(layout, info.replace(
         agent=to_json(config.agent), camera={"intrinsics": config.agent.intrinsics().tolist()},

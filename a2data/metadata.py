@@ -84,6 +84,10 @@ class ActionInfo:
     """scene id → ``{"status", "episodes"}`` (set when the build ends)."""
     uris: dict = field(default_factory=dict)
     """scene id → canonical URI of every scene of the manifest (set when the build starts)."""
+    environment: dict = field(default_factory=dict)
+    """Versions that shaped the bytes (:func:`a2data.provenance.environment`: the packages,
+    python, zlib and the CPU level), recorded when the build starts; empty for datasets
+    built before they were recorded."""
     extra: dict = field(default_factory=dict)
     """Keys this version does not know, written back unchanged."""
 
@@ -119,7 +123,10 @@ class ActionInfo:
                 problems.append(str(e))
         for key, uri in uris.items():
             _expect(problems, f"{where}.uris[{key!r}]", uri, str, "a URI")
-        return cls(manifest, data_root, settings, bool(complete), episodes, scenes, uris,
+        environment = _expect(problems, f"{where}.environment", values.get("environment", {}), dict, "an object") or {}
+        for key, version in environment.items():
+            _expect(problems, f"{where}.environment[{key!r}]", version, str, "a version string")
+        return cls(manifest, data_root, settings, bool(complete), episodes, scenes, uris, environment,
                    {k: v for k, v in values.items() if k not in known})
 
     def to_dict(self) -> dict:
@@ -127,7 +134,7 @@ class ActionInfo:
         for name in ("episodes",):
             if out[name] is None:
                 del out[name]
-        for name in ("scenes", "uris"):
+        for name in ("scenes", "uris", "environment"):
             if not out[name]:
                 del out[name]
         return {**to_json(self.extra), **out}

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -92,6 +92,8 @@ class VerifyReport:
     problems: tuple[Problem, ...]
     shards: int
     rows: int
+    environments: dict = field(default_factory=dict)
+    """action → the versions its build recorded (``info.json``; none for older datasets)."""
 
     @property
     def ok(self) -> bool:
@@ -270,7 +272,7 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
         shard_rows = read_shards_table(layout)
     except DatasetError as e:
         problems.append(Problem(SHARDS_FILE, None, str(e).removeprefix(f"{layout.shards_path}: ")))
-        return VerifyReport(tuple(problems), 0, 0)
+        return VerifyReport(tuple(problems), 0, 0, _environments(info))
     try:
         scene_rows = read_scenes_table(layout)
     except DatasetError as e:
@@ -322,7 +324,11 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
         checked_rows += table.num_rows
         if log is not None:
             log(f"  checked {file} ({table.num_rows} rows)")
-    return VerifyReport(tuple(problems), len(shard_rows), checked_rows)
+    return VerifyReport(tuple(problems), len(shard_rows), checked_rows, _environments(info))
+
+
+def _environments(info: DatasetInfo) -> dict:
+    return {name: dict(action.environment) for name, action in sorted(info.actions.items()) if action.environment}
 
 
 def _load_scene_facts(scene_id: str, uri: str | None, problems: list[Problem]) -> _SceneFacts | None:

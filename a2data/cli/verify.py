@@ -34,6 +34,7 @@ def run(args: argparse.Namespace) -> int:
     report = verify_dataset(args.path, config, log=print if args.verbose else None)
     for problem in report.problems:
         print(problem)
+    print_environments(report.environments)
     files = len({p.file for p in report.problems})
     if report.ok:
         print(f"a2data verify: ok: {report.shards} shards, {report.rows} rows checked")
@@ -41,3 +42,18 @@ def run(args: argparse.Namespace) -> int:
     print(f"a2data verify: {len(report.problems)} problem(s) in {files} file(s) "
           f"({report.shards} shards, {report.rows} rows checked)")
     return 1
+
+
+def print_environments(environments: dict) -> None:
+    """The versions each action was built with, and what differs on this machine: a shard
+    rebuilt here is byte-identical only where nothing differs (the CPU level aside)."""
+    from ..provenance import describe, differences
+
+    groups: dict[str, list[str]] = {}
+    for action, recorded in environments.items():
+        groups.setdefault(describe(recorded), []).append(action)
+    for line, actions in groups.items():
+        print(f"built with ({', '.join(actions)}): {line}")
+        differ = differences(environments[actions[0]])
+        if differ:
+            print(f"  differs on this machine: {'; '.join(differ)}")
