@@ -126,7 +126,7 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
-PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "scipy.ndimage")
+PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "a2data.hitrefine", "scipy.ndimage")
 """Modules imported once before the workers start (in the fork server, or in this process
 before it forks): a worker imports scipy.ndimage on its first scene otherwise, and the
 compiled path, expert, shading and PNG-filter loops (numba and their cached machine code,

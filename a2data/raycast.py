@@ -30,7 +30,9 @@ def embree_started() -> bool:
 
 @dataclass(frozen=True)
 class Hits:
-    """Raw Embree hits of ``k`` rays.
+    """First hits of ``k`` rays: the face Embree found, the ray parameter and barycentric
+    coordinates recomputed in double precision from that face (:mod:`a2data.hitrefine`),
+    so that they do not depend on the Embree build or the CPU's vector unit.
 
     distance : (k,) float32 — ray parameter of the hit in units of the direction's
     length (undefined on a miss: test ``prim_ids``).
@@ -61,6 +63,7 @@ class RayCaster:
             raise ValueError(f"RayCaster faces: expected shape (m, 3), got {faces.shape}")
         self.face_count = len(faces)
         self._scene = None
+        self._triangles = None
         if self.face_count:
             from embreex import rtcore_scene as rtcs
             from embreex.mesh_construction import TriangleMesh
@@ -68,8 +71,10 @@ class RayCaster:
             global _embree_started
             _embree_started = True
             self._scene = rtcs.EmbreeScene(robust=robust)
-            # A triangle soup (m, 3, 3): primID is then the row of ``faces``.
-            TriangleMesh(self._scene, np.ascontiguousarray(vertices[faces]))
+            # A triangle soup (m, 3, 3): primID is then the row of ``faces``. The soup is
+            # kept: each hit's t, u, v are recomputed from it (:mod:`a2data.hitrefine`).
+            self._triangles = np.ascontiguousarray(vertices[faces])
+            TriangleMesh(self._scene, self._triangles)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """First hits of rays ``origins + t·directions``, t > 0.
@@ -87,8 +92,12 @@ class RayCaster:
                 np.full(k, np.inf, np.float32), np.full(k, MISS, np.int32), np.zeros(k, np.float32), np.zeros(k, np.float32)
             )
         result = self._scene.run(origins, directions, output=1)
-        prim_ids = result["primID"]
-        return Hits(result["tfar"], prim_ids, result["u"], result["v"])
+        prim_ids = np.ascontiguousarray(result["primID"], dtype=np.int32)
+        distance, u, v = (np.array(result[name], dtype=np.float32) for name in ("tfar", "u", "v"))
+        from .hitrefine import refine_hits
+
+        refine_hits(self._triangles, origins, directions, prim_ids, distance, u, v)
+        return Hits(distance, prim_ids, u, v)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Metric distance to the first hit and the hit face of each ray.

@@ -62,3 +62,43 @@ def test_bad_ray_arrays_are_bugs_not_user_errors():
         caster.intersect(np.zeros((3, 3)), np.ones((2, 3)))
     with pytest.raises(ValueError, match="faces"):
         RayCaster(np.zeros((3, 3)), np.zeros((1, 4), np.int64))
+
+
+def _double_hits(triangles: np.ndarray, origins: np.ndarray, directions: np.ndarray, faces: np.ndarray):
+    """Möller–Trumbore in float64 with numpy, the reference for the compiled refinement."""
+    p0, p1, p2 = (triangles[faces, k].astype(np.float64) for k in range(3))
+    d, o = directions.astype(np.float64), origins.astype(np.float64)
+    e1, e2 = p1 - p0, p2 - p0
+    p = np.cross(d, e2)
+    det = np.sum(e1 * p, axis=1)
+    s = o - p0
+    q = np.cross(s, e1)
+    return (np.sum(e2 * q, axis=1) / det, np.sum(s * p, axis=1) / det, np.sum(d * q, axis=1) / det)
+
+
+def test_hits_are_the_double_precision_solution_on_the_hit_face():
+    """Embree's float32 t, u, v (whose last bits depend on its version and the CPU's vector
+    unit) are replaced by the double-precision solution on the face it reports, rounded once."""
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=1.3)
+    mesh.apply_translation((0.2, 1.1, -0.4))
+    caster = RayCaster(mesh.vertices, mesh.faces)
+    rng = np.random.default_rng(4)
+    origins = rng.uniform(-0.3, 0.3, (500, 3)).astype(np.float32) + np.float32([0.2, 1.1, -0.4])
+    directions = rng.normal(size=(500, 3)).astype(np.float32)
+    hits = caster.intersect(origins, directions)
+    assert (hits.prim_ids >= 0).all()  # every ray starts inside the sphere
+    t, u, v = _double_hits(caster._triangles, origins, directions, hits.prim_ids)
+    for got, want in ((hits.distance, t), (hits.u, u), (hits.v, v)):
+        assert got.dtype == np.float32
+        np.testing.assert_array_equal(got, want.astype(np.float32))
+    # Points on the face: the barycentrics are inside it up to the float32 rounding.
+    assert (hits.u >= -1e-6).all() and (hits.v >= -1e-6).all() and (hits.u + hits.v <= 1 + 1e-6).all()
+
+
+def test_exact_hits_are_exact():
+    """An axis-aligned ray onto an axis-aligned face meets it at the exact distance (Embree's
+    own float32 answer here was 0.99999994 on some builds and CPUs, 1.0 on others)."""
+    caster, _ = box_caster()
+    origins = np.array([[0.25, 1.0, -0.5], [0.0, 2.0, 0.0], [1.0, 1.5, 1.0]])
+    distance, _ = caster.cast(origins, np.array([[0.0, -1.0, 0.0]]))
+    assert distance.tolist() == [1.0, 2.0, 1.5]
