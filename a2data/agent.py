@@ -72,23 +72,43 @@ class AgentConfig:
         return asdict(self)
 
 
+def libm(function, *arrays) -> np.ndarray:
+    """``function`` (one of :mod:`math`'s, i.e. the C library's) applied elementwise over
+    the broadcast float64 ``arrays``.
+
+    numpy's own ``sin``, ``cos`` and ``arctan2`` run SIMD kernels chosen for the CPU at run
+    time (AVX-512 machines take other kernels than AVX2 ones), whose last bits differ; the
+    poses written into shards are computed here instead, so that they are the same on
+    every x86-64 machine with the same C library.
+
+    >>> libm(math.atan2, [1.0, 0.0], -1.0).tolist() == [math.atan2(1.0, -1.0), math.pi]
+    True
+    >>> libm(math.sin, np.zeros((0, 2))).shape
+    (0, 2)
+    """
+    values = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in arrays))
+    shape = values[0].shape
+    flat = [v.ravel().tolist() for v in values]
+    return np.fromiter(map(function, *flat), np.float64, count=values[0].size).reshape(shape)
+
+
 def yaw_to_quaternion(yaw: float | np.ndarray) -> np.ndarray:
     """Yaw about +Y (rad) → quaternion ``[x, y, z, w]`` = ``[0, sin θ/2, 0, cos θ/2]``.
 
     >>> yaw_to_quaternion(0.0).tolist()
     [0.0, 0.0, 0.0, 1.0]
     """
-    yaw = np.asarray(yaw, dtype=np.float64)
-    q = np.zeros(yaw.shape + (4,))
-    q[..., 1] = np.sin(yaw / 2)
-    q[..., 3] = np.cos(yaw / 2)
+    half = np.asarray(yaw, dtype=np.float64) / 2
+    q = np.zeros(half.shape + (4,))
+    q[..., 1] = libm(math.sin, half)
+    q[..., 3] = libm(math.cos, half)
     return q
 
 
 def quaternion_to_yaw(q: np.ndarray) -> np.ndarray:
     """Inverse of :func:`yaw_to_quaternion` for yaw-only quaternions ``[x, y, z, w]``."""
     q = np.asarray(q, dtype=np.float64)
-    return 2.0 * np.arctan2(q[..., 1], q[..., 3])
+    return 2.0 * libm(math.atan2, q[..., 1], q[..., 3])
 
 
 def heading_vector(yaw: float | np.ndarray) -> np.ndarray:
@@ -96,13 +116,12 @@ def heading_vector(yaw: float | np.ndarray) -> np.ndarray:
 
     A rotation by θ about +Y maps (0, 0, −1) to (−sin θ, 0, −cos θ).
     """
-    yaw = np.asarray(yaw, dtype=np.float64)
-    return np.stack([-np.sin(yaw), -np.cos(yaw)], axis=-1)
+    return np.stack([-libm(math.sin, yaw), -libm(math.cos, yaw)], axis=-1)
 
 
 def yaw_from_direction(dx: float | np.ndarray, dz: float | np.ndarray) -> np.ndarray:
     """Yaw (rad) whose heading is the x-z direction (dx, dz)."""
-    return np.arctan2(-np.asarray(dx, dtype=np.float64), -np.asarray(dz, dtype=np.float64))
+    return libm(math.atan2, -np.asarray(dx, dtype=np.float64), -np.asarray(dz, dtype=np.float64))
 
 
 def wrap_angle(angle: float | np.ndarray) -> np.ndarray:

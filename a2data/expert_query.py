@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, heading_vector, wrap_angle, yaw_from_direction
+from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, AgentConfig, heading_vector, libm, wrap_angle, yaw_from_direction
 from .errors import InputError
 from .expert import ExpertConfig
 from .navmap import NavMap
@@ -135,7 +135,7 @@ class ExpertQuery:
         self._half_turn = math.radians(agent.turn_deg) / 2
         # aim candidates: look-ahead circle points, each sampled as NavMap.segment_free does
         angles = np.arange(config.aim_directions) * (2 * math.pi / config.aim_directions)
-        self._circle = expert.lookahead * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        self._circle = expert.lookahead * np.stack([libm(math.cos, angles), libm(math.sin, angles)], axis=1)
         samples = int(np.ceil(expert.lookahead / (self.navmap.resolution / 4))) + 1
         self._aim_t = np.linspace(0.0, 1.0, samples)
         # headings yaw + k·turn, k = 0, 1, -1, 2, -2, ...; forward steps sampled as sim.forward_step does

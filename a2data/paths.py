@@ -387,7 +387,7 @@ class PathFinder:
         if len(candidates) == 0 or n == 0:
             return distance, chosen
         cost = start_cost[candidates][None, :] + np.linalg.norm(goals[:, None, :] - self.nodes[candidates][None], axis=2)
-        order = np.argsort(cost, axis=1)
+        order = np.argsort(cost, axis=1, kind="stable")  # ties in input order, whatever sort the CPU runs
         mask_args, steps = self._nav_grid.arguments(self.config)
         first = first_free(*mask_args, goals, self.nodes, candidates[order], *steps)
         hit = np.nonzero(first >= 0)[0]

@@ -356,7 +356,7 @@ def mesh_object_ids(house: House, mesh_path: Path, arrays: MeshArrays, config: M
     if "segment_id" in attributes and house.segments:
         segment_ids = np.array([house.field(r, "id", int) for r in house.segments], np.int64)
         object_ids = np.array([house.field(r, "object_index", int) for r in house.segments], np.int64)
-        order = np.argsort(segment_ids)
+        order = np.argsort(segment_ids, kind="stable")
         faces = attributes["segment_id"]
         slot = np.clip(np.searchsorted(segment_ids[order], faces), 0, len(order) - 1)
         hit = segment_ids[order][slot] == faces
