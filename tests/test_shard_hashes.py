@@ -2,9 +2,16 @@
 
 Refactors and speed work must keep every episode exactly as it was. A change that
 alters episodes on purpose (a fix) updates the digests below, and its commit message
-says why. The digests are for this project's reference environment (the pinned
-torch/numpy/embree and zlib of the README's install); another zlib may compress the
-PNGs differently, other library builds round floats differently.
+says why.
+
+The digests hold for the environment they were pinned in (:data:`PINNED_ENVIRONMENT`,
+which ``requirements/lock.txt`` installs): another pyarrow writes other file bytes for
+the same rows (its version is in every Parquet footer), another manifold3d triangulates
+the generated walls otherwise. So each action pins two digests: the files', and the rows'
+(every decoded value), and a failure says which of them moved and which installed
+versions differ from the pinned ones. The CPU is recorded but should not matter: ray
+hits are recomputed in double precision (:mod:`a2data.hitrefine`), angles come from the
+C library, sorts that meet ties are stable.
 """
 
 from __future__ import annotations
@@ -12,31 +19,74 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
+from a2data.provenance import differences
 from dataset_fixtures import build_dataset
 
 ACTIONS = ("goTo", "goPast", "goInto", "goThrough", "exit")
 SCENES = ("procedural:0", "procedural:5?rooms=8")
 
 PINNED = {
-    "goTo": "d7f0b7e58de6609cefe9f3cb665916b2719ecf3dc7686f4b3f12087f401c478c",
-    "goPast": "ca551bd85755be0871021050a01c2b0a0d4cf0252408ce43bfe4754b768a6023",
-    "goInto": "b8392689493d6d0015c611dfd1b3159405a2bd2abadb0503325817c52af9efcb",
-    "goThrough": "e71c769a34c2052e6d1d1105f86af38fbc43acb2fb9519cc641d7fd43cb07edd",
-    "exit": "12ef44dae07f6ca1d446ddefc77d34d50bcd7ce576b58df6de4a496b2b96d77b",
+    "goTo": "0aae7377d6e21e2beb3133d2889ea6e515c9878cc07a1d6f9e4319a1c8b9b575",
+    "goPast": "f0224eea62fff71d4160ee4f946ef6cf7adff21321dbd580bac8712a775638d3",
+    "goInto": "d8b90b701379717cb528d0cb3b5e0b5e47fb580984379f764b5e43284762b897",
+    "goThrough": "b3693f01d30b8cca3c04e1e9879027a9e33dae83b52735337b3c1636dc2bd8a4",
+    "exit": "c84b2be18265e59d13b63d96befe17b8f4dc2ce367268411b5322b3ef6680d0d",
 }
+"""action → sha256 over (relative path, file sha256) of its shards."""
+
+PINNED_ROWS = {
+    "goTo": "46cab8d5f2974b46688afdd1f8dd4fd4cf2704d591f9830f5123e3b2bede1d37",
+    "goPast": "0327e4d59597cc9271a7d967d9130de5b38270b79f49f9555c59b2535c081d7d",
+    "goInto": "343b7f555bd0e62b012af410bf2f060bfb38eb88c0a350d2f2336cacacaa167c",
+    "goThrough": "e63df985475ca1e379c1d87cede1d3224651ff15a4e6aa0299f2fa2a4a4fcbd4",
+    "exit": "46e68fb607abf0e3650747a430377b4f3ade9915f200111ff5f1adee93a1bc50",
+}
+"""action → sha256 over (relative path, every decoded value) of its shards: what a change of
+the Parquet writer leaves alone."""
+
+PINNED_ENVIRONMENT = {
+    "numpy": "2.4.6",
+    "scipy": "1.17.1",
+    "numba": "0.68.1",
+    "llvmlite": "0.50.0",
+    "embreex": "4.4.0.post1",
+    "manifold3d": "4.0.0",
+    "trimesh": "5.2.5",
+    "opencv": "5.1.0.95",
+    "pyarrow": "26.0.1",
+    "pillow": "13.0.0",
+    "python": "3.11.7",
+    "zlib": "1.2.13",
+    "cpu": "x86_64 X86_V3",
+}
+""":func:`a2data.provenance.environment` where the digests were pinned."""
 
 
 def shards_digest(dataset: Path, action: str) -> str:
     """SHA-256 over (relative path, file sha256) of every shard of ``action``, in path order."""
     digest = hashlib.sha256()
-    files = sorted((dataset / "data" / action).rglob("*.parquet"))
-    assert files, f"no shards for {action}"
-    for file in files:
+    for file in _shards(dataset, action):
         digest.update(file.relative_to(dataset).as_posix().encode())
         digest.update(hashlib.sha256(file.read_bytes()).digest())
     return digest.hexdigest()
+
+
+def rows_digest(dataset: Path, action: str) -> str:
+    """SHA-256 over (relative path, ``repr`` of every row's decoded values) of every shard of ``action``."""
+    digest = hashlib.sha256()
+    for file in _shards(dataset, action):
+        digest.update(file.relative_to(dataset).as_posix().encode())
+        digest.update(repr(pq.read_table(file).to_pylist()).encode())
+    return digest.hexdigest()
+
+
+def _shards(dataset: Path, action: str) -> list[Path]:
+    files = sorted((dataset / "data" / action).rglob("*.parquet"))
+    assert files, f"no shards for {action}"
+    return files
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +96,14 @@ def small_build(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("action", ACTIONS)
 def test_shards_match_pinned_digest(small_build: Path, action: str) -> None:
-    assert shards_digest(small_build, action) == PINNED[action], (
-        f"{action} shards changed: episodes differ from the pinned build "
-        "(update PINNED only for a deliberate change, and say why in the commit)"
-    )
+    files, rows = shards_digest(small_build, action), rows_digest(small_build, action)
+    if (files, rows) == (PINNED[action], PINNED_ROWS[action]):
+        return
+    versions = differences(PINNED_ENVIRONMENT)
+    what = ("the rows are the pinned ones, the files' bytes are not" if rows == PINNED_ROWS[action]
+            else "the episodes differ from the pinned build")
+    why = (f"installed versions differ from the pinned environment: {'; '.join(versions)} "
+           f"(install requirements/lock.txt to compare)" if versions else
+           "in the pinned environment: update PINNED and PINNED_ROWS only for a deliberate change, and say why "
+           "in the commit")
+    pytest.fail(f"{action} shards changed: {what}; {why}")
