@@ -65,8 +65,17 @@ def cpu_level() -> str:
             from numpy.core._multiarray_umath import __cpu_features__ as features
         except ImportError:
             return machine
-    levels = [level for level in ("X86_V4", "X86_V3", "X86_V2") if features.get(level)]
+    levels = [level for level, needs in _X86_LEVELS if all(features.get(f) for f in needs)]
     return f"{machine} {levels[0]}" if levels else machine
+
+
+_X86_LEVELS = (
+    ("X86_V4", ("AVX512F", "AVX512CD", "AVX512BW", "AVX512DQ", "AVX512VL")),
+    ("X86_V3", ("AVX2", "FMA3", "F16C")),
+    ("X86_V2", ("SSE42", "POPCNT")),
+)
+"""x86-64 micro-architecture levels by the CPU features numpy reports (every numpy 2 names
+these features; only some versions name the levels themselves)."""
 
 
 def environment() -> dict[str, str]:
