@@ -281,8 +281,9 @@ def test_readme_main_command_builds_a_valid_dataset(tmp_path):
     """The README's first command, on the full train manifest (fewer episodes), read
     back and validated: schema, counts, paths, expert replays, goal images."""
     head = (ROOT / "README.md").read_text().splitlines()[:6]
-    assert any(line.startswith("pip install -e . && a2data build --action goInto --scenes manifests/train.txt")
-               for line in head)
+    assert any(line.startswith("pip install -c requirements/lock.txt -e . && "
+                               "a2data build --action goInto --scenes manifests/train.txt") for line in head)
+    assert (ROOT / "requirements" / "lock.txt").is_file()
     out = tmp_path / "main"
     code = main(["build", "--action", "goInto", "--scenes", str(ROOT / "manifests/train.txt"), "--out", str(out),
                  "--episodes-per-scene", "2", "--shard-size", "2", "--no-progress"])
