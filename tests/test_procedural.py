@@ -377,7 +377,7 @@ def test_uri_options_and_identity():
 @pytest.mark.parametrize(
     "query, option",
     [("colour=red", "colour"), ("rooms=many", "rooms"), ("rooms=0", "rooms"), ("rooms=9-4", "rooms"),
-     ("floors=0", "floors"), ("furniture=maybe", "furniture"), ("open_plan=2", "open_plan")],
+     ("floors=0", "floors"), ("furniture=maybe", "furniture"), ("open_plan=2", "open_plan"), ("layout=fancy", "layout")],
 )  # fmt: skip
 def test_bad_options_name_uri_and_option(query, option):
     text = f"procedural:1?{query}"
@@ -413,3 +413,70 @@ def test_stored_furniture_primitives_are_trimeshs_primitives():
         assert stored.dtype == np.float64 and not stored.flags.writeable
         assert np.array_equal(stored, soup), kind
         assert stored.min() >= 0.0 and stored.max() <= 1.0
+
+
+# -- layout=real: closets, en-suites, pantries, WCs, doors side by side, L/T hallways ----------------
+REAL_SEEDS = range(12)
+
+
+@pytest.fixture(scope="module")
+def real_houses():
+    return {seed: load_scene(f"procedural:{seed}?layout=real&furniture=0") for seed in REAL_SEEDS}
+
+
+def test_layout_option_names_what_it_expects():
+    with pytest.raises(SceneError, match=r"layout='fancy' is invalid; expected one of classic, real"):
+        load(parse_uri("procedural:1?layout=fancy"))
+    assert scenes_equal(load_scene("procedural:3?layout=classic"), generate_house(3))
+    assert CONFIG.layout == "classic"
+
+
+def test_real_layouts_tile_the_footprint_and_every_room_is_reachable(real_houses):
+    for scene in real_houses.values():
+        total = 0.0
+        for region in scene.regions:
+            poly = region.floor_polygon
+            step = np.roll(poly, -1, axis=0) - poly
+            assert np.all(np.min(np.abs(step), axis=1) < 1e-9) and signed_area(poly) > 0
+            total += signed_area(poly)
+        tri = scene.vertices[scene.faces].astype(np.float64)
+        floors = np.isin(scene.face_object_ids, [o.id for o in scene.objects if o.category == "floor"])
+        up = triangle_normals(tri)[:, 1] > 0.9
+        top_area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)[floors & up].sum()
+        assert top_area == pytest.approx(total, rel=1e-4)
+        for door in scene.doors:
+            door_axis(scene, door)
+            door_axis(scene, replace(door, region_ids=door.region_ids[::-1]))
+    test_every_room_reachable_through_doors(real_houses, load_scene("procedural:4?layout=real&floors=2"))
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_real_layouts_stay_walkable_and_connected(seed):
+    test_furnished_rooms_stay_walkable_and_connected({seed: load_scene(f"procedural:{seed}?layout=real")}, seed)
+
+
+def test_real_layouts_have_what_real_homes_have(real_houses):
+    labels = {r.label for s in real_houses.values() for r in s.regions}
+    assert {"closet", "pantry", "wc", "bathroom", "hallway"} <= labels
+    small = two_rooms = side_by_side = corner = branched = 0
+    for scene in real_houses.values():
+        half = scene.metadata["wall_thickness"] / 2
+        rooms_of = {r.id: {other for d in scene.doors if r.id in d.region_ids for other in d.region_ids} - {r.id}
+                    for r in scene.regions}
+        for region in scene.regions:
+            small += signed_area(region.floor_polygon) < 2.0
+            two_rooms += region.label == "bathroom" and len(rooms_of[region.id]) >= 2
+            branched += region.label == "hallway" and len(region.floor_polygon) > 4
+        centres = np.array([d.center[[0, 2]] for d in scene.doors])
+        gaps = np.linalg.norm(centres[:, None] - centres[None], axis=2) - [[(a.width + b.width) / 2 for b in scene.doors]
+                                                                            for a in scene.doors]
+        np.fill_diagonal(gaps, np.inf)
+        side_by_side += int(np.sum(gaps < 0.5)) // 2
+        for door in scene.doors:
+            poly = scene.region(door.region_ids[0]).floor_polygon
+            axis = door_axis(scene, door)
+            ends = door.center[[0, 2]][axis] + np.array([-1, 1]) * door.width / 2
+            corners = poly[np.abs(poly[:, 1 - axis] - door.center[[0, 2]][1 - axis]) < 1e-6][:, axis]
+            corner += bool(len(corners)) and np.min(np.abs(ends[:, None] - corners[None])) - half < 0.15
+    assert small >= 10 and two_rooms >= 2 and side_by_side >= 2 and corner >= 5 and branched >= 2, \
+        (small, two_rooms, side_by_side, corner, branched)

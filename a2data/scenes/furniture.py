@@ -69,6 +69,8 @@ ROOM_FURNITURE = {
     "hallway": ("plant", "narrow shelf"),
     "closet": ("narrow shelf", "narrow shelf"),
     "laundry": ("washing machine", "washing machine", "sink", "narrow shelf"),
+    "pantry": ("narrow shelf", "narrow shelf"),
+    "wc": ("toilet", "sink"),
 }
 """Groups tried, in order of importance, per room type; a tuple lists alternatives, first that fits wins."""
 

@@ -47,9 +47,11 @@ FLOOR_KINDS = {
     "hallway": ("wood", "tiles"),
     "office": ("carpet", "wood"),
     "closet": ("wood", "carpet"),
+    "pantry": ("tiles", "wood"),
+    "wc": ("tiles",),
 }
 """Floor texture families each room type draws from."""
-WALL_KINDS = {"bathroom": ("tiles", "plaster"), "kitchen": ("plaster", "tiles")}
+WALL_KINDS = {"bathroom": ("tiles", "plaster"), "kitchen": ("plaster", "tiles"), "wc": ("tiles", "plaster")}
 """Wall texture families per room type; other types draw from ``DEFAULT_WALL_KINDS``."""
 DEFAULT_WALL_KINDS = ("plaster", "stripes", "plaster")
 

@@ -1,4 +1,4 @@
-"""Procedural houses: the built-in scene source ``procedural:<seed>[?rooms=8&floors=2]``.
+"""Procedural houses: the built-in scene source ``procedural:<seed>[?rooms=8&floors=2&layout=real]``.
 
 A house is generated in four steps, all randomness drawn from
 ``np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stage, index)))``
@@ -8,7 +8,8 @@ furniture off leaves the layout and textures unchanged:
 1. **Footprint** — a rectangle or an L, sized from the room count
    (:mod:`a2data.scenes.floorplan`).
 2. **Layout** per storey — rooms, room types and doorways on the footprint, in 2-D
-   (:mod:`a2data.scenes.floorplan`).
+   (:mod:`a2data.scenes.floorplan`); ``layout=real`` adds closets, en-suites,
+   pantries, WCs, doors side by side and L/T hallways (:class:`RealLayoutConfig`).
 3. **Structure** — wall slabs along the room outlines unioned with manifold3d,
    minus door-opening boxes; a floor slab per room (top at the storey's
    ``floor_y``); a downward-facing ceiling per room. Storey ``k`` stands on
@@ -41,6 +42,71 @@ CUT_MARGIN = 0.05
 """How far (m) door-cutting boxes reach past the wall faces and below the floor."""
 DIMENSION_SNAP = 0.01
 """Wall thickness and height are drawn to this step (m)."""
+LAYOUTS = ("classic", "real")
+"""Floor-plan styles (URI option ``layout``): ``classic`` is the plan every seed has
+always had; ``real`` adds what real homes have and classic plans lack (see
+:class:`RealLayoutConfig`)."""
+
+
+@dataclass(frozen=True)
+class RealLayoutConfig:
+    """What ``layout=real`` adds to a plan: small rooms carved out of room corners
+    (closets and walk-in wardrobes off bedrooms, en-suite bathrooms opening onto the
+    bedroom and a second room, pantries off kitchens, WCs off hallways with their door
+    beside the next room's, linen closets that narrow a hallway), L- and T-shaped
+    hallways, and doors that may stand in a room's corner. Sizes are (low, high) on
+    centrelines, (depth, width) for carved rooms: depth across the wall they open on."""
+
+    hallway_probability: float = 0.9
+    """Chance of a hallway strip (it replaces ``hallway_probability``)."""
+    hallway_min_rooms: int = 4
+    """Fewest rooms per storey for a hallway strip."""
+    hallway_width: tuple[float, float] = (1.4, 1.7)
+    """Width of the main hallway strip (m)."""
+    branch_probability: float = 0.75
+    """Chance of a branch off the hallway (an L when it leaves at an end, else a T)."""
+    branch_end_probability: float = 0.4
+    """Chance that the branch leaves at an end of the hallway (an L)."""
+    branch_width: tuple[float, float] = (1.0, 1.3)
+    """Width of the branch (m): narrower than the hallway it leaves."""
+    branch_reach: tuple[float, float] = (0.45, 1.0)
+    """Length of the branch as a fraction of the depth of the side it runs into."""
+    corner_clearance: float = 0.08
+    """Least distance (m) from a doorway's side to the face of a wall meeting its wall."""
+    door_width: tuple[float, float] = (0.6, 0.85)
+    """Clear width of the doors of carved rooms (m)."""
+    closet_probability: float = 0.8
+    """Chance of a closet off each bedroom."""
+    walk_in_probability: float = 0.4
+    """Chance that a bedroom's closet is a walk-in wardrobe."""
+    closet_size: tuple[tuple[float, float], tuple[float, float]] = ((0.6, 0.8), (1.0, 1.9))
+    """Reach-in closet (depth, width)."""
+    walk_in_size: tuple[tuple[float, float], tuple[float, float]] = ((1.1, 1.5), (1.2, 1.8))
+    """Walk-in wardrobe (depth, width)."""
+    ensuite_probability: float = 0.8
+    """Chance of an en-suite bathroom off one bedroom, also opening onto the room beside it."""
+    ensuite_size: tuple[tuple[float, float], tuple[float, float]] = ((1.5, 2.0), (1.6, 2.2))
+    """En-suite bathroom (depth, width)."""
+    pantry_probability: float = 0.7
+    """Chance of a pantry off the kitchen."""
+    pantry_size: tuple[tuple[float, float], tuple[float, float]] = ((0.8, 1.2), (0.9, 1.4))
+    """Pantry (depth, width)."""
+    wc_probability: float = 0.8
+    """Chance of a WC carved from a room beside the hallway, its door beside that room's."""
+    wc_size: tuple[tuple[float, float], tuple[float, float]] = ((1.1, 1.5), (0.9, 1.2))
+    """WC (depth into the room, width along the hallway)."""
+    side_gap: tuple[float, float] = (0.04, 0.12)
+    """Wall (m) between two doors side by side, besides the wall they share."""
+    linen_probability: float = 0.5
+    """Chance of a linen closet that narrows the hallway at one end."""
+    linen_size: tuple[tuple[float, float], tuple[float, float]] = ((0.5, 0.6), (0.9, 1.4))
+    """Linen closet (depth, taken off the hallway's width; width along the hallway)."""
+    min_left: tuple[float, float] = (1.6, 1.0)
+    """Least room (m) a carve leaves its room: behind it (depth direction), beside it."""
+    min_hallway_left: float = 0.8
+    """Least hallway width (m, on centrelines) a linen closet leaves."""
+
+
 
 
 @dataclass(frozen=True)
@@ -121,6 +187,10 @@ class ProceduralConfig:
     """Step (m) off a structure face along its normal to find the room it faces."""
     layout_attempts: int = 40
     """Layouts tried per storey before giving up."""
+    layout: str = "classic"
+    """Floor-plan style, one of :data:`LAYOUTS`; URI option ``layout``."""
+    real: RealLayoutConfig = field(default_factory=RealLayoutConfig)
+    """What ``layout="real"`` adds."""
 
     def __post_init__(self) -> None:
         errors = []
@@ -138,6 +208,8 @@ class ProceduralConfig:
                      "l_room_probability", "hallway_probability"):  # fmt: skip
             if not 0 <= getattr(self, name) <= 1:
                 errors.append(f"{name} must be a probability in [0, 1], got {getattr(self, name)}")
+        if self.layout not in LAYOUTS:
+            errors.append(f"layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
         if self.door_height[1] >= self.wall_height[0] or self.opening_header >= self.wall_height[0]:
             errors.append(f"door_height {self.door_height} must stay below wall_height {self.wall_height}")
         if errors:
@@ -168,6 +240,7 @@ URI_OPTIONS = {
     "furniture": ("furniture", _parse_bool, "0/1, true/false, yes/no or on/off"),
     "ceilings": ("ceilings", _parse_bool, "0/1, true/false, yes/no or on/off"),
     "open_plan": ("open_plan_probability", _parse_probability, "a probability between 0 and 1"),
+    "layout": ("layout", str, f"one of {', '.join(LAYOUTS)}"),
 }
 """URI option -> (config field, parser, what is expected)."""
 
@@ -258,14 +331,23 @@ def _fan(polygon: np.ndarray, y: float) -> np.ndarray:
     return np.stack([np.repeat(points[:1], k - 2, axis=0), points[1:-1], points[2:]], axis=1)
 
 
-def _slab(polygon: np.ndarray, y0: float, y1: float, bottom: bool) -> np.ndarray:
-    """Closed prism (or one open at the bottom) over a polygon between heights y0 < y1; (m, 3, 3)."""
-    top = _fan(polygon, y1)[:, ::-1]
+def _cover(polygon: np.ndarray, cells: np.ndarray | None, y: float) -> np.ndarray:
+    """Triangles (m, 3, 3) covering a room at height y, facing down: a fan of its outline, or
+    two per rectangle of ``cells`` (outlines with several reflex corners have no valid fan)."""
+    if cells is None:
+        return _fan(polygon, y)
+    return np.concatenate([_fan(np.array([[x0, z0], [x1, z0], [x1, z1], [x0, z1]]), y) for x0, z0, x1, z1 in cells])
+
+
+def _slab(polygon: np.ndarray, y0: float, y1: float, bottom: bool, cells: np.ndarray | None = None) -> np.ndarray:
+    """Closed prism (or one open at the bottom) over a polygon between heights y0 < y1; (m, 3, 3).
+    ``cells``: rectangles tiling the polygon, for its top and bottom (see :func:`_cover`)."""
+    top = _cover(polygon, cells, y1)[:, ::-1]
     p = np.stack([polygon[:, 0], np.full(len(polygon), y0), polygon[:, 1]], axis=1)
     q = np.roll(p, -1, axis=0)
     up = np.array([0.0, y1 - y0, 0.0])
     sides = np.concatenate([np.stack([p, q + up, q], axis=1), np.stack([p, p + up, q + up], axis=1)])
-    parts = [top, sides] + ([_fan(polygon, y0)] if bottom else [])
+    parts = [top, sides] + ([_cover(polygon, cells, y0)] if bottom else [])
     return np.concatenate(parts)
 
 
@@ -328,10 +410,11 @@ def _structure(rooms: list[Room], doors: list[Doorway], storey: float, thickness
         pieces.append(PlacedPiece("wall", -1, walls, None))
         for room in level_rooms:
             open_bottom = level > 0 and config.ceilings  # the ceiling below closes the slab
-            slab = _slab(room.polygon, floor_y - config.slab_thickness, floor_y, not open_bottom)
+            cells = room.cells if config.layout == "real" else None
+            slab = _slab(room.polygon, floor_y - config.slab_thickness, floor_y, not open_bottom, cells)
             pieces.append(PlacedPiece("floor", room.id, slab, None))
             if config.ceilings:
-                pieces.append(PlacedPiece("ceiling", room.id, _fan(room.polygon, floor_y + wall_height), None))
+                pieces.append(PlacedPiece("ceiling", room.id, _cover(room.polygon, cells, floor_y + wall_height), None))
     return pieces
 
 
