@@ -69,7 +69,16 @@ class RoomConfig:
     level_step: float = 0.05
     """Clearance step (m) of the watershed's immersion."""
     min_room_area: float = 1.0
-    """Rooms of less navigable area (m²) are merged into their neighbour."""
+    """Rooms of less navigable area (m²) are merged into their neighbour unless a door
+    closes them off (closets, pantries, WCs): see ``min_closed_area``."""
+    min_closed_area: float = 0.1
+    """Least navigable area (m²) of a small room closed off by door headers or narrow
+    jamb pairs (every way out is under a header or through a passage no wider than
+    ``max_closed_width``); smaller pieces are slivers beside a door frame."""
+    max_closed_width: float = 0.6
+    """Widest passage (m of navigable width) between full-height jambs that closes off a
+    small room: a door's clear width less the agent's margins on both sides; the opening
+    of a nook beside a closet is wider."""
     use_headers: bool = True
     """Cut at door headers (step 1); off, only the clearance field splits rooms."""
     use_passages: bool = True
@@ -223,9 +232,10 @@ def _basin_pairs(basins: np.ndarray, clearance: np.ndarray):
     return keys, saddle, boundary
 
 
-def _passage_is_doorway(boundary: np.ndarray, jamb_distance_cells: np.ndarray, resolution: float, config: RoomConfig) -> bool:
-    """A narrow passage between two basins counts as a doorway: not wider than a door,
-    with full-height structure at both ends."""
+def _passage_doorway_width(boundary: np.ndarray, jamb_distance_cells: np.ndarray, resolution: float,
+                           config: RoomConfig) -> float | None:
+    """Width (m) of a narrow passage between two basins when it counts as a doorway (not
+    wider than a door, full-height structure at both ends), else None."""
     xz = boundary.astype(np.float64) * resolution
     centred = xz - xz.mean(axis=0)
     if len(xz) > 1:
@@ -235,10 +245,10 @@ def _passage_is_doorway(boundary: np.ndarray, jamb_distance_cells: np.ndarray, r
         along = np.zeros(1)
     width = float(along.max() - along.min()) + resolution
     if width > config.max_door_width:
-        return False
+        return None
     ends = boundary[[int(np.argmin(along)), int(np.argmax(along))]]
     reach = jamb_distance_cells[ends[:, 0], ends[:, 1]] * resolution
-    return bool(np.all(reach <= config.jamb_distance))
+    return width if bool(np.all(reach <= config.jamb_distance)) else None
 
 
 def segment_level(navmap: NavMap, overhead: np.ndarray | None, full_height: np.ndarray | None,
@@ -276,6 +286,7 @@ def segment_level(navmap: NavMap, overhead: np.ndarray | None, full_height: np.n
             a = parent[a]
         return a
 
+    doorways = []  # (basin, basin, width) of the passages kept as doorways
     if config.use_passages and count > 1:
         keys, saddle, boundary = _basin_pairs(basins, clearance)
         if full_height is not None and full_height.any():
@@ -287,7 +298,9 @@ def segment_level(navmap: NavMap, overhead: np.ndarray | None, full_height: np.n
             if ra == rb:
                 continue
             narrow = saddle[index] <= config.saddle_ratio * min(peak[ra], peak[rb])
-            if narrow and _passage_is_doorway(boundary[index], jamb, res, config):
+            width = _passage_doorway_width(boundary[index], jamb, res, config) if narrow else None
+            if width is not None:
+                doorways.append((int(keys[index, 0]), int(keys[index, 1]), width))
                 continue
             keep, drop = (ra, rb) if ra < rb else (rb, ra)
             parent[drop] = keep
@@ -295,10 +308,20 @@ def segment_level(navmap: NavMap, overhead: np.ndarray | None, full_height: np.n
     roots = np.array([root(a) for a in range(count)])
     labels = np.where(basins >= 0, roots[np.maximum(basins, 0)], -1).astype(np.int32)
     # Rooms too small to be one are dissolved and, with the header cells, handed to
-    # the room they touch.
+    # the room they touch, unless a door closes them off: every way out of them is
+    # under a header or through a jamb pair no wider than a door (a closet, a WC).
     area = np.bincount(labels[labels >= 0], minlength=count) * res**2
     small = area < config.min_room_area
-    labels[(labels >= 0) & small[np.maximum(labels, 0)]] = -1
+    exits = np.zeros(count, bool)
+    wide = np.zeros(count, bool)
+    for a, b, width in doorways:
+        for room in (roots[a], roots[b]):
+            exits[room] = True
+            wide[room] |= width > config.max_closed_width
+    near_header = cv2.dilate(headers.astype(np.uint8), _CROSS_KERNEL).astype(bool) & (labels >= 0)
+    exits[np.unique(labels[near_header])] = True
+    closed = exits & ~wide & (area >= config.min_closed_area)
+    labels[(labels >= 0) & (small & ~closed)[np.maximum(labels, 0)]] = -1
     labels = _grow_labels(labels, nav, steps=int(np.ceil(2 * max(config.max_door_width, 1.0) / res)) * 4)
     # Renumber by first cell in row-major order (deterministic and compact).
     flat = labels.ravel()

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from a2data import build, navmap, rooms
+from a2data import build, navmap, polygons, rooms
 from a2data.agent import AgentConfig
 from a2data.cli import main
 from a2data.entrances import find_entrances, region_mask
@@ -50,6 +50,27 @@ def two_rooms(gap: float, divider_height: float = 2.5) -> Scene:
     ]
     mesh = trimesh.util.concatenate(parts)
     return Scene("two-rooms", "test", mesh.vertices, mesh.faces, np.full(len(mesh.faces), -1), levels=(Level(0, 0.0),))
+
+
+def room_and_closet(gap: float) -> Scene:
+    """A 4 × 4 m room and a 1.1 × 1.1 m closet beside it, no ceiling, joined by a gap of
+    ``gap`` m in full-height walls (no header: only the jambs close the closet off)."""
+    t, h, c = 0.15, 2.5, 1.1
+    x1 = 4 + t + c
+    parts = [
+        _box([-t, -0.1, -t], [4 + t, 0.0, 4 + t]),
+        _box([4 + t, -0.1, -t], [x1 + t, 0.0, c + t]),
+        _box([-t, 0, -t], [0, h, 4 + t]),
+        _box([-t, 0, -t], [x1 + t, h, 0]),
+        _box([-t, 0, 4], [4 + t, h, 4 + t]),
+        _box([4, 0, c], [4 + t, h, 4]),
+        _box([4, 0, 0], [4 + t, h, c / 2 - gap / 2]),
+        _box([4, 0, c / 2 + gap / 2], [4 + t, h, c]),
+        _box([4, 0, c], [x1 + t, h, c + t]),
+        _box([x1, 0, 0], [x1 + t, h, c + t]),
+    ]
+    mesh = trimesh.util.concatenate(parts)
+    return Scene("room-and-closet", "test", mesh.vertices, mesh.faces, np.full(len(mesh.faces), -1), levels=(Level(0, 0.0),))
 
 
 def _navigable_iou(a, b, navmap) -> float:
@@ -98,6 +119,36 @@ def test_narrow_gap_between_walls_splits_a_wide_opening_does_not():
     assert len(infer_rooms(two_rooms(0.9), config=RoomConfig(use_headers=False))) == 2
     # Passage cue off, no header: nothing says where a room ends.
     assert len(infer_rooms(two_rooms(0.9), config=RoomConfig(use_passages=False))) == 1
+
+
+def test_a_closet_behind_a_jamb_pair_is_a_room_whatever_its_area():
+    # 0.7 m between full-height jambs closes the closet (0.6 m² navigable) off; a 1.0 m
+    # opening is wider than a door less the agent's margins: a nook of the room.
+    closet = infer_rooms(room_and_closet(0.7))
+    assert len(closet) == 2
+    assert min(np.ptp(r.floor_polygon, axis=0).max() for r in closet) < 1.6
+    assert len(infer_rooms(room_and_closet(1.0))) == 1
+
+
+REAL_HOUSE = "procedural:1022?layout=real"
+
+
+def test_small_rooms_and_en_suites_of_real_layouts():
+    """Closets, pantries and WCs (< 2 m²) are rooms; an en-suite bathroom keeps both of its doors."""
+    scene = load_scene(REAL_HOUSE)
+    navmaps = build_navmaps(scene)
+    found = infer_rooms(scene, navmaps)
+    navmap = navmaps[0]
+    small = [r for r in scene.regions if polygons.signed_area(r.floor_polygon) < 2.0]
+    assert len(small) >= 3 and {"closet", "pantry", "wc"} <= {r.label for r in small}
+    for truth in small:
+        assert max(_navigable_iou(truth, r, navmap) for r in found) >= 0.8, truth.label
+    doors_of = {r.id: [d for d in scene.doors if r.id in d.region_ids] for r in scene.regions}
+    assert any(r.label == "bathroom" and len(doors_of[r.id]) == 2 for r in scene.regions)
+    entrances = find_entrances(scene, navmaps, regions=found)
+    for door in scene.doors:
+        near = {e.region_id for e in entrances if np.linalg.norm(e.center[[0, 2]] - door.center[[0, 2]]) <= 0.5}
+        assert len(near) == 2, door
 
 
 def test_furniture_narrowing_a_room_is_not_a_doorway():
