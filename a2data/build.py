@@ -32,9 +32,10 @@ from .entrances import EntranceConfig
 from .errors import A2DataError, DatasetError, InputError, OutputError
 from .executors import probe_ray, run_local, run_ray
 from .expert import ExpertConfig
-from .navmap import NavMapConfig
+from .navmap import NavMapConfig, keep_navmaps, scene_navmaps
 from .paths import PathConfig
 from .render import RenderConfig
+from .rooms import RoomLabelConfig, label_rooms_clip
 from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
 from .scenes import SceneURI, load_scene, read_manifest
 from .seeds import derive_seed
@@ -120,6 +121,10 @@ class BuildConfig:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     vln: VLNConfig = field(default_factory=VLNConfig)
     """Chains and instructions of ``--action vln`` (recorded in the settings of vln only)."""
+    room_labels: RoomLabelConfig | None = None
+    """``--room-labels clip``: inferred rooms (``?regions=infer``/``auto``) named by CLIP
+    zero-shot classification of rendered views; None keeps them ``room``. Recorded in the
+    settings only when set."""
 
     def __post_init__(self) -> None:
         if self.action != VLN_ACTION:
@@ -154,6 +159,7 @@ class BuildConfig:
             "sampling": self.sampling,
             "expert": self.expert,
             **({"vln": self.vln} if self.action == VLN_ACTION else {}),
+            **({"room_labels": self.room_labels} if self.room_labels is not None else {}),
         })
 
 
@@ -207,11 +213,16 @@ def _context(task: ShardTask, config: BuildConfig):
     settings = (c.agent, c.navmap, c.entrances, c.paths, c.render, c.sampling)
 
     def prepare() -> SceneContext:
-        return prepare_scene(load_scene(task.uri), *settings)
+        scene = load_scene(task.uri)
+        if c.room_labels is not None and any(r.inferred for r in scene.regions):
+            navmaps = scene_navmaps(scene, c.agent, c.navmap)  # the maps the rooms were inferred on
+            scene = label_rooms_clip(scene, c.room_labels, navmaps)
+            keep_navmaps(scene, c.agent, c.navmap, navmaps)  # labels do not change the maps
+        return prepare_scene(scene, *settings)
 
     # keyed by the settings too: a second build in the same process (a notebook, a one-worker
     # build after another) with other map or sampling settings must not reuse this scene's maps
-    return _CONTEXTS.get_or_make((task.uri.text, json.dumps(to_json(settings), sort_keys=True)), prepare)
+    return _CONTEXTS.get_or_make((task.uri.text, json.dumps(to_json((*settings, c.room_labels)), sort_keys=True)), prepare)
 
 
 def run_task(task: ShardTask, config: BuildConfig, out: Path, progress=None) -> ShardResult:

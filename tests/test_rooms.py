@@ -195,6 +195,19 @@ def test_scene_cli_draws_and_labels_inferred_rooms(tmp_path, capsys):
     assert "expected one of infer, auto" in capsys.readouterr().err
 
 
+def test_build_labels_inferred_rooms_with_clip(tmp_path):
+    manifest = tmp_path / "m.txt"
+    manifest.write_text("procedural:3?rooms=4&regions=infer\n")
+    out = tmp_path / "ds"
+    assert main(["build", "--action", "goInto", "--scenes", str(manifest), "--out", str(out), "--episodes-per-scene", "3",
+                 "--shard-size", "3", "--workers", "1", "--no-progress", "--room-labels", "clip", "--clip-model", "ViT-S-32",
+                 "--clip-pretrained", "none"]) == 0
+    episodes = read_shard_records(next((out / "data" / "goInto").rglob("shard-*.parquet")))
+    assert len(episodes) == 3 and all(e.region_label in ROOM_VOCABULARY for e in episodes)
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["actions"]["goInto"]["settings"]["room_labels"]["clip_model"] == "ViT-S-32"
+
+
 def test_region_actions_build_on_a_mesh_without_sidecar(tmp_path):
     glb, side = export_scene(load_scene(HOUSE), tmp_path / "meshes")
     side.unlink()

@@ -8,6 +8,7 @@ from pathlib import Path
 from ..build import EXECUTORS, BuildConfig, build
 from ..sampling import ACTIONS, REJECTION_REASONS
 from ..vln.chain import VLN_REJECTION_REASONS
+from .scene import add_room_label_arguments, room_label_config
 
 _DEFAULTS = BuildConfig(action="goTo", scenes=Path("."))
 EPILOG_COLUMNS = 100
@@ -46,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds Ray gets to start or answer (default %(default)s)")
     parser.add_argument("--data-root", type=Path, default=None, help="resolve relative manifest entries against this folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_room_label_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,5 +66,6 @@ def run(args: argparse.Namespace) -> int:
         ray_timeout_s=args.ray_timeout,
         data_root=args.data_root,
         progress=not args.no_progress,
+        room_labels=room_label_config(args),
     )
     return build(config)

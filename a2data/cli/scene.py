@@ -23,6 +23,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--entrance-mode", choices=MODES, default=EntranceConfig.mode, help="entrance rule (default %(default)s)")
     parser.add_argument("--export", type=Path, metavar="DIR", help="write the scene as <DIR>/<scene>.glb + regions JSON")
     parser.add_argument("--data-root", type=Path, help="folder relative scene paths are resolved against")
+    add_room_label_arguments(parser)
+
+
+def add_room_label_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--room-labels`` and the CLIP model options (``a2data scene`` and ``a2data build``)."""
     labels = parser.add_argument_group("room labels (for rooms inferred with ?regions=infer or ?regions=auto)")
     labels.add_argument("--room-labels", choices=("room", "clip"), default="room",
                         help="'room' (default) or 'clip': zero-shot CLIP classification of rendered views")
@@ -31,6 +36,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     weights.add_argument("--clip-weights", type=Path, metavar="FILE", help="local weights file for the model")
     weights.add_argument("--clip-pretrained", metavar="TAG",
                          help="open_clip pretrained tag already in its cache; 'none' = random weights, for tests")
+
+
+def room_label_config(args: argparse.Namespace) -> RoomLabelConfig | None:
+    """The :class:`RoomLabelConfig` of ``--room-labels clip``; None for ``room``."""
+    if args.room_labels != "clip":
+        return None
+    return RoomLabelConfig(clip_model=args.clip_model, weights=args.clip_weights, pretrained=args.clip_pretrained)
 
 
 def describe(scene, navmaps, entrances) -> dict:
@@ -81,8 +93,7 @@ def run(args: argparse.Namespace) -> int:
     if args.room_labels == "clip":
         if not any(r.inferred for r in scene.regions):
             raise InputError("--room-labels clip names inferred rooms; add ?regions=infer (or ?regions=auto) to the scene URI")
-        config = RoomLabelConfig(clip_model=args.clip_model, weights=args.clip_weights, pretrained=args.clip_pretrained)
-        scene = label_rooms_clip(scene, config, navmaps)
+        scene = label_rooms_clip(scene, room_label_config(args), navmaps)
     entrances = find_entrances(scene, navmaps, EntranceConfig(mode=args.entrance_mode))
     summary = describe(scene, navmaps, entrances)
     if args.json:
