@@ -445,8 +445,8 @@ def _outer_contacts(rect, room_cells, index: int):
 def _carve(rng, room_cells, index: int, size, min_left, config: ProceduralConfig, accept=None, across_short: bool = False):
     """A (depth, width) rectangle carved out of a random corner of one of room ``index``'s
     cells, depth along either axis (or the cell's short one), leaving the cell ``min_left``
-    (in front, beside); ``accept(rect, depth_axis, contacts)`` may refuse a candidate or
-    name the room it opens onto. Returns (cell index, rect, accepted value) or None."""
+    (in front, beside); ``accept(rect, depth_axis, contacts)`` refuses a candidate (None) or
+    names what it opens onto. Returns (cell index, rect, accepted value) or None."""
     drawn = [snap(rng.uniform(*r), config.grid) for r in size]
     options = []
     for c, (x0, z0, x1, z1) in enumerate(room_cells[index]):
@@ -466,8 +466,8 @@ def _carve(rng, room_cells, index: int, size, min_left, config: ProceduralConfig
                 contacts = _outer_contacts(rect, room_cells, index)
                 if contacts is None:
                     continue
-                value = accept(rect, axis, contacts) if accept is not None else True
-                if value is not None and value is not False:
+                value = accept(rect, axis, contacts) if accept is not None else index
+                if value is not None:
                     options.append((c, rect, value))
     return options[int(rng.integers(len(options)))] if options else None
 
@@ -502,7 +502,8 @@ def _carve_annexes(rng, room_cells: list, labels: list, thickness: float, config
         # The WC's back wall lies on the hallway, whole; its door opens there, beside its room's.
         def on_hallway(rect, axis, contacts):
             edge = contacts.get(hall)
-            return edge is not None and edge[0] != axis and edge[3] - edge[2] >= (rect[3 - axis] - rect[1 - axis]) - EPS
+            whole = edge is not None and edge[0] != axis and edge[3] - edge[2] >= (rect[3 - axis] - rect[1 - axis]) - EPS
+            return hall if whole else None
         touching = _shared_walls([union_outline(c) for c in room_cells])
         hosts = [i for i in range(n) if labels[i] not in LEAF_ROOMS and i != hall and (min(i, hall), max(i, hall)) in touching]
         for host in rng.permutation(hosts):
@@ -514,11 +515,11 @@ def _carve_annexes(rng, room_cells: list, labels: list, thickness: float, config
     if bedrooms and rng.random() < real.ensuite_probability:
         def second_room(rect, axis, contacts):
             rooms = [r for r, e in contacts.items() if r < n and labels[r] not in LEAF_ROOMS and e[3] - e[2] >= door_room]
-            return rooms[int(rng.integers(len(rooms)))] + 1 if rooms else None
+            return rooms[int(rng.integers(len(rooms)))] if rooms else None
         for bedroom in rng.permutation(bedrooms):
             carved = _carve(rng, room_cells, int(bedroom), real.ensuite_size, real.min_left, config, second_room)
             if carved is not None:
-                add(int(bedroom), "bathroom", carved, (int(bedroom), carved[2] - 1))
+                add(int(bedroom), "bathroom", carved, (int(bedroom), carved[2]))
                 break
     for bedroom in bedrooms:
         if rng.random() < real.closet_probability:
