@@ -112,7 +112,11 @@ def test_doors_join_two_rooms_with_valid_widths(houses):
 
 
 def test_every_room_reachable_through_doors(houses, two_storey):
-    for scene in [*houses.values(), two_storey]:
+    assert_rooms_reachable_through_doors([*houses.values(), two_storey])
+
+
+def assert_rooms_reachable_through_doors(scenes):
+    for scene in scenes:
         for level in scene.levels:
             ids = {r.id for r in scene.regions_on_level(level.index)}
             neighbours = {i: set() for i in ids}
@@ -279,7 +283,10 @@ def walkable_grid(scene, level, res=0.05, radius=0.1, body=(0.05, 1.5)):
 
 @pytest.mark.parametrize("seed", [0, 3, 8])
 def test_furnished_rooms_stay_walkable_and_connected(houses, seed):
-    scene = houses[seed]
+    assert_walkable_and_connected(houses[seed])
+
+
+def assert_walkable_and_connected(scene):
     free, lo, res = walkable_grid(scene, 0)
     _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
     door_cells = [tuple(np.floor((d.center[[2, 0]] - lo[::-1]) / res).astype(int)) for d in scene.doors]
@@ -447,12 +454,12 @@ def test_real_layouts_tile_the_footprint_and_every_room_is_reachable(real_houses
         for door in scene.doors:
             door_axis(scene, door)
             door_axis(scene, replace(door, region_ids=door.region_ids[::-1]))
-    test_every_room_reachable_through_doors(real_houses, load_scene("procedural:4?layout=real&floors=2"))
+    assert_rooms_reachable_through_doors([*real_houses.values(), load_scene("procedural:4?layout=real&floors=2")])
 
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_real_layouts_stay_walkable_and_connected(seed):
-    test_furnished_rooms_stay_walkable_and_connected({seed: load_scene(f"procedural:{seed}?layout=real")}, seed)
+    assert_walkable_and_connected(load_scene(f"procedural:{seed}?layout=real"))
 
 
 def test_real_layouts_have_what_real_homes_have(real_houses):
