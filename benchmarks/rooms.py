@@ -18,6 +18,11 @@ matched true room (unmatched ones keep no name, so they count as false) and matc
 to the generator's doors exactly as benchmarks/entrances.py does (same side, within
 0.5 m).
 
+Real-layout houses (``layout=real``: closets, walk-in wardrobes, en-suite bathrooms
+opening onto two rooms, pantries, WCs, doors side by side and in corners, L/T
+hallways) are generated from seeds 3000+: tuning 3000-3024, held out 3025-3049. Small
+rooms (< 2 m² on centrelines) are counted apart: matched at IoU >= 0.5 or not.
+
 Main houses have no open-plan openings (``open_plan=0``: every opening is a framed
 door). Open-plan houses (``open_plan=1``) are reported apart, with and without the
 header cue: the generator's open-plan openings keep a 0.3 m header, which the method
@@ -39,11 +44,16 @@ from scipy.optimize import linear_sum_assignment
 
 from a2data.entrances import EntranceConfig, find_entrances, match_doors, region_mask
 from a2data.navmap import build_navmaps
+from a2data.polygons import signed_area
 from a2data.rooms import RoomConfig, infer_rooms
 from a2data.scenes import load_scene
 
 TUNING = range(1000, 1025)
 HELD_OUT = range(1025, 1050)
+REAL_TUNING = range(3000, 3025)
+REAL_HELD_OUT = range(3025, 3050)
+SMALL_ROOM = 2.0
+"""True rooms of less floor area (m², on centrelines) are small rooms (closets, pantries, WCs)."""
 
 
 def _masks(regions, navmaps, navigable_only: bool):
@@ -88,6 +98,8 @@ class Tally:
     matched_iou: list = dataclasses.field(default_factory=list)
     matched_area_iou: list = dataclasses.field(default_factory=list)
     matched_half: int = 0
+    small_rooms: int = 0
+    small_matched: int = 0
     over: int = 0
     under: int = 0
     doors: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(4, np.int64))
@@ -117,6 +129,9 @@ def evaluate(scene, config: RoomConfig, doors=None) -> Tally:
     tally.matched_iou = iou[rows, cols].tolist()
     tally.matched_area_iou = area_iou[rows, cols].tolist()
     tally.matched_half = int(np.sum(iou[rows, cols] >= 0.5))
+    small = [i for i, r in enumerate(truth) if r.floor_polygon is not None and signed_area(r.floor_polygon) < SMALL_ROOM]
+    good = {i for i, j in zip(rows, cols) if iou[i, j] >= 0.5}
+    tally.small_rooms, tally.small_matched = len(small), sum(i in good for i in small)
     tally.over, tally.under = _majority(true_nav, found_nav)
     name = {found[j].id: truth[i].id for i, j in zip(rows, cols) if iou[i, j] >= 0.5}
     entrances = find_entrances(scene, navmaps, EntranceConfig(), regions=found)
@@ -136,6 +151,9 @@ def report(title: str, t: Tally) -> None:
     print(f"  mean IoU of matched rooms: navigable cells {iou:.3f}, floor area {area:.3f} (target >= 0.85)")
     print(f"  true rooms matched at IoU >= 0.5: {t.matched_half}/{t.true_rooms} = {t.matched_half / max(t.true_rooms, 1):.3f} "
           f"(target >= 0.90)")
+    if t.small_rooms:
+        print(f"  small rooms (< {SMALL_ROOM:g} m²) matched at IoU >= 0.5: {t.small_matched}/{t.small_rooms} = "
+              f"{t.small_matched / t.small_rooms:.3f} (target >= 0.90)")
     print(f"  over-segmentation: {t.over} extra rooms; under-segmentation: {t.under} rooms merged into another")
     print(f"  entrances of inferred rooms vs doors: recall {f}/{d} = {f / max(d, 1):.3f}, "
           f"precision {m}/{e} = {m / max(e, 1):.3f} (targets >= 0.90 / 0.90)")
@@ -157,6 +175,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--procthor", nargs="*", type=Path, default=[], help="ProcTHOR house JSON files")
     parser.add_argument("--open-plan-houses", type=int, default=25, help="open-plan houses (seeds from 1025)")
+    parser.add_argument("--real-houses", type=int, default=25, help="held-out real-layout houses (seeds from 3025)")
     parser.add_argument("--speed-houses", type=int, default=10)
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -170,6 +189,12 @@ def main() -> None:
     report("all 50 houses (open_plan=0)", total(main_houses.values()))
     worst = sorted(main_houses.items(), key=lambda kv: min(kv[1].matched_iou or [0]))[:5]
     print("  lowest matched IoU: " + ", ".join(f"{s}: {min(t.matched_iou or [0]):.2f}" for s, t in worst))
+
+    real = run_houses(list(REAL_TUNING) + list(REAL_HELD_OUT)[: args.real_houses], "?layout=real", config)
+    report(f"real-layout tuning houses (seeds {REAL_TUNING.start}-{REAL_TUNING.stop - 1}, layout=real)",
+           total(real[s] for s in REAL_TUNING))
+    held = [s for s in REAL_HELD_OUT if s in real]
+    report(f"HELD-OUT real-layout houses (seeds {held[0]}-{held[-1]}, layout=real)", total(real[s] for s in held))
 
     seeds = list(HELD_OUT)[: args.open_plan_houses]
     report(f"open-plan houses (seeds {seeds[0]}-{seeds[-1]}, open_plan=1), headers on",
