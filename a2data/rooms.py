@@ -100,7 +100,7 @@ class RoomConfig:
     """Room box height (m) where no ceiling is seen above the room."""
 
     def __post_init__(self) -> None:
-        positive = ("ceiling_window", "max_door_width", "level_step", "polygon_tolerance", "default_height")
+        positive = ("ceiling_window", "max_door_width", "max_closed_width", "level_step", "polygon_tolerance", "default_height")
         bad = [name for name in positive if getattr(self, name) <= 0]
         if bad:
             raise InputError(f"RoomConfig: {', '.join(bad)} must be > 0")

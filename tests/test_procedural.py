@@ -12,12 +12,12 @@ import cv2
 import numpy as np
 import pytest
 
-from a2data.errors import SceneError
+from a2data.errors import InputError, SceneError
 from a2data.scenes import load_scene, parse_uri, scenes_equal
 from a2data.polygons import signed_area
 from a2data.scenes.furniture import CATEGORY_COLOURS
 from a2data.scenes.materials import triangle_normals
-from a2data.scenes.procedural import ProceduralConfig, generate_house, load
+from a2data.scenes.procedural import ProceduralConfig, RealLayoutConfig, generate_house, load
 
 SEEDS = range(10)
 CONFIG = ProceduralConfig()
@@ -436,6 +436,10 @@ def test_layout_option_names_what_it_expects():
         load(parse_uri("procedural:1?layout=fancy"))
     assert scenes_equal(load_scene("procedural:3?layout=classic"), generate_house(3))
     assert CONFIG.layout == "classic"
+    with pytest.raises(InputError, match="closet_probability must be a probability"):
+        RealLayoutConfig(closet_probability=2.0)
+    with pytest.raises(InputError, match="pantry_size must hold ranges"):
+        RealLayoutConfig(pantry_size=((1.2, 0.8), (0.9, 1.4)))
 
 
 def test_real_layouts_tile_the_footprint_and_every_room_is_reachable(real_houses):

@@ -24,7 +24,7 @@ the polygon edge. Door centres lie on the centreline at floor height.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import manifold3d
 import numpy as np
@@ -105,6 +105,19 @@ class RealLayoutConfig:
     """Least room (m) a carve leaves its room: behind it (depth direction), beside it."""
     min_hallway_left: float = 0.8
     """Least hallway width (m, on centrelines) a linen closet leaves."""
+
+    def __post_init__(self) -> None:
+        errors = []
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name.endswith("probability") and not 0 <= value <= 1:
+                errors.append(f"{f.name} must be a probability in [0, 1], got {value}")
+            ranges = value if f.name.endswith("_size") else (value,) if f.name.endswith(("_width", "_reach", "_gap")) else ()
+            for low, high in ranges:
+                if not 0 < low <= high:
+                    errors.append(f"{f.name} must hold ranges with 0 < low <= high, got {value}")
+        if errors:
+            raise InputError("RealLayoutConfig: " + "; ".join(errors))
 
 
 
