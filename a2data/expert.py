@@ -108,32 +108,56 @@ def follow_path(
 
     The steps run compiled (:func:`a2data.pursuit.follow`); this function re-plans when the
     loop asks it to."""
+    return follow_paths(navmap, pathfinder, [path], start_yaw, goal_yaw, agent, config)
+
+
+def follow_paths(
+    navmap: NavMap,
+    pathfinder: PathFinder,
+    paths: list[Polyline],
+    start_yaw: float,
+    goal_yaw: float | None = None,
+    agent: AgentConfig = AgentConfig(),
+    config: ExpertConfig = ExpertConfig(),
+) -> ExpertResult | None:
+    """One action list that walks ``paths`` in turn (each starting where the one before
+    ends): to within ``goal_tolerance`` of each path's end, with one STOP after the last.
+
+    A VLN chain's reference path may pass close to its own end, or to a later sub-goal,
+    before it gets there (go into a room, then back out past where it started): followed
+    as one path, the expert would STOP or cut across at the first approach and skip the
+    sub-goals in between. Followed sub-path by sub-path, it reaches every sub-goal."""
     from .pursuit import REPLAN, STOPPED, follow
 
     field = navmap.clearance_field
-    goal = path.points[-1].copy()
     # the detour turns and the move of the last step may pass max_steps by detour_turns + 1
     capacity = agent.max_steps + config.detour_turns + 1
     actions = np.empty(capacity, np.int8)
     poses = np.empty((capacity + 1, 3))  # x, z, yaw before the first and after each action
-    poses[0] = path.points[0, 0], path.points[0, 1], float(wrap_angle(start_yaw))
+    poses[0] = paths[0].points[0, 0], paths[0].points[0, 1], float(wrap_angle(start_yaw))
     rules = _rules(agent, config)
     count = replans = 0
-    while True:
-        outcome, count = follow(field.radius_cells, field.gap_cells, field.x0, field.z0, field.resolution,
-                                *path.arc_tables, float(goal[0]), float(goal[1]),
-                                0.0 if goal_yaw is None else float(goal_yaw), goal_yaw is not None, *rules,
-                                actions, poses, count)
-        if outcome != REPLAN:
-            break
-        replans += 1
-        if replans > config.max_replans:
+    for k, path in enumerate(paths):
+        last = k == len(paths) - 1
+        goal = path.points[-1].copy()
+        yaw = goal_yaw if last else None
+        while True:
+            outcome, count = follow(field.radius_cells, field.gap_cells, field.x0, field.z0, field.resolution,
+                                    *path.arc_tables, float(goal[0]), float(goal[1]),
+                                    0.0 if yaw is None else float(yaw), yaw is not None, *rules,
+                                    actions, poses, count)
+            if outcome != REPLAN:
+                break
+            replans += 1
+            if replans > config.max_replans:
+                return None
+            path = pathfinder.shortest_path(poses[count, :2].copy(), goal)
+            if path is None:
+                return None
+        if outcome != STOPPED:
             return None
-        path = pathfinder.shortest_path(poses[count, :2].copy(), goal)
-        if path is None:
-            return None
-    if outcome != STOPPED:
-        return None
+        if not last:  # the STOP ends only the last path; its pose is the pose before it
+            count -= 1
     poses = poses[:count + 1]
     heights = navmap.height_at(poses[:, :2])
     positions_3d = np.stack([poses[:, 0], heights, poses[:, 1]], axis=1)

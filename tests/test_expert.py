@@ -122,3 +122,32 @@ def test_aim_heading_is_numpys_wherever_it_decides_a_turn():
             error, aim, recomputed = _aim_error(libm, False, dx, dz, yaw, half_turn)
             assert recomputed and aim == exact and error == float(wrap_angle(exact - yaw))
             assert _aim_error(aim, True, dx, dz, yaw, half_turn) == (error, aim, True)  # kept, not asked again
+
+
+def test_a_chain_is_walked_sub_path_by_sub_path_through_every_sub_goal():
+    """A VLN chain may pass its own end before a spur (A → B, out to C and back to D next to
+    B): followed as one path the expert STOPs at B and never goes to C; sub-path by
+    sub-path it comes within goal_tolerance of B, C and D in that order, with one STOP."""
+    from a2data.expert import follow_paths
+    from a2data.paths import Polyline, polyline_length
+    from a2data.sim import replay_actions
+
+    navmap = navmap_from_grid(empty_room(200, 200))
+    pathfinder = PathFinder(navmap)
+    a, b, c, d = (np.array(p) for p in ([2.0, 5.0], [4.0, 5.0], [4.0, 7.0], [4.0, 5.1]))
+    pieces = [np.array([a, b]), np.array([b, c]), np.array([c, d])]
+    paths = [Polyline(p, polyline_length(p)) for p in pieces]
+    joined = np.vstack([pieces[0], pieces[1][1:], pieces[2][1:]])
+    config = ExpertConfig()
+    whole = follow_path(navmap, pathfinder, Polyline(joined, polyline_length(joined)), 0.0, None, AgentConfig(), config)
+    assert np.linalg.norm(whole.positions[:, [0, 2]] - c, axis=1).min() > 1.0  # the old chain expert skipped C
+    chain = follow_paths(navmap, pathfinder, paths, 0.0, None, AgentConfig(), config)
+    xz = chain.positions[:, [0, 2]]
+    start = 0
+    for goal in (b, c, d):
+        within = np.flatnonzero(np.linalg.norm(xz[start:] - goal, axis=1) <= config.goal_tolerance)
+        assert len(within), goal
+        start += int(within[0])
+    assert list(chain.actions).count(STOP) == 1 and chain.actions[-1] == STOP
+    replayed, _, _ = replay_actions(navmap, a, 0.0, chain.actions, AgentConfig())
+    assert np.array_equal(replayed[:, [0, 2]], xz)

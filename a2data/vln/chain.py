@@ -16,7 +16,9 @@ goal view (:func:`~a2data.sampling.core.render_goal_view`):
 Mid-chain, goInto and goThrough take their start on either side of the entrance: the
 sub-task before usually ends just across a doorway (exit the bedroom → you stand in
 the hallway by its door), and a strict "outside R" start would make natural chains
-impossible. The reference path is the sub-paths joined; the expert walks it in one go.
+impossible. The reference path is the sub-paths joined; the expert walks it sub-path by
+sub-path (:func:`a2data.expert.follow_paths`), so it comes within ``goal_tolerance`` of
+every sub-task's end, in order, and STOPs once at the last.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 from ..agent import yaw_to_quaternion
 from ..cache import LRUCache
 from ..errors import SamplingError
-from ..expert import ExpertConfig, follow_path
+from ..expert import ExpertConfig, follow_paths
 from ..paths import Polyline, polyline_length
 from ..sampling.actions import crosses_region, inside_region, pick_level
 from ..sampling.core import (
@@ -341,7 +343,10 @@ def record_chain(context: SceneContext, level: LevelContext, steps: list[Step], 
     joined = Polyline(xz, polyline_length(xz))
     start_yaw = float(rng.uniform(-np.pi, np.pi))
     goal_yaw = final_heading(joined)
-    expert = follow_path(navmap, level.pathfinder, joined, start_yaw, goal_yaw, context.agent, expert_config)
+    # sub-path by sub-path: the joined path may pass near a later sub-goal (or its own end)
+    # before it gets there, and a follower of the whole would cut across (expert.follow_paths)
+    expert = follow_paths(navmap, level.pathfinder, [s.path for s in steps], start_yaw, goal_yaw, context.agent,
+                          expert_config)
     if expert is None:
         raise Rejected("expert_failed")
     path3 = np.column_stack([xz[:, 0], navmap.height_at(xz), xz[:, 1]])
