@@ -5,8 +5,11 @@ Our file is a dict ``{"state_dict", "config", "model_args", "optimizer", "step",
 "update"}`` whose ``state_dict`` keys carry habitat's ``actor_critic.`` prefix
 (habitat saves the PPO agent, which owns the policy as ``actor_critic``). A
 habitat/ZSON file has ``{"state_dict": {"actor_critic.net....": tensor}, "config": ...}``
-and sometimes ``"extra_state"``; it has no ``model_args``, so the caller names the
-architecture (``PolicyConfig.zson()`` by default).
+and sometimes ``"extra_state"`` (``{"step": environment steps}``, read as
+:attr:`Checkpoint.step`); it has no ``model_args``: the architecture is read from its
+config's ``RL.POLICY`` (ZSON's ``backbone``, ``baseplanes``, ``hidden_size``,
+``rnn_type``, ``rnn_num_layers``, ``CLIP_MODEL``; :func:`habitat_policy_config`), else the
+caller names it (``PolicyConfig.zson()`` by default).
 
 Key translation on load (:func:`policy_state_dict`): strip ``actor_critic.`` and a
 DDP ``module.`` prefix; map habitat-baselines' own ResNet layout
@@ -124,6 +127,51 @@ def save_checkpoint(path: str | os.PathLike, policy: ZSONPolicy, config: Any = N
     }
     atomic_write(path, lambda tmp: torch.save(payload, tmp))
     return path
+
+
+#: ZSON / habitat-baselines backbone names → (block, blocks per stage).
+BACKBONES = {"resnet18": ("basic", (2, 2, 2, 2)), "resnet34": ("basic", (3, 4, 6, 3)),
+             "resnet50": ("bottleneck", (3, 4, 6, 3)), "resnet101": ("bottleneck", (3, 4, 23, 3))}
+#: CLIP model → goal embedding width, as ZSON's ``ZSONPolicyNet`` sets it (RN50: 1024, else 768).
+CLIP_GOAL_DIMS = {"RN50": 1024}
+CLIP_OTHER_GOAL_DIM = 768
+
+
+def _lookup(config: Any, *keys: str) -> Any:
+    """``config[k1][k2]...`` through dicts, inert stand-ins of yacs configs (dict items) and
+    attribute bags; None where a key is missing."""
+    for key in keys:
+        if isinstance(config, dict) and key in config:
+            config = config[key]
+        elif key in getattr(config, "__dict__", {}):
+            config = config.__dict__[key]
+        else:
+            return None
+    return config
+
+
+def habitat_policy_config(config: Any) -> PolicyConfig | None:
+    """The architecture a habitat / ZSON run config names (``RL.POLICY``, as ZSON's
+    ``ZSONPolicy.from_config`` reads it), or None when it names none or one we do not model.
+
+    ZSON's defaults fill what the config leaves out: 32 base planes (GroupNorm groups =
+    half of them), hidden 512 (MLP hidden = half), 2-layer LSTM, CLIP RN50 goals."""
+    policy = _lookup(config, "RL", "POLICY")
+    if policy is None or _lookup(policy, "backbone") not in BACKBONES:
+        return None
+    block, layers = BACKBONES[_lookup(policy, "backbone")]
+    base = PolicyConfig.zson()
+    planes = int(_lookup(policy, "baseplanes") or base.base_planes)
+    hidden = int(_lookup(policy, "hidden_size") or _lookup(config, "RL", "PPO", "hidden_size") or base.hidden_size)
+    rnn_type = str(_lookup(policy, "rnn_type") or base.rnn_type)
+    rnn_layers = int(_lookup(policy, "rnn_num_layers") or base.rnn_layers)
+    clip_model = str(_lookup(policy, "CLIP_MODEL") or "RN50")
+    try:
+        return PolicyConfig.zson(block=block, layers=layers, base_planes=planes, ngroups=max(1, planes // 2),
+                                 hidden_size=hidden, mlp_hidden=max(1, hidden // 2), rnn_type=rnn_type,
+                                 rnn_layers=rnn_layers, goal_dim=CLIP_GOAL_DIMS.get(clip_model, CLIP_OTHER_GOAL_DIM))
+    except ValueError:
+        return None
 
 
 def _translate_key(key: str) -> str:
@@ -269,12 +317,14 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         raise CheckpointError(f"{path}: 'state_dict' holds {', '.join(odd)} besides tensors; refused")
     model_args = payload.get("model_args")
     cfg = PolicyConfig.from_dict(model_args) if isinstance(model_args, dict) else None
+    extra = payload.get("extra_state") if isinstance(payload.get("extra_state"), dict) else {}
+    step = payload.get("step", extra.get("step", 0))  # habitat-baselines keeps the step in extra_state
     return Checkpoint(
         state_dict=policy_state_dict(payload["state_dict"]),
         config=payload.get("config"),
         model_args=cfg,
         optimizer=payload.get("optimizer"),
-        step=int(payload.get("step", 0) or 0),
+        step=int(step or 0),
         update=int(payload.get("update", 0) or 0),
         path=path,
     )
@@ -303,18 +353,26 @@ def load_policy(path: str | os.PathLike, cfg: PolicyConfig | None = None, strict
     """Build the policy a checkpoint describes and load its weights.
 
     ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
-    ZSON) uses ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the
+    ZSON) uses the architecture its config names (:func:`habitat_policy_config`), else
+    ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the
     environments give, goal embeddings of that width (int) or ``"image"`` (goal images);
     a policy that cannot take them is an :class:`~a2data.errors.InputError`. None: not checked.
     """
     if goals is not None and goals != "image" and not isinstance(goals, int):
         raise ValueError(f"goals must be an embedding width, 'image' or None, got {goals!r}")
     ckpt = read_checkpoint(path, map_location)
-    cfg = cfg or ckpt.model_args or default_cfg or PolicyConfig.zson()
+    named = None if cfg or ckpt.model_args else habitat_policy_config(ckpt.config)
+    cfg = cfg or ckpt.model_args or named or default_cfg or PolicyConfig.zson()
     if goals is not None:
         problem = goal_mismatch(cfg, None if goals == "image" else goals)
         if problem:
             raise InputError(f"{path}: {problem}")
     policy = ZSONPolicy(cfg)
-    load_into(policy, ckpt.state_dict, source=str(path), strict=strict)
+    try:
+        load_into(policy, ckpt.state_dict, source=str(path), strict=strict)
+    except CheckpointError as error:
+        if ckpt.model_args is not None or named is not None:
+            raise
+        raise CheckpointError(f"{error}. The file names no architecture (no model_args, no RL.POLICY backbone in "
+                              f"its config): a published ZSON checkpoint fits --preset zson") from None
     return policy, ckpt

@@ -417,13 +417,16 @@ def preprocess_rgb(rgb: torch.Tensor, size: int) -> torch.Tensor:
     """rgb : (n, h, w, 3) uint8 → (n, 3, size, size) float in [0, 1].
 
     Resize so the shorter side is ``size`` (bilinear, antialiased), then centre-crop
-    (ZSON's ``ResizeTransform``); a no-op resize when the image is already that size.
+    (ZSON's ``ResizeTransform``); a no-op resize when the image is already that size. The
+    long side is ``int(size · long / short)``, truncated as torchvision's ``Resize(size)``
+    computes it (480×640 → 128×170, not 171).
     """
     x = rgb.permute(0, 3, 1, 2).float() / 255.0
     h, w = x.shape[-2:]
     if (h, w) != (size, size):
-        scale = size / min(h, w)
-        new_h, new_w = max(size, round(h * scale)), max(size, round(w * scale))
+        short, long = min(h, w), max(h, w)
+        long = int(size * long / short)
+        new_h, new_w = (size, long) if h <= w else (long, size)
         x = F.interpolate(x, size=(new_h, new_w), mode="bilinear", align_corners=False, antialias=True)
         top, left = (new_h - size) // 2, (new_w - size) // 2
         x = x[..., top : top + size, left : left + size]

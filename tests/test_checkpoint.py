@@ -112,3 +112,39 @@ def test_a_run_folder_stands_for_its_newest_checkpoint(policy, tmp_path):
     assert read_checkpoint(run).update == 10
     with pytest.raises(CheckpointError, match="without checkpoints/ckpt"):
         read_checkpoint(tmp_path)
+
+
+def _yacs_like(monkeypatch):
+    module = types.ModuleType("yacs_like_config")
+
+    class Config(dict):
+        pass
+
+    Config.__module__, Config.__qualname__ = module.__name__, "Config"
+    module.Config = Config
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    return Config
+
+
+def test_a_habitat_file_names_its_architecture_in_rl_policy_and_its_step_in_extra_state(tmp_path, monkeypatch):
+    """finetune --init zson.pth without --preset zson: the architecture comes from the
+    file's config (as ZSON's ZSONPolicy.from_config reads it), not the default preset."""
+    Config = _yacs_like(monkeypatch)
+    named = PolicyConfig.zson(block="basic", layers=(2, 2, 2, 2), base_planes=16, ngroups=8, hidden_size=64,
+                              mlp_hidden=32, rnn_type="GRU", rnn_layers=1)
+    torch.manual_seed(0)
+    policy = ZSONPolicy(named)
+    path = tmp_path / "zson.pth"
+    config = Config(RL=Config(POLICY=Config(name="ZSONPolicy", backbone="resnet18", baseplanes=16, hidden_size=64,
+                                            rnn_type="GRU", rnn_num_layers=1, CLIP_MODEL="RN50")))
+    torch.save({"state_dict": weights(policy), "config": config, "extra_state": {"step": 1234}}, path)
+    loaded, ckpt = load_policy(path, default_cfg=PolicyConfig.small(goal_dim=1024), goals=1024)
+    assert loaded.cfg == named and ckpt.step == 1234
+    assert all(torch.equal(loaded.state_dict()[k], v) for k, v in policy.state_dict().items())
+
+
+def test_a_habitat_file_without_an_architecture_says_which_preset_fits(policy, tmp_path, monkeypatch):
+    path = tmp_path / "bare.pth"
+    torch.save({"state_dict": weights(policy), "config": _yacs_like(monkeypatch)(RL={})}, path)
+    with pytest.raises(CheckpointError, match="fits --preset zson"):
+        load_policy(path, default_cfg=PolicyConfig.small(goal_dim=16))

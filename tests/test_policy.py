@@ -373,3 +373,19 @@ def test_stepping_reencodes_only_changed_goals(encoder):
     mine = policy.act(obs, policy.initial_hidden(n), prev, masks, deterministic=True)
     theirs = other.act(obs, other.initial_hidden(n), prev, masks, deterministic=True)
     assert torch.allclose(mine.log_probs, theirs.log_probs, atol=1e-6)
+
+
+def test_preprocess_rgb_resizes_as_torchvision_resize_and_center_crop():
+    """torchvision truncates the long side (480×640 → 128×170, not 171), and ZSON's
+    ResizeTransform uses it; the crop then matches to float precision."""
+    import torch
+    from torchvision.transforms import functional as TF
+
+    from a2train.policy import preprocess_rgb
+
+    generator = torch.Generator().manual_seed(0)
+    for h, w in ((480, 640), (640, 480), (100, 333)):
+        rgb = torch.randint(0, 256, (1, h, w, 3), dtype=torch.uint8, generator=generator)
+        x = rgb.permute(0, 3, 1, 2).float() / 255.0
+        expected = TF.center_crop(TF.resize(x, 128, antialias=True), [128, 128])
+        assert torch.allclose(preprocess_rgb(rgb, 128), expected, atol=1e-5), (h, w)
