@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default: the one model embedded, if any)")
     parser.add_argument("--max-tokens", type=int, default=VLNCEExportConfig.max_tokens, metavar="N",
                         help="vlnce: instruction_tokens padded to N (default %(default)s, as VLN-CE's R2R)")
+    parser.add_argument("--turn-deg", type=float, default=None, metavar="DEG",
+                        help=f"vlnce: turn angle the ground-truth actions assume (default {VLNCEExportConfig.turn_deg:g}, "
+                             f"VLN-CE's R2R and RxR configs; the dataset's own expert is replayed when it turns by DEG)")
     parser.add_argument("--overwrite", action="store_true", help="replace <out>/<split> if it exists")
 
 
@@ -48,8 +51,11 @@ def run(args: argparse.Namespace) -> int:
                              "are habitat options")
         export_vlnce(VLNCEExportConfig(
             dataset=args.dataset, out=args.out, split=args.split, data_root=args.data_root, scenes_dir=args.scenes_dir,
-            scene_files=args.scene_files, max_tokens=args.max_tokens, overwrite=args.overwrite))
+            scene_files=args.scene_files, max_tokens=args.max_tokens, overwrite=args.overwrite,
+            turn_deg=VLNCEExportConfig.turn_deg if args.turn_deg is None else args.turn_deg))
         return 0
+    if args.turn_deg is not None:
+        raise InputError("a2data export habitat: --turn-deg is a vlnce option")
     config = HabitatExportConfig(
         dataset=args.dataset,
         out=args.out,

@@ -13,9 +13,11 @@ Episodes carry only the keys VLN-CE's ``VLNEpisode`` accepts (:data:`EPISODE_KEY
 ``instruction`` ``{"instruction_text", "instruction_tokens"}`` and ``info``: the
 geodesic distance (VLN-CE reads it), our scene and episode id and the sub-task
 annotations (action, landmark, kind, span of the text, span of the reference path,
-goal-image pose). Tokens follow habitat's ``VocabDict.tokenize_and_index``: lower
-case, split on ``[^\\w-]+``, commas and question marks dropped, ``<unk>`` for words
-not in the vocabulary; ``instruction_tokens`` is padded with ``<pad>`` (index 0) to
+goal-image pose). Tokens are those of habitat's ``VocabDict.tokenize_and_index`` in
+habitat-lab ≤ 0.2 (VLN-CE pins habitat-lab 0.1.7): lower case, `` 's`` split off,
+commas and question marks dropped, split on ``[^\\w-]+`` keeping the punctuation,
+``<unk>`` for words not in the vocabulary (habitat-lab 0.3.3's default splits before
+every ``'`` and ``s`` instead: see :func:`tokenize`); ``instruction_tokens`` is padded with ``<pad>`` (index 0) to
 ``max_tokens`` as in VLN-CE's R2R files. The ground-truth file holds, per episode, the
 expert's actions replayed with the simulator's motion model (``locations`` one per
 pose, ``forward_steps`` the number of MOVE_FORWARD).
@@ -49,6 +51,10 @@ PAD_TOKEN, UNK_TOKEN = "<pad>", "<unk>"
 """habitat ``VocabDict``'s padding and unknown-word tokens (indices 0 and 1 here)."""
 SPLIT_REGEX = re.compile(r"([^\w-]+)")
 """habitat's ``SENTENCE_SPLIT_REGEX``."""
+KEEP_TOKENS = ("'s",)
+"""Split off before a word (habitat-lab ≤ 0.2's ``keep=["'s"]``; see :func:`tokenize`)."""
+REMOVE_TOKENS = (",", "?")
+"""Deleted before splitting (habitat's ``remove``)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,10 @@ class VLNCEExportConfig:
     """``source``: reference loadable source meshes, export generated scenes; ``export``: export every scene."""
     max_tokens: int = 200
     """``instruction_tokens`` are padded to this length (VLN-CE's R2R: 200); longer instructions are an error."""
+    turn_deg: float = 15.0
+    """Turn angle (degrees) the ground-truth actions assume: VLN-CE's R2R and RxR configs turn
+    15°; the dataset's own expert (its agent's ``turn_deg``, ZSON's 30°) is replayed as is when
+    they agree, else the expert walks the reference path again with this turn."""
     overwrite: bool = False
     """Replace ``<out>/<split>`` if it exists."""
 
@@ -76,16 +86,33 @@ class VLNCEExportConfig:
         check_output_options(self.scene_files, self.split)
         if self.max_tokens < 1:
             raise InputError(f"--max-tokens must be >= 1, got {self.max_tokens}")
+        if not 0 < self.turn_deg <= 180:
+            raise InputError(f"--turn-deg must be in (0, 180], got {self.turn_deg}")
 
 
-def tokenize(text: str) -> list[str]:
-    """habitat's ``tokenize``: lower case, `` 's`` split off, ``,`` and ``?`` dropped, split
-    on :data:`SPLIT_REGEX` keeping the separators, blanks dropped.
+def tokenize(text: str, keep=KEEP_TOKENS, remove=REMOVE_TOKENS) -> list[str]:
+    """habitat's ``tokenize``, step by step: lower case; a space put before each entry of
+    ``keep``; each entry of ``remove`` deleted; split on :data:`SPLIT_REGEX`, keeping the
+    separators; blanks dropped.
+
+    The default ``keep`` is the one-entry list habitat-lab ≤ 0.2 (VLN-CE pins 0.1.7) uses:
+    ``'s`` is split off a word (and the split regex then cuts it into ``'`` and ``s``).
+    habitat-lab 0.3.3 writes ``keep=("'s")``, a plain string, and its loop puts a space
+    before every ``'`` and every ``s``: pass ``keep="'s"`` for its tokens ("past" → "pa",
+    "st"; "stairs" → "stair", "s").
 
     >>> tokenize("Exit the bedroom, then stop.")
     ['exit', 'the', 'bedroom', 'then', 'stop', '.']
+    >>> tokenize("Go past the chair's stairs?")
+    ['go', 'past', 'the', 'chair', "'", 's', 'stairs']
+    >>> tokenize("Go past the chair's stairs?", keep="'s")
+    ['go', 'pa', 'st', 'the', 'chair', "'", 's', 'stair', 's']
     """
-    text = text.lower().replace("'s", " 's").replace(",", "").replace("?", "")
+    text = text.lower()
+    for token in keep:
+        text = text.replace(token, " " + token)
+    for token in remove:
+        text = text.replace(token, "")
     return [t.strip() for t in SPLIT_REGEX.split(text) if t.strip()]
 
 
@@ -101,8 +128,11 @@ def _floats(values) -> list:
     return np.asarray(values, dtype=np.float64).tolist()
 
 
-def vlnce_episode(record: VLNRecord, number: int, scene_path: str, vocab: dict, max_tokens: int) -> dict:
-    """One VLN-CE episode (keys :data:`EPISODE_KEYS`) of a stored VLN record."""
+def vlnce_episode(record: VLNRecord, number: int, scene_path: str, vocab: dict, max_tokens: int,
+                  geodesic_distance: float, turn_deg: float) -> dict:
+    """One VLN-CE episode (keys :data:`EPISODE_KEYS`) of a stored VLN record;
+    ``geodesic_distance`` is the start→goal shortest path (what VLN-CE's oracle-progress
+    sensor divides by), not the reference path's length the record stores."""
     episode = record.episode
     tokens = [vocab["stoi"].get(t, vocab["UNK_INDEX"]) for t in tokenize(record.instruction)]
     if len(tokens) > max_tokens:
@@ -119,7 +149,9 @@ def vlnce_episode(record: VLNRecord, number: int, scene_path: str, vocab: dict, 
         "instruction": {"instruction_text": record.instruction,
                         "instruction_tokens": tokens + [vocab["PAD_INDEX"]] * (max_tokens - len(tokens))},
         "info": {
-            "geodesic_distance": float(episode.geodesic_distance),
+            "geodesic_distance": float(geodesic_distance),
+            "reference_path_length": float(episode.geodesic_distance),
+            "turn_angle_deg": float(turn_deg),
             "scene": episode.scene_id,
             "episode_index": int(episode.episode_id),
             "level": int(episode.level),
@@ -134,14 +166,47 @@ def vlnce_episode(record: VLNRecord, number: int, scene_path: str, vocab: dict, 
     }
 
 
-def ground_truth(record: VLNRecord, navmap, agent) -> dict:
-    """VLN-CE's ground truth of one episode: the expert's poses and actions."""
+def expert_locations(record: VLNRecord, navmap, agent) -> np.ndarray:
+    """(k + 1, 3) the poses the stored expert actions visit (start first), as the
+    simulator replays them with the dataset's agent."""
     episode = record.episode
     yaw = float(quaternion_to_yaw(episode.start_rotation))
     positions, _, _ = replay_actions(navmap, episode.start_position[[0, 2]], yaw, episode.expert_actions, agent)
-    actions = [int(a) for a in episode.expert_actions]
-    return {"locations": _floats(positions), "actions": actions,
-            "forward_steps": int(sum(a == MOVE_FORWARD for a in actions))}
+    return positions
+
+
+def expert_for_turn(record: VLNRecord, navmap, pathfinder, agent, expert_config, turn_deg: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(actions, (k + 1, 3) locations) of the expert walking the reference path with turns
+    of ``turn_deg``: the stored actions when the dataset's agent turns by that angle, else
+    the expert walks the sub-paths again (:func:`a2data.expert.follow_paths`) with that turn."""
+    from dataclasses import replace
+
+    from ..expert import follow_paths
+    from ..paths import Polyline, polyline_length
+
+    if abs(turn_deg - agent.turn_deg) < 1e-9:
+        return np.asarray(record.episode.expert_actions, np.int64), expert_locations(record, navmap, agent)
+    episode = record.episode
+    paths = []
+    for k in range(len(record.subtasks)):
+        xz = np.ascontiguousarray(record.subpath(k)[:, [0, 2]], dtype=np.float64)
+        paths.append(Polyline(xz, polyline_length(xz)))
+    result = follow_paths(navmap, pathfinder, paths, float(quaternion_to_yaw(episode.start_rotation)),
+                          float(quaternion_to_yaw(episode.goal_rotation)), replace(agent, turn_deg=turn_deg),
+                          expert_config)
+    if result is None:
+        raise DatasetError(f"{episode.scene_id} vln episode {episode.episode_id}: the expert cannot walk the reference "
+                           f"path with {turn_deg:g}° turns within {agent.max_steps} steps")
+    return result.actions.astype(np.int64), result.positions
+
+
+def ground_truth(actions: np.ndarray, locations: np.ndarray, turn_deg: float) -> dict:
+    """VLN-CE's ground truth of one episode: the expert's poses and actions (and, beside
+    VLN-CE's keys, the turn angle the actions assume)."""
+    actions = [int(a) for a in actions]
+    return {"locations": _floats(locations), "actions": actions,
+            "forward_steps": int(sum(a == MOVE_FORWARD for a in actions)), "turn_angle_deg": float(turn_deg)}
 
 
 def export_vlnce(config: VLNCEExportConfig, log: Callable[[str], None] = print) -> Path:
@@ -174,11 +239,27 @@ def export_vlnce(config: VLNCEExportConfig, log: Callable[[str], None] = print) 
     dataset = open_dataset(layout.root)
     scene_paths = {s: _scene_path_text(scene_file(parse_uri(ok[s], base=base), config), config.scenes_dir)
                    for s in sorted({r.episode.scene_id for r in records})}
+    from ..expert import ExpertConfig
+    from ..paths import PathConfig, PathFinder
+    from ..reader import config_from_json
+
+    settings = dataset.settings(VLN_ACTION)
+    path_config = config_from_json(PathConfig, settings.get("paths", {}))
+    expert_config = config_from_json(ExpertConfig, settings.get("expert", {}))
+    finders: dict = {}
     episodes, gt = [], {}
     for number, record in enumerate(records, 1):
-        episodes.append(vlnce_episode(record, number, scene_paths[record.episode.scene_id], vocab, config.max_tokens))
-        navmap = dataset.scene_maps(record.episode.scene_id).navmap(record.episode.level)
-        gt[str(number)] = ground_truth(record, navmap, dataset.agent)
+        episode = record.episode
+        key = (episode.scene_id, episode.level)
+        navmap = dataset.scene_maps(episode.scene_id).navmap(episode.level)
+        if key not in finders:
+            finders.clear()  # records come scene by scene
+            finders[key] = PathFinder(navmap, path_config)
+        geodesic = float(finders[key].geodesic_distance(episode.start_position[[0, 2]], episode.goal_position[None, [0, 2]])[0])
+        episodes.append(vlnce_episode(record, number, scene_paths[episode.scene_id], vocab, config.max_tokens,
+                                      geodesic, config.turn_deg))
+        actions, locations = expert_for_turn(record, navmap, finders[key], dataset.agent, expert_config, config.turn_deg)
+        gt[str(number)] = ground_truth(actions, locations, config.turn_deg)
     _write_atomic(split_dir / f"{split}{JSON_GZ}", json_gz_bytes({"episodes": episodes, "instruction_vocab": vocab}))
     _write_atomic(split_dir / f"{split}_gt{JSON_GZ}", json_gz_bytes(gt))
     log(f"a2data export vlnce: {len(episodes)} episodes of {len(scene_paths)} scenes, "
