@@ -271,14 +271,28 @@ def _vln_eval_parser(parser: argparse.ArgumentParser) -> None:
     from a2train.vln.evaluation import GOALS, ROWS, SUBTASK_SOURCES, VLNEvalConfig
 
     d = VLNEvalConfig(episodes=Path("."), rows=("random",))
-    parser.add_argument("--episodes", required=True, type=Path, metavar="DATA", help="dataset with vln episodes")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--episodes", type=Path, metavar="DATA", help="dataset with vln episodes")
+    source.add_argument("--vlnce", type=Path, metavar="FILE.json.gz",
+                        help="a VLN-CE episode file (R2R_VLNCE_v1-3_preprocessed or RxR_VLNCE_v0 layout), "
+                             "e.g. R2R val_unseen/val_unseen.json.gz; its <name>_gt.json.gz gives nDTW")
+    parser.add_argument("--scenes-dir", type=Path, default=None, metavar="DIR",
+                        help="--vlnce: folder relative scene_id resolve against (habitat's scenes_dir: "
+                             "DIR/mp3d/<scan>/<scan>.glb with <scan>.house beside it)")
+    parser.add_argument("--gt", type=Path, default=None, metavar="FILE",
+                        help="--vlnce: ground-truth file (default: <name>_gt.json.gz beside the episodes)")
+    parser.add_argument("--language", default=None, help="--vlnce RxR: only this language (en matches en-US and en-IN; "
+                        "default: all)")
+    parser.add_argument("--fgr2r", type=Path, default=None, metavar="FILE",
+                        help="--vlnce R2R: FG-R2R sub-instructions as the gold sub-tasks (SR per sub-task type)")
     parser.add_argument("--navigator", action="append", default=[], metavar="ACTION=CKPT",
                         help="a navigator checkpoint per action (repeatable; goTo is the fallback)")
     parser.add_argument("--goal", choices=GOALS, default=d.goal, help="image: sub-task goal images; text: CLIP text "
                         "of the landmark (default %(default)s)")
     parser.add_argument("--subtasks", choices=SUBTASK_SOURCES, default=d.subtasks,
                         help="gold (the episode's) or parsed from the instruction (default %(default)s)")
-    parser.add_argument("--m-s", type=int, default=d.m_s, help="steps per sub-task before moving on (default %(default)s)")
+    parser.add_argument("--m-s", type=int, default=d.m_s, help="steps per sub-task before moving on (default: 50 "
+                        "on an RxR file, else 100, as the paper)")
     parser.add_argument("--m-e", type=int, default=d.m_e, help="steps per episode (default %(default)s)")
     parser.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS), help="rows of the table (default: all)")
     parser.add_argument("--split", default=None, help="only this split")
@@ -294,25 +308,49 @@ def _vln_eval_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=d.seed, help="seed (default %(default)s)")
     parser.add_argument("--device", default=d.device, help="torch device (default %(default)s)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--save", type=Path, default=None, metavar="FILE.json",
+                        help="write the whole report, per-episode results included (for vln-csr)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _run_vln_eval(args: argparse.Namespace) -> int:
-    from a2train.vln.evaluation import VLNEvalConfig, format_table, parse_navigator, report_json, vln_eval
+    from a2train.vln.evaluation import (VLNEvalConfig, format_subtask_table, format_table, parse_navigator,
+                                        report_json, vln_eval)
 
     config = VLNEvalConfig(
-        episodes=args.episodes, navigators=tuple(parse_navigator(n) for n in args.navigator), goal=args.goal,
+        episodes=args.episodes, vlnce=args.vlnce, scenes_dir=args.scenes_dir, gt=args.gt, language=args.language,
+        fgr2r=args.fgr2r, navigators=tuple(parse_navigator(n) for n in args.navigator), goal=args.goal,
         subtasks=args.subtasks, m_s=args.m_s, m_e=args.m_e, rows=tuple(args.rows), split=args.split,
         limit=args.limit, clip_model=args.clip_model, clip_weights=args.clip_weights,
         clip_pretrained=args.clip_pretrained, goal_source=args.goal_source, llm_url=args.llm_url,
         llm_model=args.llm_model, deterministic=args.deterministic, seed=args.seed, device=args.device,
         progress=not args.no_progress)
     report = vln_eval(config)
+    if args.save is not None:
+        from a2data.atomic import atomic_write
+
+        text = report_json(report)
+        atomic_write(args.save, lambda tmp: Path(tmp).write_text(text + "\n", encoding="utf-8"))
     if args.json:
         report.pop("per_episode")
         print(report_json(report))
     else:
         print(format_table(report))
+        if any(r.get("subtask_type_success") for r in report["rows"].values()):
+            print()
+            print(format_subtask_table(report))
+    return 0
+
+
+def _vln_csr_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("a", type=Path, metavar="A.json", help="a vln-eval report (--save or --json)")
+    parser.add_argument("b", type=Path, metavar="B.json", help="another one, e.g. the same navigators on another benchmark")
+
+
+def _run_vln_csr(args: argparse.Namespace) -> int:
+    from a2train.vln.evaluation import csr_table, read_report
+
+    print(csr_table(read_report(args.a), read_report(args.b), (args.a.stem, args.b.stem)))
     return 0
 
 
@@ -356,6 +394,8 @@ COMMANDS = {
     "parse": ("Parse navigation instructions into (action, landmark) sub-tasks.", _parse_parser, _run_parse),
     "vln-eval": ("Play VLN episodes: random, goTo-only (ZSON), action-aware (A²Nav) and expert rows.",
                  _vln_eval_parser, _run_vln_eval),
+    "vln-csr": ("CSR per row between two vln-eval reports (consistency of success across evaluation sets).",
+                _vln_csr_parser, _run_vln_csr),
     "vln-view": ("Show a VLN episode in Rerun: instruction, reference path, trajectory per sub-task, goal images.",
                  _vln_view_parser, _run_vln_view),
 }

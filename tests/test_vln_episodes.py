@@ -4,6 +4,7 @@ rule parser recovers; VLN shards beside the other actions; the VLN-CE R2R export
 from __future__ import annotations
 
 import gzip
+import math
 import json
 from pathlib import Path
 
@@ -189,3 +190,75 @@ def test_every_vln_rejection_reason_is_explained_in_help_and_readme(capsys):
     readme = (root / "README.md").read_text()
     for reason, text in VLN_REJECTION_REASONS.items():
         assert f"{reason} {text}" in help_text and f"| `{reason}` | {text} |" in readme
+
+
+def test_the_expert_row_scores_one_on_every_sub_task_and_ndtw_one_against_the_ground_truth(dataset):
+    """The expert walking the reference path succeeds on every sub-task by construction (it
+    walks the chain sub-path by sub-path); nDTW compares against the gt locations, its own
+    poses; only SPL is below 1, the reference being longer than the shortest path."""
+    from a2train.vln.evaluation import VLNEvalConfig, format_table, vln_eval
+
+    report = vln_eval(VLNEvalConfig(episodes=dataset, rows=("expert",), progress=False))
+    row = report["rows"]["expert"]
+    assert row["success"] == 1.0 and row["ndtw"] == 1.0 and row["sdtw"] == 1.0 and row["subtask_success"] == 1.0
+    assert row["subtask_type_success"] and all(v[0] == 1.0 for v in row["subtask_type_success"].values())
+    assert all(e["ndtw"] == 1.0 and set(e["subtask_success"]) == {1.0} for e in report["per_episode"]["expert"])
+    assert row["spl"] < 1.0 and row["path_over_shortest"] > 1.0
+    table = format_table(report)
+    assert "± : half-width of the normal 95 % interval" in table and "expert SPL < 1: it walks the reference path" in table
+
+
+def test_vlnce_export_geodesic_is_start_to_goal_and_gt_actions_replay_at_their_recorded_turn(dataset, records, tmp_path):
+    """info.geodesic_distance is the start→goal shortest path (VLN-CE's oracle progress reads
+    it), not the reference length; the gt actions assume the turn angle they record (VLN-CE's
+    15° by default) and replayed with it end at the goal."""
+    from dataclasses import replace
+
+    from a2data.agent import quaternion_to_yaw
+    from a2data.paths import PathFinder
+    from a2data.sim import replay_actions
+
+    data = open_dataset(dataset)
+    for turn in (None, 30.0):
+        out = tmp_path / f"turn-{turn}"
+        extra = [] if turn is None else ["--turn-deg", str(turn)]
+        assert run_command("export", ["vlnce", str(dataset), "--out", str(out), *extra]) == 0
+        with gzip.open(out / "val" / "val.json.gz", "rt") as f:
+            episodes = json.load(f)["episodes"]
+        with gzip.open(out / "val" / "val_gt.json.gz", "rt") as f:
+            gt = json.load(f)
+        by_key = {(r.episode.scene_id, r.episode.episode_id): r for r in records}
+        for episode in episodes:
+            record = by_key[episode["info"]["scene"], episode["info"]["episode_index"]]
+            navmap = data.scene_maps(record.episode.scene_id).navmap(record.episode.level)
+            start, goal = np.array(episode["start_position"]), np.array(episode["goals"][0]["position"])
+            geodesic = PathFinder(navmap).geodesic_distance(start[[0, 2]], goal[None, [0, 2]])[0]
+            assert math.isclose(episode["info"]["geodesic_distance"], geodesic, rel_tol=1e-9)
+            assert episode["info"]["reference_path_length"] == record.episode.geodesic_distance > geodesic
+            truth = gt[str(episode["episode_id"])]
+            expected_turn = 15.0 if turn is None else turn
+            assert truth["turn_angle_deg"] == episode["info"]["turn_angle_deg"] == expected_turn
+            agent = replace(data.agent, turn_deg=expected_turn)
+            yaw = float(quaternion_to_yaw(np.array(episode["start_rotation"])))
+            replayed, _, _ = replay_actions(navmap, start[[0, 2]], yaw, np.array(truth["actions"]), agent)
+            assert np.allclose(replayed, truth["locations"])
+            assert np.linalg.norm(replayed[-1, [0, 2]] - goal[[0, 2]]) <= 0.2 + 1e-9
+            if turn == 30.0:  # the dataset's own expert, as stored
+                assert truth["actions"] == record.episode.expert_actions.tolist()
+
+
+def test_tokens_follow_habitat_tokenize_with_its_keep_list_and_its_033_string():
+    """habitat-lab ≤ 0.2 (VLN-CE's 0.1.7) keeps "'s" as a list entry; 0.3.3's keep=("'s") is a
+    string whose loop splits before every ' and s."""
+    def habitat_033(sentence, keep=("'s"), remove=(",", "?")):  # habitat-lab 0.3.3 datasets/utils.py
+        import re
+        sentence = sentence.lower()
+        for token in keep:
+            sentence = sentence.replace(token, " " + token)
+        for token in remove:
+            sentence = sentence.replace(token, "")
+        return [t.strip() for t in re.compile(r"([^\w-]+)").split(sentence) if len(t.strip()) > 0]
+
+    text = "Go past the stairs, then stop at Sam's desk?"
+    assert tokenize(text, keep="'s") == habitat_033(text)
+    assert "pa" in habitat_033(text) and tokenize(text)[:4] == ["go", "past", "the", "stairs"]

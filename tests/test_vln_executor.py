@@ -32,7 +32,7 @@ def test_executor_moves_on_at_stop_and_at_m_s_and_stops_at_m_e(sim):
     # goTo: 3 moves + STOP; exit: turn, move, STOP; goPast falls back to goTo's second script, cut at m_s = 10
     assert traj.subtask_of_step == [0] * 4 + [1] * 3 + [2] * 10
     assert [why for _, why in traj.ends] == [END_STOP, END_STOP, END_SUBTASK_STEPS]
-    assert traj.stopped and len(traj.actions) == 17
+    assert not traj.stopped and len(traj.actions) == 17  # m_s cut the last sub-task: no STOP
     segments = traj.segments()
     assert len(segments) == 3 and all(np.array_equal(a[-1], b[0]) for a, b in zip(segments, segments[1:]))
     assert math.isclose(np.linalg.norm(segments[0][-1] - segments[0][0]), 0.75)
@@ -58,21 +58,74 @@ def test_metrics_equal_hand_computations():
     # straight walk 0 → 4 m along x, goal at 4 m, shortest 4 m, reference the same line
     positions = np.column_stack([np.arange(0, 4.25, 0.25), np.zeros(17)])
     distances = 4.0 - positions[:, 0]
-    m = episode_metrics(positions, distances, True, 4.0, positions[[0, -1]], [0.2, 2.0], 2, reference_step=0.25)
+    m = episode_metrics(positions, distances, True, 4.0, positions, [0.2, 2.0], 2)
     assert (m.success, m.spl, m.navigation_error, m.oracle_success, m.ndtw, m.sdtw) == (1.0, 1.0, 0.0, 1.0, 1.0, 1.0)
     assert m.subtask_success == (1.0, 0.0) and m.steps == 16
     # stopping 3.5 m short: no success, but passing within 3 m earlier is an oracle success
     back = np.vstack([positions, positions[::-1][1:15]])
-    m = episode_metrics(back, 4.0 - back[:, 0], True, 4.0, positions[[0, -1]], [], 3)
+    m = episode_metrics(back, 4.0 - back[:, 0], True, 4.0, positions, [], 3)
     assert m.success == 0.0 and m.spl == 0.0 and m.oracle_success == 1.0 and math.isclose(m.navigation_error, 3.5)
     assert m.subtask_success == (0.0, 0.0, 0.0)
     # the step limit: within 3 m but not stopped is no success (VLN-CE needs STOP)
-    assert episode_metrics(positions, distances, False, 4.0, positions[[0, -1]], [], 1).success == 0.0
+    assert episode_metrics(positions, distances, False, 4.0, positions, [], 1).success == 0.0
     # longer path than the shortest: SPL = 4 / 8
     detour = np.vstack([positions, positions[::-1][1:], positions[1:]])
-    m = episode_metrics(detour, 4.0 - detour[:, 0], True, 4.0, positions[[0, -1]], [], 1)
+    m = episode_metrics(detour, 4.0 - detour[:, 0], True, 4.0, positions, [], 1)
     assert math.isclose(m.spl, 4.0 / 12.0)
     assert csr(0.4, 0.2) == 0.5 and csr(0.3, 0.3) == 1.0 and math.isnan(csr(0.0, 0.0))
+
+
+def test_an_agent_that_never_stops_has_no_success_even_when_m_s_ends_it_near_the_goal(sim):
+    """VLN-CE's success needs the agent's STOP: m_s cutting the last sub-task is not one."""
+    turner = ScriptedNavigator([[TURN_LEFT] * 20] * 2)
+    agent = ActionAwareAgent({"goTo": turner}, max_subtask_steps=5, max_steps=500)
+    traj = agent.run(sim, np.array([5.0, 0.0, 5.0]), 0.0, ["goTo", "goTo"], [np.zeros(4)] * 2)
+    assert [why for _, why in traj.ends] == [END_SUBTASK_STEPS, END_SUBTASK_STEPS] and not traj.stopped
+    positions = np.asarray(traj.positions)
+    m = episode_metrics(positions, np.full(len(positions), 1.0), traj.stopped, 1.0, positions[:1], [0.0, 0.0], 2)
+    assert m.success == 0.0 and m.spl == 0.0 and m.oracle_success == 1.0
+    # no sub-tasks at all: nothing was run, nothing stopped
+    assert not agent.run(sim, np.array([5.0, 0.0, 5.0]), 0.0, [], []).stopped
+
+
+def test_success_and_oracle_success_are_strictly_inside_the_radius():
+    """VLN-CE, habitat and R2R: distance < 3 m (ImageNav's is_success too); 3.0 exactly fails."""
+    positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    m = episode_metrics(positions, np.array([4.0, 3.0]), True, 4.0, positions, [], 0)
+    assert m.success == 0.0 and m.oracle_success == 0.0
+    m = episode_metrics(positions, np.array([4.0, np.nextafter(3.0, 0.0)]), True, 4.0, positions, [], 0)
+    assert m.success == 1.0 and m.oracle_success == 1.0
+
+
+@pytest.mark.parametrize("what, change, message", [
+    ("agent point", lambda a: a.__setitem__(("positions", 1, 0), np.nan), "an agent position is not finite"),
+    ("reference point", lambda a: a.__setitem__(("reference", 0, 2), np.nan), "nDTW: a reference point is not finite"),
+    ("distance", lambda a: a.__setitem__(("distances", 0), np.nan), "a distance to the goal is not finite"),
+    ("shortest", lambda a: a.__setitem__(("shortest",), np.nan), "the shortest start-goal distance is not finite"),
+    ("empty reference", lambda a: a.__setitem__(("reference",), np.zeros((0, 3))), "the reference has no points"),
+])
+def test_bad_numbers_are_an_error_naming_them(what, change, message):
+    """Before: nan nDTW, 0.0 nDTW, SPL 1.0, OSR 0 beside success 1, ZeroDivisionError."""
+    class Inputs(dict):
+        def __setitem__(self, key, value):
+            if len(key) == 1:
+                super().__setitem__(key[0], value)
+            else:
+                self[key[0]][key[1:]] = value
+
+    positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    inputs = Inputs(positions=positions.copy(), distances=np.array([2.0, 1.0, 0.0]), shortest=2.0,
+                    reference=positions.copy())
+    change(inputs)
+    with pytest.raises(ValueError, match=message):
+        episode_metrics(inputs["positions"], inputs["distances"], True, inputs["shortest"], inputs["reference"], [], 0)
+
+
+def test_densify_never_repeats_its_last_point():
+    """np.arange(0, 2.1, 0.3) ends at 2.1 itself: the end was appended a second time."""
+    for length, step in ((2.1, 0.3), (0.3, 0.1), (0.75, 0.25), (1.0, 0.3)):
+        points = densify(np.array([[0.0, 0.0], [length, 0.0]]), step)
+        assert np.all(np.diff(points[:, 0]) > 0) and points[-1, 0] == length, (length, step, points[:, 0])
 
 
 def test_vln_eval_cli_rows(tmp_path, capsys):

@@ -11,11 +11,23 @@ gold sub-task at its relative position), encoded as the navigator was trained
 (``clip`` with local CLIP weights, or ``pixels``); ``text`` gives the CLIP text
 embedding of the landmark (the paper's zero-shot mode; needs real CLIP weights for
 meaningful figures).
+
+Episodes come from a dataset we built (``--episodes``) or from a VLN-CE episode file
+(``--vlnce``, :mod:`a2train.vln.vlnce`: R2R-Habitat and RxR-Habitat, scenes resolved
+as habitat resolves ``scene_id``). nDTW compares against the ground-truth
+``locations``: the expert's poses replayed from the dataset, or the ``_gt.json.gz``
+beside the VLN-CE file. The expert row walks the reference path with the expert's
+actions; each of its sub-tasks ends where it first comes within the expert's
+``goal_tolerance`` of that sub-task's end after the one before ended (the expert walks
+the chain sub-path by sub-path, :func:`a2data.expert.follow_paths`), so it succeeds on
+every sub-task; its SPL is below 1 because the reference path is longer than the
+shortest start–goal path.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +40,8 @@ from .metrics import SUCCESS_DISTANCE, csr, episode_metrics, mean_interval
 GOALS = ("image", "text")
 SUBTASK_SOURCES = ("gold", "rules", "llm")
 ROWS = ("random", "goto", "a2nav", "expert")
+DEFAULT_MAX_SUBTASK_STEPS = 100
+"""m_s of our datasets and R2R (the paper's)."""
 REPORTED = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success", "path_length",
             "steps")
 
@@ -36,16 +50,27 @@ REPORTED = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdt
 class VLNEvalConfig:
     """What ``a2train vln-eval`` does; the CLI parses into this."""
 
-    episodes: Path
-    """Dataset holding ``vln`` episodes (``a2data build --action vln``)."""
+    episodes: Path | None = None
+    """Dataset holding ``vln`` episodes (``a2data build --action vln``); or give ``vlnce``."""
+    vlnce: Path | None = None
+    """A VLN-CE episode file (``R2R_VLNCE_v1-3_preprocessed`` or ``RxR_VLNCE_v0`` layout) instead of a dataset."""
+    scenes_dir: Path | None = None
+    """With ``vlnce``: the folder relative ``scene_id`` resolve against (habitat's ``scenes_dir``)."""
+    gt: Path | None = None
+    """With ``vlnce``: its ground-truth file; None: ``<file>_gt.json.gz`` beside it."""
+    language: str | None = None
+    """With an RxR file: only instructions in this language (``en`` matches ``en-US`` and ``en-IN``); None: all."""
+    fgr2r: Path | None = None
+    """With an R2R file: FG-R2R sub-instructions as the gold sub-tasks (:func:`a2train.vln.vlnce.read_fgr2r`)."""
     navigators: tuple[tuple[str, Path], ...] = ()
     """(action, checkpoint) pairs; a goTo navigator is needed for the goto and a2nav rows."""
     goal: str = "image"
     """``image``: the sub-task's goal image; ``text``: CLIP text embedding of its landmark."""
     subtasks: str = "gold"
     """``gold`` (the episode's), ``rules`` or ``llm`` (parsed from the instruction)."""
-    m_s: int = 100
-    """Steps after which the executor moves to the next sub-task (R2R: 100, RxR: 50)."""
+    m_s: int | None = None
+    """Steps after which the executor moves to the next sub-task; None: the paper's, 50 for an
+    RxR file and 100 otherwise (R2R, our datasets)."""
     m_e: int = 500
     """Steps after which the episode ends."""
     rows: tuple[str, ...] = ROWS
@@ -82,12 +107,20 @@ class VLNEvalConfig:
     """Show a progress bar."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "episodes", Path(self.episodes))
+        if (self.episodes is None) == (self.vlnce is None):
+            raise InputError("vln-eval: give either --episodes DATA or --vlnce FILE.json.gz")
+        for name in ("episodes", "vlnce", "scenes_dir", "gt", "fgr2r"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, Path(getattr(self, name)))
+        if self.episodes is not None:
+            given = [f"--{n.replace('_', '-')}" for n in ("scenes_dir", "gt", "language", "fgr2r") if getattr(self, n)]
+            if given:
+                raise InputError(f"vln-eval: {', '.join(given)} go with --vlnce, not --episodes")
         if self.goal not in GOALS:
             raise InputError(f"--goal must be one of {', '.join(GOALS)}, got {self.goal!r}")
         if self.subtasks not in SUBTASK_SOURCES:
             raise InputError(f"--subtasks must be one of {', '.join(SUBTASK_SOURCES)}, got {self.subtasks!r}")
-        if self.m_s < 1 or self.m_e < 1:
+        if (self.m_s is not None and self.m_s < 1) or self.m_e < 1:
             raise InputError("--m-s and --m-e must be >= 1")
         bad = [r for r in self.rows if r not in ROWS]
         if bad or not self.rows:
@@ -149,8 +182,20 @@ def select(records: list, limit: int | None) -> list:
     return ordered if limit is None else ordered[:limit]
 
 
+SUBTASK_TYPES = (("goTo", "object"), ("goPast", "object"), ("goInto", "region"), ("goThrough", "region"),
+                 ("exit", "region"))
+"""The paper's sub-task types (§3.2), in its Table 5's column order."""
+
+
+def subtask_type(action: str, kind: str) -> str:
+    """``"goTo/object"``: a sub-task type as the per-episode results name it."""
+    return f"{action}/{kind}"
+
+
 def summarise(per_episode: list[dict]) -> dict:
-    """Means and 95 % half-widths of the reported metrics over episodes."""
+    """Means and 95 % half-widths of the reported metrics over episodes, sub-task SR per
+    sub-task type (``subtask_type_success``: type → mean, half-width, count), and the
+    mean ratio of path length to shortest path."""
     out: dict = {"episodes": len(per_episode)}
     for name in REPORTED:
         if name == "subtask_success":
@@ -159,20 +204,86 @@ def summarise(per_episode: list[dict]) -> dict:
             values = [e[name] for e in per_episode]
         mean, half = mean_interval(values)
         out[name], out[name + "_ci95"] = mean, half
+    by_type: dict = {}
+    for e in per_episode:
+        for value, kind in zip(e["subtask_success"], e.get("subtask_types", [])):
+            by_type.setdefault(kind, []).append(value)
+    out["subtask_type_success"] = {k: [*mean_interval(v), len(v)] for k, v in sorted(by_type.items())}
+    ratios = [e["path_length"] / e["shortest"] for e in per_episode if e.get("shortest", 0) > 0]
+    out["path_over_shortest"] = float(np.mean(ratios)) if ratios else math.nan
     return out
 
 
+CI_LEGEND = "± : half-width of the normal 95 % interval over episodes (over sub-tasks for sub-task SR)"
+
+
+def csr_line(name: str, value: float) -> str:
+    """``CSR(a, b) = 0.722``, or why it is nan."""
+    if math.isnan(value):
+        return f"CSR({name}) = nan (both success rates are 0: the consistency is undefined)"
+    return f"CSR({name}) = {value:.3f}"
+
+
 def format_table(report: dict) -> str:
-    """The rows as an aligned text table (mean ± 95 % half-width)."""
+    """The rows as an aligned text table (mean ± 95 % half-width), with its legend."""
     columns = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success")
     heads = ("SR", "SPL", "NE (m)", "OSR", "nDTW", "SDTW", "sub-task SR")
     lines = [f"{'row':<8} {'n':>4} " + " ".join(f"{h:>14}" for h in heads)]
     for row, summary in report["rows"].items():
         cells = [f"{summary[c]:.3f}±{summary[c + '_ci95']:.3f}" for c in columns]
         lines.append(f"{row:<8} {summary['episodes']:>4} " + " ".join(f"{c:>14}" for c in cells))
+    lines.append(CI_LEGEND)
+    expert = report["rows"].get("expert")
+    if expert is not None and expert["spl"] < 1:
+        lines.append(f"expert SPL < 1: it walks the reference path, on average {expert['path_over_shortest']:.2f}× "
+                     f"as long as the shortest start–goal path")
     if "csr_a2nav_goto" in report:
-        lines.append(f"CSR(a2nav, goto) = {report['csr_a2nav_goto']:.3f}")
+        lines.append(csr_line("a2nav, goto", report["csr_a2nav_goto"]))
     return "\n".join(lines)
+
+
+def format_subtask_table(report: dict) -> str:
+    """SR per sub-task type as the paper's Table 5: rows the navigators (report rows),
+    columns (goTo, object) … (exit, region); ``mean±half-width (n sub-tasks)``, ``—`` where
+    the row ran no sub-task of that type."""
+    heads = [f"({a}, {k})" for a, k in SUBTASK_TYPES]
+    width = 22
+    lines = ["sub-task SR per type", f"{'row':<8} " + " ".join(f"{h:>{width}}" for h in heads)]
+    for row, summary in report["rows"].items():
+        cells = []
+        for action, kind in SUBTASK_TYPES:
+            found = summary.get("subtask_type_success", {}).get(subtask_type(action, kind))
+            if found is None:
+                cells.append("—")
+            else:
+                mean, half, n = found
+                cells.append(f"{mean:.3f}±{half:.3f} ({n})")
+        lines.append(f"{row:<8} " + " ".join(f"{c:>{width}}" for c in cells))
+    lines.append(CI_LEGEND.replace("over episodes (over sub-tasks for sub-task SR)", "over the type's sub-tasks"))
+    return "\n".join(lines)
+
+
+def expert_subtask_ends(positions: np.ndarray, subgoals: np.ndarray, tolerance: float) -> np.ndarray:
+    """(k,) pose index where each sub-task of an expert walk ends: the first pose after the
+    previous sub-task's end within ``tolerance`` (x-z) of this one's end, else its closest
+    approach after the previous end; the last sub-task ends with the walk.
+
+    positions : (T + 1, 3); subgoals : (k, 3).
+
+    >>> p = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [1, 0, 0], [1, 0, 1]], float)
+    >>> expert_subtask_ends(p, np.array([[1, 0, 0], [2, 0, 0], [1, 0, 1]], float), 0.2).tolist()
+    [1, 2, 4]
+    """
+    xz = np.asarray(positions, np.float64)[:, [0, 2]]
+    ends, start = [], 0
+    for goal in np.asarray(subgoals, np.float64)[:, [0, 2]]:
+        distance = np.linalg.norm(xz[start:] - goal, axis=1)
+        within = np.flatnonzero(distance <= tolerance)
+        start += int(within[0]) if len(within) else int(np.argmin(distance))
+        ends.append(start)
+    if ends:
+        ends[-1] = len(xz) - 1
+    return np.asarray(ends, dtype=np.int64)
 
 
 @dataclass
@@ -184,27 +295,57 @@ class _Scene:
 
 @dataclass
 class VLNEvaluator:
-    """Plays VLN episodes of a dataset (see the module docstring)."""
+    """Plays VLN episodes of a dataset or a VLN-CE file (see the module docstring)."""
 
     config: VLNEvalConfig
     _scenes: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from a2data.reader import open_dataset
-        from a2data.vln.record import vln_records
+        from a2data.agent import AgentConfig
+        from a2data.expert import ExpertConfig
+        from a2data.reader import config_from_json
 
-        self.dataset = open_dataset(self.config.episodes)
-        if "vln" not in self.dataset.actions:
-            raise InputError(f"{self.config.episodes}: no vln episodes (build them with `a2data build --action vln`)")
-        selection = self.dataset.filter(action="vln", split=self.config.split)
-        self.records = select(vln_records(selection), self.config.limit)
+        if self.config.vlnce is not None:
+            from .vlnce import default_max_subtask_steps, read_benchmark
+
+            self.dataset = None
+            self.benchmark = read_benchmark(self.config.vlnce, self.config.scenes_dir, self.config.gt,
+                                            self.config.language, self.config.fgr2r)
+            self.agent = AgentConfig()
+            self.expert_config = ExpertConfig()
+            self.m_s = self.config.m_s or default_max_subtask_steps(self.benchmark.layout)
+            records = list(self.benchmark.records)
+            if self.config.subtasks == "gold":
+                bare = [r for r in records if not r.subtasks]
+                if bare:
+                    raise InputError(f"{self.config.vlnce}: {len(bare)} episodes (episode_id {bare[0].episode.episode_id}"
+                                     f"{', ...' if len(bare) > 1 else ''}) carry no gold sub-tasks: pass --fgr2r FILE "
+                                     f"(R2R) or --subtasks rules")
+        else:
+            from a2data.reader import open_dataset
+            from a2data.vln.record import vln_records
+
+            self.benchmark = None
+            self.dataset = open_dataset(self.config.episodes)
+            if "vln" not in self.dataset.actions:
+                raise InputError(f"{self.config.episodes}: no vln episodes (build them with `a2data build --action vln`)")
+            selection = self.dataset.filter(action="vln", split=self.config.split)
+            records = vln_records(selection)
+            self.agent = self.dataset.agent
+            self.expert_config = config_from_json(ExpertConfig, self.dataset.settings("vln").get("expert", {}))
+            self.m_s = self.config.m_s or DEFAULT_MAX_SUBTASK_STEPS
+        self.records = select(records, self.config.limit)
         self.policies = self._load_navigators()
+        if self.benchmark is not None and self.config.goal == "image" and ({"goto", "a2nav"} & set(self.config.rows)):
+            raise InputError(f"{self.config.vlnce}: VLN-CE episodes carry no goal images; use --goal text "
+                             f"(CLIP text of each landmark, the paper's zero-shot setting)")
         sizes = {p.cfg.image_size for p, _ in self.policies.values()}
         if len(sizes) > 1:
             raise InputError(f"--navigator: the checkpoints see images of different sizes {sorted(sizes)}")
         self.image_size = sizes.pop() if sizes else 32
         self._clip = None
         self._text = None
+        self._text_vectors: dict = {}
 
     # -- navigators and goals -----------------------------------------------------------
     def _load_navigators(self) -> dict:
@@ -243,7 +384,9 @@ class VLNEvaluator:
 
                 self._text = ClipTextEmbedder(self.config.clip_model, self.config.clip_weights,
                                               self.config.clip_pretrained)
-            vector = self._text.embed([subtask.landmark])[0]
+            if subtask.landmark not in self._text_vectors:  # landmarks repeat across episodes and rows
+                self._text_vectors[subtask.landmark] = self._text.embed([subtask.landmark])[0]
+            vector = self._text_vectors[subtask.landmark]
         elif action_source["source"] == "learned":  # the goal image itself, at the view's size
             from a2data.images import decode_png
             from a2train.env import goal_image_observation
@@ -280,7 +423,7 @@ class VLNEvaluator:
                 llm = {k: v for k, v in (("url", self.config.llm_url), ("model", self.config.llm_model)) if v}
                 self._llm = LLMParser(LLMConfig(**llm))
             parsed = self._llm.parse(record.instruction)
-        return parsed, align_to_gold(parsed, gold) if parsed else []
+        return parsed, align_to_gold(parsed, gold) if parsed and gold else []
 
     # -- scenes -------------------------------------------------------------------------
     def scene(self, scene_id: str) -> _Scene:
@@ -292,36 +435,65 @@ class VLNEvaluator:
             from a2data.render import RenderConfig, Renderer
 
             self._scenes.clear()  # one scene at a time: records are grouped by scene
-            maps = self.dataset.scene_maps(scene_id)
-            settings = self.dataset.settings("vln")
-            agent = replace(self.dataset.agent, image_width=self.image_size, image_height=self.image_size)
-            renderer = Renderer(maps.scene, agent, config_from_json(RenderConfig, settings.get("render", {})))
-            path_config = config_from_json(PathConfig, settings.get("paths", {}))
-            self._scenes[scene_id] = _Scene({m.level: m for m in maps.navmaps},
-                                            {m.level: PathFinder(m, path_config) for m in maps.navmaps}, renderer)
+            agent = replace(self.agent, image_width=self.image_size, image_height=self.image_size)
+            if self.dataset is not None:
+                maps = self.dataset.scene_maps(scene_id)
+                scene, navmaps = maps.scene, maps.navmaps
+                settings = self.dataset.settings("vln")
+                render_config = config_from_json(RenderConfig, settings.get("render", {}))
+                path_config = config_from_json(PathConfig, settings.get("paths", {}))
+            else:
+                scene, navmaps = self.benchmark.scene_maps(scene_id, self.agent)
+                render_config, path_config = RenderConfig(), PathConfig()
+            renderer = Renderer(scene, agent, render_config)
+            self._scenes[scene_id] = _Scene({m.level: m for m in navmaps},
+                                            {m.level: PathFinder(m, path_config) for m in navmaps}, renderer)
         return self._scenes[scene_id]
+
+    def level_of(self, record) -> int:
+        """The navigable map an episode plays on: the record's level, or (VLN-CE episodes
+        name none) the floor nearest the start's height."""
+        if record.episode.level is not None:
+            return int(record.episode.level)
+        navmaps = self.scene(record.episode.scene_id).navmaps
+        y = float(record.episode.start_position[1])
+        return min(navmaps, key=lambda level: abs(navmaps[level].floor_y - y))
+
+    def reference(self, record) -> np.ndarray:
+        """(n, 3) the ground-truth locations nDTW compares against: the expert's poses."""
+        if self.dataset is None:
+            return record.gt_locations
+        from a2data.vln.vlnce import expert_locations
+
+        return expert_locations(record, self.scene(record.episode.scene_id).navmaps[record.episode.level], self.agent)
 
     # -- one episode --------------------------------------------------------------------
     def play(self, record, row: str, seed: int):
         """One episode played by ``row`` → (:class:`~a2train.vln.executor.Trajectory`, sub-tasks run,
         index of the gold sub-task of each)."""
         from a2data.agent import quaternion_to_yaw
-        from a2data.sim import Simulator, replay_actions
+        from a2data.sim import Simulator
 
         from .executor import END_STOP, ActionAwareAgent, PolicyNavigator, RandomNavigator, Trajectory
 
         episode = record.episode
         scene = self.scene(episode.scene_id)
-        navmap, pathfinder = scene.navmaps[episode.level], scene.pathfinders[episode.level]
+        level = self.level_of(record)
+        navmap, pathfinder = scene.navmaps[level], scene.pathfinders[level]
         start_yaw = float(quaternion_to_yaw(episode.start_rotation))
-        if row == "expert":  # the reference path's expert; a sub-task ends at the closest approach to its end
-            positions, yaws, _ = replay_actions(navmap, episode.start_position[[0, 2]], start_yaw,
-                                                episode.expert_actions, self.dataset.agent)
-            xz = positions[:, [0, 2]]
-            ends = np.maximum.accumulate([int(np.argmin(np.linalg.norm(xz - s.goal_position[[0, 2]], axis=1)))
-                                          for s in record.subtasks])
-            ends[-1] = len(positions) - 1
+        if row == "expert":  # the expert's walk of the reference path (the ground-truth locations)
+            positions = np.asarray(self.reference(record), np.float64)
+            subgoals = np.array([s.goal_position for s in record.subtasks]).reshape(-1, 3)
+            ends = expert_subtask_ends(positions, subgoals, self.expert_config.goal_tolerance)
+            if not len(ends):
+                ends = np.array([len(positions) - 1])
             steps = np.searchsorted(ends, np.arange(1, len(positions)), side="left")
+            yaws = [start_yaw] * len(positions)
+            if self.dataset is not None:
+                from a2data.sim import replay_actions
+
+                _, yaws, _ = replay_actions(navmap, episode.start_position[[0, 2]], start_yaw, episode.expert_actions,
+                                            self.agent)
             trajectory = Trajectory(list(positions), list(yaws), [int(a) for a in episode.expert_actions],
                                     [int(k) for k in steps], [(int(e), END_STOP) for e in ends], True)
             return trajectory, list(record.subtasks), list(range(len(record.subtasks)))
@@ -332,31 +504,41 @@ class VLNEvaluator:
             chosen = self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
             navigators = {a: PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
                           for a, (p, _) in chosen.items()}
-        agent = ActionAwareAgent(navigators, "goTo", self.config.m_s, self.config.m_e)
+        agent = ActionAwareAgent(navigators, "goTo", self.m_s, self.config.m_e)
         sources = {a: s for a, (_, s) in self.policies.items()}
         goals = []
-        for subtask, g in zip(subtasks, gold_index):
+        for k, subtask in enumerate(subtasks):
+            gold = record.subtasks[gold_index[k]] if k < len(gold_index) else None
             source = sources.get(subtask.action if row == "a2nav" else "goTo", sources.get("goTo"))
-            goals.append(self.goal_vector(source, subtask, record.subtasks[g]) if source else np.zeros(1, np.float32))
-        sim = Simulator(navmap, self.dataset.agent, scene.renderer if row != "random" else None, pathfinder)
+            goals.append(self.goal_vector(source, subtask, gold) if source else np.zeros(1, np.float32))
+        sim = Simulator(navmap, self.agent, scene.renderer if row != "random" else None, pathfinder)
         trajectory = agent.run(sim, episode.start_position, start_yaw, [s.action for s in subtasks], goals)
         return trajectory, subtasks, gold_index
 
     def run_episode(self, record, row: str, seed: int) -> dict:
         """The metrics of one episode played by ``row``."""
+        from a2data.errors import DatasetError
+
         episode = record.episode
-        pathfinder = self.scene(episode.scene_id).pathfinders[episode.level]
+        key = [episode.scene_id, int(episode.episode_id)]
+        pathfinder = self.scene(episode.scene_id).pathfinders[self.level_of(record)]
         trajectory, subtasks, gold_index = self.play(record, row, seed)
         goal_xz = episode.goal_position[[0, 2]]
-        xz = np.asarray(trajectory.positions)[:, [0, 2]]
+        positions = np.asarray(trajectory.positions, np.float64)
+        xz = positions[:, [0, 2]]
+        scored = [(k, e) for k, (e, _) in enumerate(trajectory.ends) if k < len(gold_index)]
         end_distances = [float(np.linalg.norm(xz[e] - record.subtasks[gold_index[k]].goal_position[[0, 2]]))
-                         for k, (e, _) in enumerate(trajectory.ends)]
+                         for k, e in scored]
         along = pathfinder.geodesic_distance(goal_xz, xz)  # geodesic distance is symmetric: one query
         shortest = float(pathfinder.geodesic_distance(episode.start_position[[0, 2]], goal_xz[None])[0])
-        metrics = episode_metrics(xz, along, trajectory.stopped, shortest, episode.path[:, [0, 2]], end_distances,
-                                  len(subtasks), self.config.success_distance, self.config.subtask_success_distance,
-                                  self.dataset.agent.forward_step)
-        return {"key": [episode.scene_id, int(episode.episode_id)], **metrics.as_dict()}
+        try:
+            metrics = episode_metrics(positions, along, trajectory.stopped, shortest, self.reference(record),
+                                      end_distances, len(gold_index), self.config.success_distance,
+                                      self.config.subtask_success_distance)
+        except ValueError as e:
+            raise DatasetError(f"{self.config.vlnce or self.config.episodes}: episode {key[0]}/{key[1]}: {e}") from None
+        types = [subtask_type(record.subtasks[g].action, record.subtasks[g].kind) for g in gold_index]
+        return {"key": key, **metrics.as_dict(), "shortest": shortest, "subtask_types": types}
 
     def evaluate(self) -> dict:
         from tqdm import tqdm
@@ -376,8 +558,10 @@ class VLNEvaluator:
             per_row[row] = episodes
             rows[row] = summarise(episodes)
         bar.close()
-        report = {"config": {"episodes": str(self.config.episodes), "goal": self.config.goal,
-                             "subtasks": self.config.subtasks, "m_s": self.config.m_s, "m_e": self.config.m_e,
+        source = {"vlnce": str(self.config.vlnce), "layout": self.benchmark.layout} if self.benchmark else {
+            "episodes": str(self.config.episodes)}
+        report = {"config": {**source, "goal": self.config.goal,
+                             "subtasks": self.config.subtasks, "m_s": self.m_s, "m_e": self.config.m_e,
                              "navigators": {a: str(p) for a, p in self.config.navigators}},
                   "rows": rows, "per_episode": per_row}
         if "a2nav" in rows and "goto" in rows:
@@ -392,3 +576,32 @@ def vln_eval(config: VLNEvalConfig) -> dict:
 
 def report_json(report: dict) -> str:
     return json.dumps(report, indent=2, default=float)
+
+
+def read_report(path) -> dict:
+    """A report written by ``vln-eval --save`` (or printed by ``--json``); InputError naming the file."""
+    path = Path(path)
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"{path}: cannot read a vln-eval report: {e}") from None
+    rows = report.get("rows") if isinstance(report, dict) else None
+    if not isinstance(rows, dict) or not all(isinstance(r, dict) and isinstance(r.get("success"), (int, float))
+                                             for r in rows.values()):
+        raise InputError(f"{path}: expected a vln-eval report ({{\"rows\": {{row: {{\"success\": SR, ...}}}}}}, "
+                         f"as `a2train vln-eval --save` writes)")
+    return report
+
+
+def csr_table(a: dict, b: dict, names: tuple[str, str] = ("A", "B")) -> str:
+    """CSR per row present in both reports (the paper's Table 1 column)."""
+    common = [r for r in a["rows"] if r in b["rows"]]
+    if not common:
+        raise InputError(f"the two reports share no row ({', '.join(a['rows'])} vs {', '.join(b['rows'])})")
+    lines = [f"{'row':<8} {'SR ' + names[0]:>10} {'SR ' + names[1]:>10} {'CSR':>8}"]
+    for row in common:
+        sa, sb = a["rows"][row]["success"], b["rows"][row]["success"]
+        value = csr(sa, sb)
+        lines.append(f"{row:<8} {sa:>10.3f} {sb:>10.3f} {'nan' if math.isnan(value) else f'{value:.3f}':>8}")
+    lines.append("CSR = 1 − |SR_A − SR_B| / max(SR_A, SR_B); nan where both success rates are 0 (undefined)")
+    return "\n".join(lines)

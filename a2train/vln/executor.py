@@ -42,7 +42,9 @@ class Trajectory:
     actions : (T,) action ids.
     subtask_of_step : (T,) index of the sub-task each step belonged to.
     ends : per started sub-task, (last pose index, why it ended).
-    stopped : the last sub-task ended (the agent finished the instruction) before m_e.
+    stopped : the agent called STOP to end its last sub-task (VLN-CE's success needs it):
+        False when m_s cut the last sub-task, when m_e ended the episode, and when there
+        were no sub-tasks to run.
     """
 
     positions: list = field(default_factory=list)
@@ -84,8 +86,7 @@ class ActionAwareAgent:
         ``on_step(step, subtask, state)`` is called after every step."""
         observation = sim.reset(start_position, start_yaw)
         trajectory = Trajectory(positions=[sim.state.position.copy()], yaws=[sim.state.yaw])
-        if not actions:
-            trajectory.stopped = True
+        if not actions:  # nothing to run: the agent never calls STOP
             return trajectory
         k, sub_steps = 0, 0
         navigator = self.navigator_for(actions[0])
@@ -108,7 +109,7 @@ class ActionAwareAgent:
                 trajectory.ends.append((len(trajectory.positions) - 1, ended))
                 k, sub_steps = k + 1, 0
                 if k == len(actions):
-                    trajectory.stopped = ended != END_MAX_STEPS
+                    trajectory.stopped = ended == END_STOP
                     return trajectory
                 if ended == END_MAX_STEPS or len(trajectory.actions) >= self.max_steps:
                     return trajectory

@@ -5,16 +5,18 @@ For one episode with agent positions ``p_0 … p_T`` (x-z, metres), reference pa
 ``ρ`` (3 m):
 
 - navigation error NE = geodesic distance from ``p_T`` to ``g``;
-- success = the agent ended the episode itself (STOP of its last sub-task, not the
-  step limit m_e) with NE ≤ ρ — VLN-CE counts success only when STOP was called;
-- oracle success = some ``p_t`` within ρ of ``g`` (geodesic);
+- success = the agent called STOP to end its last sub-task (not m_s cutting it, not
+  the step limit m_e) with NE < ρ — VLN-CE counts success only when STOP was called,
+  and, as VLN-CE, habitat and R2R, strictly inside the radius;
+- oracle success = some ``p_t`` with geodesic distance < ρ to ``g``;
 - SPL = success · d* / max(d*, path length), path length = Σ |p_t − p_{t−1}|;
-- nDTW = exp(−DTW(p, r) / (|r| · ρ)), DTW with Euclidean point distances, ``p`` with
-  repeated positions dropped and ``r`` the reference path sampled every forward step
-  (VLN-CE uses the expert's dense poses), so nDTW(r, r) = 1;
+- nDTW = exp(−DTW(p, r) / (|r| · ρ)), DTW with Euclidean point distances (3-D, as
+  VLN-CE), ``p`` with repeated positions dropped and ``r`` the ground-truth
+  ``locations`` (the expert's poses, one per action, as VLN-CE's ``_gt.json.gz``
+  holds them), so the expert scores nDTW 1;
 - SDTW = success · nDTW;
-- sub-task success: the agent is within ``subtask_radius`` of the sub-task's end when
-  the sub-task ends (STOP or m_s);
+- sub-task success: the agent is within ``subtask_radius`` (≤) of the sub-task's end
+  when the sub-task ends (STOP or m_s);
 - CSR(a, b) = 1 − |SR_a − SR_b| / max(SR_a, SR_b) (paper §4: consistency of success
   across two evaluation sets).
 
@@ -22,6 +24,10 @@ For one episode with agent positions ``p_0 … p_T`` (x-z, metres), reference pa
 >>> r = np.array([[0.0, 0.0], [1.0, 0.0]])
 >>> round(ndtw(r, r, 3.0), 6), round(csr(0.2, 0.1), 3)
 (1.0, 0.5)
+>>> ndtw(r, r[:0])
+Traceback (most recent call last):
+...
+ValueError: nDTW: the reference has no points
 """
 
 from __future__ import annotations
@@ -50,8 +56,28 @@ def dtw(a: np.ndarray, b: np.ndarray) -> float:
     return float(table[-1, -1])
 
 
+def check_finite(name: str, values) -> np.ndarray:
+    """``values`` as float64; ValueError naming ``name`` and the first bad entry when one is NaN or infinite."""
+    values = np.asarray(values, np.float64)
+    if values.ndim == 0:
+        bad = [] if np.isfinite(values) else [0]
+    else:
+        bad = np.flatnonzero(~np.isfinite(values).reshape(len(values), -1).all(axis=1)) if values.size else []
+    if len(bad):
+        where = f" (entry {int(bad[0])} of {len(values)}: {values[bad[0]].tolist()})" if values.ndim else f" ({values})"
+        raise ValueError(f"{name} is not finite{where}")
+    return values
+
+
 def ndtw(trajectory: np.ndarray, reference: np.ndarray, success_distance: float = SUCCESS_DISTANCE) -> float:
-    """exp(−DTW / (|reference| · success_distance))."""
+    """exp(−DTW / (|reference| · success_distance)) of (n, d) and (m, d) points; ValueError
+    when either has no points or a NaN / infinite coordinate (no silent nan or 0)."""
+    reference = check_finite("nDTW: a reference point", reference)
+    trajectory = check_finite("nDTW: an agent point", trajectory)
+    if len(reference) == 0:
+        raise ValueError("nDTW: the reference has no points")
+    if len(trajectory) == 0:
+        raise ValueError("nDTW: the trajectory has no points")
     return float(math.exp(-dtw(trajectory, reference) / (len(reference) * success_distance)))
 
 
@@ -73,7 +99,11 @@ def densify(path: np.ndarray, step: float) -> np.ndarray:
     arc = np.concatenate([[0.0], np.cumsum(seg)])
     if arc[-1] <= 0:
         return path[:1]
-    s = np.append(np.arange(0.0, arc[-1], step), arc[-1])
+    # whole steps strictly before the end: np.arange may round its last value onto the end
+    # itself (arange(0, 2.1, 0.3) ends at 2.1), which would give the last point twice
+    count = int(math.ceil(arc[-1] / step))
+    s = step * np.arange(count)
+    s = np.append(s[s < arc[-1] - 1e-9 * max(1.0, arc[-1])], arc[-1])
     return np.column_stack([np.interp(s, arc, path[:, k]) for k in range(path.shape[1])])
 
 
@@ -104,28 +134,33 @@ class EpisodeMetrics:
         return out
 
 
-def episode_metrics(positions_xz: np.ndarray, distances_to_goal: np.ndarray, stopped: bool, shortest: float,
-                    reference_xz: np.ndarray, subtask_end_distances: list[float], num_subtasks: int,
-                    success_distance: float = SUCCESS_DISTANCE, subtask_radius: float = 1.0,
-                    reference_step: float = 0.25) -> EpisodeMetrics:
-    """Metrics of one episode.
+def episode_metrics(positions: np.ndarray, distances_to_goal: np.ndarray, stopped: bool, shortest: float,
+                    reference: np.ndarray, subtask_end_distances: list[float], num_subtasks: int,
+                    success_distance: float = SUCCESS_DISTANCE, subtask_radius: float = 1.0) -> EpisodeMetrics:
+    """Metrics of one episode; ValueError naming the input when a number is NaN or infinite.
 
-    positions_xz : (T + 1, 2) agent positions, start first.
+    positions : (T + 1, d) agent positions, start first (d = 3 as VLN-CE; 2 for x-z).
     distances_to_goal : (T + 1,) geodesic distance of each position to the final goal.
-    stopped : the agent ended the episode itself (not the step limit).
+    stopped : the agent called STOP to end its last sub-task (not m_s, not the step limit).
     shortest : geodesic start–goal distance d* (m).
-    reference_xz : (n, 2) the reference path.
+    reference : (n, d) the ground-truth locations nDTW compares against.
     subtask_end_distances : per finished sub-task, the agent's distance to its end when it ended.
     """
+    positions = check_finite("an agent position", positions)
+    distances_to_goal = check_finite("a distance to the goal", distances_to_goal)
+    check_finite("the shortest start-goal distance", shortest)
+    check_finite("a sub-task end distance", np.asarray(subtask_end_distances, np.float64).reshape(-1))
+    if len(distances_to_goal) != len(positions):
+        raise ValueError(f"{len(distances_to_goal)} distances to the goal for {len(positions)} positions")
     ne = float(distances_to_goal[-1])
-    success = float(stopped and ne <= success_distance)
-    length = path_length(positions_xz)
+    success = float(bool(stopped) and ne < success_distance)
+    length = path_length(positions)
     spl = success * shortest / max(shortest, length) if max(shortest, length) > 0 else success
-    n = ndtw(dedupe(positions_xz), densify(reference_xz, reference_step), success_distance)
+    n = ndtw(dedupe(positions), reference, success_distance)
     subtask = [float(d <= subtask_radius) for d in subtask_end_distances[:num_subtasks]]
     subtask += [0.0] * (num_subtasks - len(subtask))
-    return EpisodeMetrics(success, float(spl), ne, float(np.min(distances_to_goal) <= success_distance), n,
-                          success * n, length, len(positions_xz) - 1, tuple(subtask))
+    return EpisodeMetrics(success, float(spl), ne, float(np.min(distances_to_goal) < success_distance), n,
+                          success * n, length, len(positions) - 1, tuple(subtask))
 
 
 def csr(success_a: float, success_b: float) -> float:
