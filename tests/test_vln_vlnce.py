@@ -196,3 +196,28 @@ def test_csr_between_two_reports_and_a_nan_csr_says_why(tmp_path, capsys):
     (tmp_path / "bad.json").write_text("{}")
     assert main(["vln-csr", str(r2r), str(tmp_path / "bad.json")]) == 2
     assert "expected a vln-eval report" in capsys.readouterr().err
+
+
+def test_an_r2r_file_on_an_mp3d_scan_plays_through_its_house_file(tmp_path, capsys):
+    """scene_id mp3d/<scan>/<scan>.glb under --scenes-dir, read with the .house beside it;
+    no gold sub-tasks in a real R2R file, so the rule parser's; the level from the start's
+    height (the scan has two floors)."""
+    import formats
+
+    scenes = tmp_path / "scene_datasets"
+    formats.write_mp3d(scenes / "mp3d" / "scan", name="scan", mesh="glb")
+    path = [[2.0, 0.0, -1.0], [4.0, 0.0, -1.8], [6.0, 0.0, -2.2]]
+    episode = dict(_episode(1, "mp3d/scan/scan.glb", "Walk out of the bedroom and go into the kitchen."),
+                   start_position=path[0], goals=[{"position": path[-1], "radius": 3.0}], reference_path=path)
+    file = write_json_gz(tmp_path / "R2R_VLNCE_v1-3_preprocessed" / "val_unseen" / "val_unseen.json.gz",
+                         {"episodes": [episode], "instruction_vocab": {"word_list": []}})
+    write_json_gz(gt_path(file), {"1": {"locations": path, "actions": [1] * 8 + [0], "forward_steps": 8}})
+    assert main(["vln-eval", "--vlnce", str(file), "--scenes-dir", str(scenes), "--subtasks", "rules",
+                 "--rows", "random", "expert", "--no-progress", "--save", str(tmp_path / "r2r.json")]) == 0
+    out = capsys.readouterr().out
+    report = read_report(tmp_path / "r2r.json")
+    assert report["config"]["layout"] == "r2r" and report["config"]["m_s"] == 100
+    expert = report["per_episode"]["expert"][0]
+    assert expert["key"] == ["scan", 1] and expert["success"] == 1.0 and expert["ndtw"] == 1.0
+    assert report["per_episode"]["random"][0]["subtask_success"] == []  # nothing gold to score sub-tasks on
+    assert "expert" in out and "± :" in out
