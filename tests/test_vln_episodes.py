@@ -262,3 +262,16 @@ def test_tokens_follow_habitat_tokenize_with_its_keep_list_and_its_033_string():
     text = "Go past the stairs, then stop at Sam's desk?"
     assert tokenize(text, keep="'s") == habitat_033(text)
     assert "pa" in habitat_033(text) and tokenize(text)[:4] == ["go", "past", "the", "stairs"]
+
+
+def test_the_expert_at_finer_turns_keeps_its_detour_angle_and_has_fallbacks():
+    """At 15° two detour turns reach only 30° (the 30° expert's reach 60°): the re-walk gets
+    four; other look-aheads, then a looser tolerance, only when the one before gets stuck."""
+    from a2data.expert import ExpertConfig
+    from a2data.vln.vlnce import turn_variants
+
+    variants = turn_variants(ExpertConfig(), 30.0, 15.0)
+    assert variants[0] == ExpertConfig(detour_turns=4)
+    assert [v.lookahead for v in variants[1:3]] == [0.25, 1.0] and all(v.detour_turns == 4 for v in variants)
+    assert variants[-1].goal_tolerance == 2 * ExpertConfig().goal_tolerance
+    assert turn_variants(ExpertConfig(), 30.0, 45.0)[0].detour_turns == 2

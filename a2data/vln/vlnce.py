@@ -25,6 +25,7 @@ pose, ``forward_steps`` the number of MOVE_FORWARD).
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 from dataclasses import dataclass
@@ -192,13 +193,40 @@ def expert_for_turn(record: VLNRecord, navmap, pathfinder, agent, expert_config,
     for k in range(len(record.subtasks)):
         xz = np.ascontiguousarray(record.subpath(k)[:, [0, 2]], dtype=np.float64)
         paths.append(Polyline(xz, polyline_length(xz)))
-    result = follow_paths(navmap, pathfinder, paths, float(quaternion_to_yaw(episode.start_rotation)),
-                          float(quaternion_to_yaw(episode.goal_rotation)), replace(agent, turn_deg=turn_deg),
-                          expert_config)
+    turned = replace(agent, turn_deg=turn_deg)
+    start_yaw, goal_yaw = (float(quaternion_to_yaw(q)) for q in (episode.start_rotation, episode.goal_rotation))
+    result = None
+    for variant in turn_variants(expert_config, agent.turn_deg, turn_deg):
+        result = follow_paths(navmap, pathfinder, paths, start_yaw, goal_yaw, turned, variant)
+        if result is not None:
+            break
     if result is None:
         raise DatasetError(f"{episode.scene_id} vln episode {episode.episode_id}: the expert cannot walk the reference "
                            f"path with {turn_deg:g}° turns within {agent.max_steps} steps")
     return result.actions.astype(np.int64), result.positions
+
+
+TURN_RETRY_LOOKAHEADS = (0.25, 1.0)
+"""Look-aheads (m) tried when the expert at another turn angle gets stuck with the dataset's."""
+TURN_RETRY_TOLERANCE = 2.0
+"""... and then this multiple of ``goal_tolerance`` (a sub-goal in a corner that the finer
+headings cannot reach as closely)."""
+
+
+def turn_variants(expert_config, dataset_turn_deg: float, turn_deg: float) -> list:
+    """Expert settings tried in order to walk a reference path with ``turn_deg`` turns.
+
+    First the dataset's, with as many more detour turns as keep their angle (at 15° two
+    turns reach only 30°); then other look-aheads; then a looser goal tolerance. The 30°
+    expert of a chain can pass where the 15° one stalls against a door frame or in a
+    corner (2 of 200 episodes of ``manifests/val.txt``): each variant is tried only when
+    the one before fails."""
+    from dataclasses import replace
+
+    turns = math.ceil(expert_config.detour_turns * dataset_turn_deg / turn_deg - 1e-9)
+    base = replace(expert_config, detour_turns=max(expert_config.detour_turns, turns))
+    variants = [base] + [replace(base, lookahead=a) for a in TURN_RETRY_LOOKAHEADS if a != base.lookahead]
+    return variants + [replace(base, goal_tolerance=base.goal_tolerance * TURN_RETRY_TOLERANCE)]
 
 
 def ground_truth(actions: np.ndarray, locations: np.ndarray, turn_deg: float) -> dict:
