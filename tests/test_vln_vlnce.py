@@ -221,3 +221,30 @@ def test_an_r2r_file_on_an_mp3d_scan_plays_through_its_house_file(tmp_path, caps
     assert expert["key"] == ["scan", 1] and expert["success"] == 1.0 and expert["ndtw"] == 1.0
     assert report["per_episode"]["random"][0]["subtask_success"] == []  # nothing gold to score sub-tasks on
     assert "expert" in out and "± :" in out
+
+
+def test_vln_eval_options_name_what_is_wrong(exported, tmp_path, capsys):
+    file, scenes = exported
+    assert main(["vln-eval", "--episodes", str(tmp_path), "--scenes-dir", str(scenes), "--rows", "expert"]) == 2
+    assert "--scenes-dir go with --vlnce, not --episodes" in capsys.readouterr().err
+    assert main(["vln-eval", "--vlnce", str(file), "--scenes-dir", str(scenes), "--navigator", "goTo=x.pt",
+                 "--rows", "goto"]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["vln-eval", "--rows", "expert"])  # neither --episodes nor --vlnce
+    assert "one of the arguments --episodes --vlnce is required" in capsys.readouterr().err
+
+
+def test_vlnce_episodes_need_text_goals_for_navigators(exported, tmp_path):
+    import torch
+
+    from a2train.checkpoint import save_checkpoint
+    from a2train.policy import PolicyConfig, ZSONPolicy
+
+    file, scenes = exported
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "goto.pt", ZSONPolicy(PolicyConfig.small(goal_dim=16, image_size=32)),
+                           config={"goal": {"source": "pixels", "pixel_dim": 16}})
+    with pytest.raises(InputError, match="VLN-CE episodes carry no goal images; use --goal text"):
+        vln_eval(VLNEvalConfig(vlnce=file, scenes_dir=scenes, navigators=(("goTo", ckpt),), rows=("goto",),
+                               progress=False))
