@@ -8,7 +8,8 @@
 :mod:`a2train.vln.scoring` (parser scores against labels); the last stage:
 :mod:`a2train.vln.executor` (``ActionAwareAgent``: one navigator per action, m_s / m_e),
 :mod:`a2train.vln.metrics` (VLN-CE's SR, SPL, NE, OSR, nDTW, SDTW; CSR),
-:mod:`a2train.vln.evaluation` (``a2train vln-eval``) and :mod:`a2train.vln.view`
+:mod:`a2train.vln.evaluation` (``a2train vln-eval``, ``vln-csr``), :mod:`a2train.vln.vlnce`
+(VLN-CE episode files, FG-R2R) and :mod:`a2train.vln.view`
 (``a2train vln-view``). Parsing never imports torch (only navigators and the optional
 CLIP encoders do, when asked for).
 """
