@@ -33,6 +33,7 @@ from .errors import A2DataError, DatasetError, InputError, OutputError
 from .executors import probe_ray, run_local, run_ray
 from .expert import ExpertConfig
 from .navmap import NavMapConfig
+from .outputs import refuse_links
 from .paths import PathConfig
 from .render import RenderConfig
 from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
@@ -497,6 +498,7 @@ def build(config: BuildConfig, log=print) -> int:
         raise InputError(f"--out {layout.root}: exists and is not a directory")
     if layout.root.is_dir() and any(layout.root.iterdir()) and not layout.meta_dir.is_dir():
         raise DatasetError(f"--out {layout.root}: not empty and not an a2data dataset (no meta/); choose another directory")
+    refuse_links(layout.root, "the dataset")  # before the lock file: meta/ itself may be the link
     probe_ray(config)
     with _locked(layout), _ctrl_c():
         return _build(config, uris, layout, started, log)

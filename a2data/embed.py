@@ -289,6 +289,9 @@ def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = 
     layout = DatasetLayout(config.root)
     if not layout.info_path.is_file():
         raise DatasetError(f"no dataset at {config.root} ({layout.info_path} missing)")
+    from .outputs import refuse_links
+
+    refuse_links(layout.root, "the dataset")
     rows = sorted(read_meta(layout).shards, key=lambda r: (r["action"], r["scene_id"], r["shard_index"]))
     if config.actions:
         unknown = sorted(set(config.actions) - {r["action"] for r in rows})

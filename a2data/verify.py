@@ -3,7 +3,8 @@
 Files (against ``meta/shards.parquet``): each listed shard exists, has the recorded
 sha256 and row count, a readable footer and the episode schema, and lives at the
 path its (action, scene, index) gives; shard files on disk that are not listed,
-and temporary files of interrupted writes, are problems too. Totals in
+temporary files of interrupted writes and symbolic links anywhere in the dataset
+(no command writes through one) are problems too. Totals in
 ``meta/info.json`` and ``meta/scenes.parquet`` must match the shard rows.
 
 Rows (vectorised per shard): ``scene_id``/``action`` are the shard's; episode ids
@@ -23,6 +24,7 @@ the row.
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +37,7 @@ from .agent import ACTION_NAMES, STOP
 from .errors import DatasetError, InputError
 from .images import decode_png
 from .metadata import DatasetInfo, read_dataset_info, shard_row_problems, table_checksum_problem
+from .outputs import links_under
 from .records import ROTATION_NORM_TOLERANCE
 from .shards import (
     INFO_NAME,
@@ -284,6 +287,9 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
             problems.append(Problem(layout.relative(file), None, f"shard file not listed in {SHARDS_FILE}"))
     for file in layout.stale_temp_files():
         problems.append(Problem(layout.relative(file), None, "temporary file of an interrupted write"))
+    for link in links_under(layout.root):
+        problems.append(Problem(layout.relative(link), None, f"symbolic link (to {os.readlink(link)}): a2data does "
+                                                             f"not write or delete through links inside a dataset"))
 
     agent = info.agent
     try:

@@ -444,3 +444,48 @@ def test_pool_workers_fork_until_this_process_has_used_embree():
              "RayCaster(box.vertices, box.faces).cast([[0, 0, 0]], [[1, 0, 0]]); print(start_method())")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["fork", "forkserver"]
+
+
+# -- 12. links inside a dataset ------------------------------------------------------------
+
+
+def _victim(tmp: Path) -> Path:
+    victim = tmp / "victim"
+    victim.mkdir()
+    (victim / "shard-00000.parquet").write_text("mine")
+    (victim / ".x.tmp-1-2").write_text("mine too")
+    return victim
+
+
+def test_build_overwrite_refuses_a_link_in_the_dataset_and_deletes_nothing(ds, tmp_path, capsys):
+    victim = _victim(tmp_path)
+    (ds / "data" / "goTo" / "evil").symlink_to(victim)
+    assert build(tmp_path, ds, "--workers", "1", "--overwrite") == 2
+    err = capsys.readouterr().err
+    assert "data/goTo/evil" in err and "symbolic link" in err and "Traceback" not in err
+    assert sorted(p.name for p in victim.iterdir()) == [".x.tmp-1-2", "shard-00000.parquet"]
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert "data/goTo/evil: symbolic link" in capsys.readouterr().out
+
+
+def test_resume_refuses_a_scene_folder_that_is_a_link(ds, tmp_path, capsys):
+    victim = tmp_path / "victim"
+    scene_dir = ds / "data" / "goTo" / "procedural-11"
+    shutil.copytree(scene_dir, victim)
+    shutil.rmtree(scene_dir)
+    scene_dir.symlink_to(victim)
+    before = {p.name: p.read_bytes() for p in victim.iterdir()}
+    assert build(tmp_path, ds, "--workers", "1", "--resume") == 2
+    assert "procedural-11: a symbolic link" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in victim.iterdir()} == before
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert "symbolic link" in capsys.readouterr().out
+
+
+def test_embed_refuses_an_embeddings_folder_that_is_a_link(ds, tmp_path, capsys):
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    (ds / "embeddings").symlink_to(target)
+    assert main(READERS["embed"](ds, tmp_path)) == 2
+    assert "embeddings: a symbolic link" in capsys.readouterr().err
+    assert not any(target.iterdir())
