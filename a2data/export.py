@@ -60,6 +60,7 @@ from .embed import embedding_models, load_embeddings, model_dir_name
 from .errors import DatasetError, InputError, OutputError
 from .metadata import VERIFY_HINT, DatasetInfo, read_meta
 from .names import check_path_name, path_name_problem
+from .outputs import Staging
 from .scenes.uri import SceneURI, parse_uri
 from .shards import (
     DatasetLayout,
@@ -281,8 +282,8 @@ def _scene_path_text(path: Path, scenes_dir: Path | None) -> str:
         raise InputError(f"--scenes-dir {scenes_dir}: scene file {path} is not inside it") from None
 
 
-def scene_file(uri: SceneURI, config: HabitatExportConfig) -> Path:
-    """The mesh episodes of this scene name; exports the scene to ``<out>/scenes`` when needed."""
+def scene_file(uri: SceneURI, config: HabitatExportConfig, staging: Staging) -> Path:
+    """The mesh episodes of this scene name; exports the scene to ``<out>/scenes`` (staged) when needed."""
     mesh = source_mesh(uri) if config.scene_files == "source" else None
     if mesh is not None:
         if not mesh.is_file():
@@ -291,8 +292,9 @@ def scene_file(uri: SceneURI, config: HabitatExportConfig) -> Path:
     from .scenes import load_scene
     from .scenes.mesh import export_scene
 
-    glb, _ = export_scene(load_scene(uri), Path(config.out) / SCENES_DIR)
-    return glb
+    glb, sidecar = export_scene(load_scene(uri), staging.path(SCENES_DIR))
+    staging.add(sidecar)
+    return staging.add(glb)
 
 
 # --- Export ------------------------------------------------------------------------------
@@ -323,14 +325,28 @@ def _written_by_export(split_dir: Path, split: str) -> list[Path]:
     return [p for p in found if p.is_file() and not p.is_symlink()]
 
 
-def _clear_split(split_dir: Path, split: str) -> None:
-    """--overwrite: remove the files an export writes, and folders that are then empty."""
-    for path in _written_by_export(split_dir, split):
-        path.unlink()
+def _scene_files(out: Path) -> list[Path]:
+    """Scene meshes and sidecars an earlier export wrote to ``<out>/scenes`` (``--overwrite`` may replace them)."""
+    folder = out / SCENES_DIR
+    return [p for p in folder.glob("*") if p.is_file() and not p.is_symlink()] if folder.is_dir() else []
+
+
+def _clear_split(split_dir: Path) -> None:
+    """After an --overwrite: remove folders an export made that are now empty."""
     for folder in sorted(split_dir.glob(f"{GOAL_CACHE_DIR}/*"), reverse=True) + [split_dir / GOAL_CACHE_DIR,
                                                                                  split_dir / CONTENT_DIR]:
         if folder.is_dir() and not folder.is_symlink() and not any(folder.iterdir()):
             folder.rmdir()
+
+
+def _check_split_dir(split_dir: Path, overwrite: bool) -> None:
+    from .outputs import refuse_links
+
+    if split_dir.is_symlink() or split_dir.exists() and not split_dir.is_dir():
+        raise InputError(f"{split_dir} exists and is not a folder; choose another --split / --out")
+    if split_dir.exists() and any(split_dir.iterdir()) and not overwrite:
+        raise InputError(f"{split_dir} exists; pass --overwrite to replace it or choose another --split / --out")
+    refuse_links(split_dir, "the export folder")
 
 
 def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = print) -> HabitatExport:
@@ -349,12 +365,7 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
         raise InputError(f"--numeric-ids needs exactly one --action (ids repeat across actions), got {', '.join(actions)}")
     split = _split_name(config, info, actions)
     split_dir = Path(config.out) / split
-    if split_dir.is_symlink() or split_dir.exists() and not split_dir.is_dir():
-        raise InputError(f"{split_dir} exists and is not a folder; choose another --split / --out")
-    if split_dir.exists() and any(split_dir.iterdir()):
-        if not config.overwrite:
-            raise InputError(f"{split_dir} exists; pass --overwrite to replace it or choose another --split / --out")
-        _clear_split(split_dir, split)
+    _check_split_dir(split_dir, config.overwrite)
     base = Path(config.data_root) if config.data_root is not None else _manifest_folder(info, actions)
     models = embedding_models(layout.root)
     if config.clip_model is not None and model_dir_name(config.clip_model) not in models:
@@ -380,9 +391,27 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
         if (row["scene_id"], row["action"]) in ok:
             shards[row["scene_id"], row["action"]].append(row)
 
+    with Staging(Path(config.out), layout.root, hint="pass --overwrite to replace it") as staging:
+        content_files, caches, scene_paths, counts = _stage_habitat(
+            config, layout, split, uris, shards, ok, actions, clip_model, staging)
+        earlier = _written_by_export(split_dir, split) if config.overwrite else []
+        staging.commit(replaceable=earlier + (_scene_files(Path(config.out)) if config.overwrite else []), stale=earlier)
+    _clear_split(split_dir)
+
+    log(
+        f"a2data export habitat: {sum(counts.values())} episodes ({', '.join(f'{a} {n}' for a, n in sorted(counts.items()))}) "
+        f"of {len(content_files)} scenes → {split_dir}" + (f", {len(caches)} goal caches" if caches else "")
+    )
+    for line in left_out:
+        log(f"  left out {line}")
+    return HabitatExport(split, split_dir, tuple(content_files), tuple(caches), scene_paths, dict(counts), left_out)
+
+
+def _stage_habitat(config, layout, split, uris, shards, ok, actions, clip_model, staging: Staging):
+    """Every file of a habitat export, written into ``staging``; what :class:`HabitatExport` lists."""
     content_files, caches, scene_paths, counts = [], [], {}, defaultdict(int)
     for scene_id in sorted(uris):
-        scene_path = _scene_path_text(scene_file(uris[scene_id], config), config.scenes_dir)
+        scene_path = _scene_path_text(scene_file(uris[scene_id], config, staging), config.scenes_dir)
         scene_paths[scene_id] = scene_path
         episodes = []
         for action in sorted(a for a in actions if (scene_id, a) in ok):
@@ -399,18 +428,8 @@ def export_habitat(config: HabitatExportConfig, log: Callable[[str], None] = pri
             counts[action] += len(records)
             if clip_model is not None:
                 embeddings = load_embeddings(layout.root, action, scene_id, clip_model)
-                cache = split_dir / GOAL_CACHE_DIR / action / f"{scene_id}.npy"
-                _write_atomic(cache, _npy_bytes(goal_cache(embeddings)))
-                caches.append(cache)
-        content = split_dir / CONTENT_DIR / f"{scene_id}{JSON_GZ}"
-        _write_atomic(content, json_gz_bytes({"episodes": episodes}))
-        content_files.append(content)
-    _write_atomic(split_dir / f"{split}{JSON_GZ}", json_gz_bytes({"episodes": []}))
-
-    log(
-        f"a2data export habitat: {sum(counts.values())} episodes ({', '.join(f'{a} {n}' for a, n in sorted(counts.items()))}) "
-        f"of {len(content_files)} scenes → {split_dir}" + (f", {len(caches)} goal caches" if caches else "")
-    )
-    for line in left_out:
-        log(f"  left out {line}")
-    return HabitatExport(split, split_dir, tuple(content_files), tuple(caches), scene_paths, dict(counts), left_out)
+                caches.append(staging.write(f"{split}/{GOAL_CACHE_DIR}/{action}/{scene_id}.npy",
+                                            _npy_bytes(goal_cache(embeddings))))
+        content_files.append(staging.write(f"{split}/{CONTENT_DIR}/{scene_id}{JSON_GZ}", json_gz_bytes({"episodes": episodes})))
+    staging.write(f"{split}/{split}{JSON_GZ}", json_gz_bytes({"episodes": []}))
+    return content_files, caches, scene_paths, counts

@@ -17,9 +17,11 @@ a build, an embed or an export writes there.
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
+from typing import Iterable
 
-from .errors import OutputError
+from .errors import InputError, OutputError
 
 
 def links_under(root: Path | str) -> list[Path]:
@@ -114,3 +116,93 @@ def refuse_inside_dataset(path: Path | str, flag: str, dataset: Path | str) -> N
         if resolved == owned or owned in resolved.parents:
             raise OutputError(f"{flag} {path}: inside the dataset's own {name}/ folder ({owned}); choose a folder "
                               f"outside {dataset}/{name}")
+
+
+class Staging:
+    """A command's output files, written beside their final place (in a hidden folder of
+    ``out``) and moved there only once every one is written, so a damaged input found
+    half-way, a full disk or Ctrl-C leave what was in ``out`` as it was.
+
+    :meth:`commit` checks every destination before moving anything: a link, something
+    that is not a file, or a file of other bytes the command may not replace
+    (``replaceable``: what it wrote itself earlier) is refused, naming the file, and
+    nothing moves. ``stale`` files (an earlier run's, that this one no longer writes)
+    are deleted. Use as a context manager: leaving it discards what was not committed.
+    """
+
+    def __init__(self, out: Path | str, dataset: Path | str | None = None, flag: str = "--out", hint: str = ""):
+        self.out = output_folder(out, flag, inside=dataset)
+        self.flag, self.hint = flag, hint
+        self.root = self.out / f".a2data-staging-{os.getpid()}"
+        shutil.rmtree(self.root, ignore_errors=True)
+        self.files: list[str] = []
+
+    def __enter__(self) -> Staging:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.discard()
+
+    def path(self, relative: str) -> Path:
+        """Where the staged copy of ``<out>/<relative>`` goes (for writers that name their own files)."""
+        return self.root / relative
+
+    def write(self, relative: str, data: bytes) -> Path:
+        """Stage ``data`` as ``<out>/<relative>``; returns the final path."""
+        from .atomic import atomic_write
+
+        try:
+            atomic_write(self.root / relative, lambda tmp: tmp.write_bytes(data))
+        except OSError as error:
+            raise OutputError(f"{self.flag} {self.out}: cannot write {relative} ({error.strerror}); nothing there "
+                              f"was changed") from None
+        return self.add(self.root / relative)
+
+    def add(self, staged: Path | str) -> Path:
+        """Record a file a writer put under :meth:`path`; returns its final path."""
+        relative = Path(staged).relative_to(self.root).as_posix()
+        if relative not in self.files:
+            self.files.append(relative)
+        return self.out / relative
+
+    def discard(self) -> None:
+        shutil.rmtree(self.root, ignore_errors=True)
+
+    def problems(self, replaceable: Iterable[Path] = ()) -> list[str]:
+        """Why the staged files cannot be moved into place (empty: they can)."""
+        replaceable = {Path(p) for p in replaceable}
+        problems = []
+        for relative in self.files:
+            final = self.out / relative
+            for part in [Path(relative), *Path(relative).parents][:-1]:
+                if (self.out / part).is_symlink():
+                    problems.append(f"{self.out / part} is a symbolic link")
+            if final.is_symlink():
+                continue
+            if final.exists() and not final.is_file():
+                problems.append(f"{final} exists and is not a file")
+            elif final.is_file() and final not in replaceable and final.read_bytes() != (self.root / relative).read_bytes():
+                problems.append(f"{final} exists with other content" + (f"; {self.hint}" if self.hint else ""))
+        return sorted(set(problems))
+
+    def commit(self, replaceable: Iterable[Path] = (), stale: Iterable[Path] = ()) -> list[Path]:
+        """Move every staged file into place (see the class docstring); returns the final paths."""
+        replaceable = list(replaceable)
+        problems = self.problems(replaceable)
+        if problems:
+            self.discard()
+            raise InputError(f"{self.flag} {self.out}: nothing was written: " + "; ".join(problems[:5])
+                             + (f" (+{len(problems) - 5} more)" if len(problems) > 5 else ""))
+        finals = [self.out / r for r in self.files]
+        try:
+            for path in sorted(set(map(Path, stale)) - set(finals)):
+                if path.is_file() and not path.is_symlink():
+                    path.unlink()
+            for relative, final in zip(self.files, finals):
+                final.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(self.root / relative, final)
+        except OSError as error:
+            raise OutputError(f"{self.flag} {self.out}: cannot move the files into place ({error.strerror})") from None
+        finally:
+            self.discard()
+        return finals

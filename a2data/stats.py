@@ -28,9 +28,16 @@ import re
 
 import numpy as np
 
-from .errors import DatasetError
+from .errors import DatasetError, InputError
 from .names import check_path_name
+from .outputs import Staging
 from .reader import Dataset
+
+FIGURES = ("geodesic_distance", "geodesic_ratio", "episodes_per_scene", "rejections", "goal_images")
+"""Figures every report may write (and ``topdown_<scene>``): the PNGs of an earlier report it replaces."""
+README_NAME = "README.md"
+README_TITLE = "# Dataset statistics: "
+"""How every report's README.md starts: the mark of a folder a2data stats may write again."""
 
 
 @dataclass(frozen=True)
@@ -235,6 +242,36 @@ def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsC
     With ``problems`` (a list), a scene whose map cannot be rebuilt is left out of the
     top-down figures and its error appended there, instead of stopping the report."""
     out = Path(out)
+    earlier = earlier_report(out)
+    with Staging(out, dataset.root) as staging:
+        written = _draw(dataset, staging.path(""), config, problems)
+        finals = {name: staging.add(path) for name, path in written.items()}
+        ours = [p for p in out.glob("*.png") if p.is_file() and _figure_name(p.stem)] + [out / README_NAME] if earlier else []
+        staging.commit(replaceable=ours, stale=ours)  # a figure of an earlier report not drawn now would contradict README.md
+    return finals
+
+
+def _figure_name(stem: str) -> bool:
+    return stem in FIGURES or stem.startswith("topdown_")
+
+
+def earlier_report(out: Path | str) -> bool:
+    """Whether ``out`` holds a report of this command (its ``README.md`` starts with our title);
+    :class:`InputError` when it holds a ``README.md`` of someone else's, which a report must not replace."""
+    readme = Path(out) / README_NAME
+    if not readme.is_file() or readme.is_symlink():
+        if readme.exists() or readme.is_symlink():
+            raise InputError(f"--out {out}: {readme} is not a file a2data stats wrote; choose another --out")
+        return False
+    with open(readme, "rb") as f:
+        head = f.read(len(README_TITLE.encode()))
+    if head != README_TITLE.encode():
+        raise InputError(f"--out {out}: {readme} is not an a2data stats report (it does not start with "
+                         f"{README_TITLE!r}); a2data stats does not replace it: choose another --out")
+    return True
+
+
+def _draw(dataset: Dataset, out: Path, config: StatsConfig, problems: list[str] | None) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     figures = dataset_figures(dataset)
     written = {
@@ -243,15 +280,12 @@ def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsC
         "geodesic_ratio": _histograms(figures.ratio, "geodesic / euclidean", "path tortuosity per action",
                                       out / "geodesic_ratio.png", config),
     }
-    stale = out / "episodes_per_scene.png"
     if uniform_counts(figures) is None:
         written["episodes_per_scene"] = _grouped_bars(
             list(figures.scene_ids),
             {a: [figures.episodes.get((s, a), 0) for s in figures.scene_ids] for a in figures.actions},
-            "episodes", "episodes per scene", stale, config,
+            "episodes", "episodes per scene", out / "episodes_per_scene.png", config,
         )
-    elif stale.exists():  # from an earlier report of this folder: it would contradict README.md
-        stale.unlink()
     reasons = sorted({r for counts in figures.rejections.values() for r in counts})
     written["rejections"] = _grouped_bars(
         reasons, {a: [figures.rejections[a].get(r, 0) for r in reasons] for a in figures.actions},
@@ -271,7 +305,7 @@ def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsC
             if problems is None:
                 raise
             problems.append(str(error))
-    readme = out / "README.md"
+    readme = out / README_NAME
     readme.write_text(_markdown(dataset, figures, written), encoding="utf-8")
     written["README"] = readme
     return written
@@ -279,7 +313,7 @@ def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsC
 
 def _markdown(dataset: Dataset, figures: DatasetFigures, written: Mapping[str, Path]) -> str:
     lines = [
-        f"# Dataset statistics: `{dataset.root}`",
+        f"{README_TITLE}`{dataset.root}`",
         "",
         f"{plural(figures.total, 'episode')}, {plural(len(figures.actions), 'action')}, "
         f"{plural(len(figures.scene_ids), 'scene')} (splits: {', '.join(dataset.splits) or 'none recorded'}).",

@@ -189,3 +189,17 @@ def test_every_vln_rejection_reason_is_explained_in_help_and_readme(capsys):
     readme = (root / "README.md").read_text()
     for reason, text in VLN_REJECTION_REASONS.items():
         assert f"{reason} {text}" in help_text and f"| `{reason}` | {text} |" in readme
+
+
+def test_vlnce_export_overwrite_keeps_the_users_files(dataset, tmp_path, capsys):
+    out = tmp_path / "r2r"
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(out)]) == 0
+    (out / "val" / "notes.txt").write_text("mine")
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(out), "--overwrite"]) == 0
+    assert (out / "val" / "notes.txt").read_text() == "mine" and (out / "val" / "val.json.gz").exists()
+    other = tmp_path / "other"
+    glb = next((out / "scenes").glob("*.glb"))
+    (other / "scenes").mkdir(parents=True)
+    (other / "scenes" / glb.name).write_text("mine")
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(other)]) == 2
+    assert (other / "scenes" / glb.name).read_text() == "mine" and not (other / "val").exists()

@@ -8,7 +8,8 @@ from pathlib import Path
 from ..errors import InputError
 from . import report_problems
 from ..reader import open_dataset
-from ..stats import StatsConfig, write_report
+from ..outputs import output_folder
+from ..stats import StatsConfig, earlier_report, write_report
 
 
 MAX_BINS = 10_000
@@ -36,8 +37,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--bins must be in 1..{MAX_BINS}, got {args.bins}")
     if args.paths_per_scene < 0:
         raise InputError(f"--paths-per-scene must be >= 0, got {args.paths_per_scene}")
+    if not 0 <= args.seed < 2**63:
+        raise InputError(f"--seed must be in 0..2**63-1, got {args.seed}")
     if args.max_topdown < 0:
         raise InputError(f"--max-topdown must be >= 0, got {args.max_topdown}")
+    output_folder(args.out, "--out", inside=args.path)
+    earlier_report(args.out)  # before the work: a README.md of someone else's is refused, not replaced
     dataset = open_dataset(args.path).filter(action=args.action, scene=args.scene, split=args.split)
     if len(dataset) == 0:
         raise InputError(f"{args.path}: no episodes match the selection")

@@ -24,7 +24,6 @@ pose, ``forward_steps`` the number of MOVE_FORWARD).
 from __future__ import annotations
 
 import re
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -33,10 +32,11 @@ import numpy as np
 
 from ..agent import MOVE_FORWARD, quaternion_to_yaw
 from ..errors import DatasetError, InputError
-from ..export import JSON_GZ, _manifest_folder, check_output_options, _scene_path_text, _split_name, _write_atomic, \
-    json_gz_bytes, scene_file
+from ..export import JSON_GZ, _check_split_dir, _scene_files, _manifest_folder, check_output_options, _scene_path_text, \
+    _split_name, json_gz_bytes, scene_file
 from ..scenes.uri import parse_uri
 from ..metadata import read_meta
+from ..outputs import Staging
 from ..shards import DatasetLayout, verify_shard_against
 from ..sim import replay_actions
 from .chain import VLN_ACTION
@@ -156,10 +156,7 @@ def export_vlnce(config: VLNCEExportConfig, log: Callable[[str], None] = print) 
                          f"`a2data build --action vln`); it holds {', '.join(sorted(info.actions)) or 'none'}")
     split = _split_name(config, info, [VLN_ACTION])
     split_dir = Path(config.out) / split
-    if split_dir.exists() and any(split_dir.iterdir()):
-        if not config.overwrite:
-            raise InputError(f"{split_dir} exists; pass --overwrite to replace it or choose another --split / --out")
-        shutil.rmtree(split_dir)
+    _check_split_dir(split_dir, config.overwrite)
     base = Path(config.data_root) if config.data_root is not None else _manifest_folder(info, [VLN_ACTION])
     ok = {r["scene_id"]: r["uri"] for r in meta.scenes if r["action"] == VLN_ACTION and r["status"] == "ok"}
     rows = sorted((r for r in meta.shards if r["action"] == VLN_ACTION and r["scene_id"] in ok),
@@ -172,15 +169,19 @@ def export_vlnce(config: VLNCEExportConfig, log: Callable[[str], None] = print) 
         records.extend(read_vln_shard(layout.resolve(row["path"])))
     vocab = instruction_vocab([r.instruction for r in records])
     dataset = open_dataset(layout.root)
-    scene_paths = {s: _scene_path_text(scene_file(parse_uri(ok[s], base=base), config), config.scenes_dir)
-                   for s in sorted({r.episode.scene_id for r in records})}
-    episodes, gt = [], {}
-    for number, record in enumerate(records, 1):
-        episodes.append(vlnce_episode(record, number, scene_paths[record.episode.scene_id], vocab, config.max_tokens))
-        navmap = dataset.scene_maps(record.episode.scene_id).navmap(record.episode.level)
-        gt[str(number)] = ground_truth(record, navmap, dataset.agent)
-    _write_atomic(split_dir / f"{split}{JSON_GZ}", json_gz_bytes({"episodes": episodes, "instruction_vocab": vocab}))
-    _write_atomic(split_dir / f"{split}_gt{JSON_GZ}", json_gz_bytes(gt))
+    with Staging(Path(config.out), layout.root, hint="pass --overwrite to replace it") as staging:
+        scene_paths = {s: _scene_path_text(scene_file(parse_uri(ok[s], base=base), config, staging), config.scenes_dir)
+                       for s in sorted({r.episode.scene_id for r in records})}
+        episodes, gt = [], {}
+        for number, record in enumerate(records, 1):
+            episodes.append(vlnce_episode(record, number, scene_paths[record.episode.scene_id], vocab, config.max_tokens))
+            navmap = dataset.scene_maps(record.episode.scene_id).navmap(record.episode.level)
+            gt[str(number)] = ground_truth(record, navmap, dataset.agent)
+        staging.write(f"{split}/{split}{JSON_GZ}", json_gz_bytes({"episodes": episodes, "instruction_vocab": vocab}))
+        staging.write(f"{split}/{split}_gt{JSON_GZ}", json_gz_bytes(gt))
+        # only this export's two files are replaced: anything else in the split folder is the user's
+        ours = [split_dir / f"{split}{JSON_GZ}", split_dir / f"{split}_gt{JSON_GZ}"]
+        staging.commit(replaceable=ours + _scene_files(Path(config.out)) if config.overwrite else ())
     log(f"a2data export vlnce: {len(episodes)} episodes of {len(scene_paths)} scenes, "
         f"{vocab['num_vocab']} words → {split_dir}")
     return split_dir
