@@ -179,6 +179,26 @@ def _missing_weights_message(clip_model: str, tag: str) -> str:
     )
 
 
+def check_device(device: str, flag: str = "--device", allow_auto: bool = False) -> None:
+    """:class:`InputError` unless ``device`` is a torch device this machine has (``auto`` where allowed)."""
+    if allow_auto and device == "auto":
+        return
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, ValueError, TypeError):
+        parsed = None
+    if parsed is None or parsed.type not in ("cpu", "cuda"):
+        raise InputError(f"{flag} {device!r}: expected cpu, cuda or cuda:N" + (" or auto" if allow_auto else ""))
+    if parsed.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise InputError(f"{flag} {device}: this machine has no CUDA GPU torch can use; use --device cpu")
+        if parsed.index is not None and parsed.index >= count:
+            raise InputError(f"{flag} {device}: this machine has {count} CUDA GPU(s) (cuda:0..cuda:{count - 1})")
+
+
 def load_clip(clip_model: str, weights: Path | None = None, pretrained: str | None = None,
               device: str = "cpu", cache_dir: Path | None = None):
     """Build an open_clip model offline → ``(model in eval mode, preprocess, weights_meta)``.
@@ -211,7 +231,7 @@ def load_clip(clip_model: str, weights: Path | None = None, pretrained: str | No
     try:
         model, _, preprocess = open_clip.create_model_and_transforms(clip_model, pretrained=source, device=device, **kwargs)
     except (RuntimeError, OSError, KeyError, ValueError, EOFError, pickle.UnpicklingError) as e:
-        raise InputError(f"cannot build CLIP {clip_model} from {source or 'random weights'}: {e}") from None
+        raise InputError(f"cannot build CLIP {clip_model} from {source or 'random weights'}: not a weights file of this model ({type(e).__name__}: {str(e)[:200]})") from None
     model.eval()
     return model, preprocess, meta
 

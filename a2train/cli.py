@@ -163,8 +163,14 @@ def _run_eval(args: argparse.Namespace) -> int:
     from a2train.matrix import (CSV_COLUMNS, REFERENCE_GOAL_SOURCE, evaluate_matrix, format_matrix, is_named,
                                 matrix_rows, parse_navigators)
 
+    from a2data.atomic import atomic_write
+    from a2data.outputs import output_file
+
     if args.policy and args.checkpoint:
         raise InputError("give --checkpoint or --policy, not both")
+    # checked before the evaluation runs: an unwritable --json must not cost the whole run
+    args.json = output_file(args.json, "--json", inside=args.data) if args.json else None
+    args.csv = output_file(args.csv, "--csv", inside=args.data) if args.csv else None
     matrix_mode = len(args.checkpoint) > 1 or any(is_named(c) for c in args.checkpoint)
     navigators = parse_navigators(args.checkpoint, args.goal_source)
     first = navigators[0] if navigators else None  # the matrix replaces it row by row
@@ -175,6 +181,7 @@ def _run_eval(args: argparse.Namespace) -> int:
         env_processes=args.env_processes, deterministic=args.deterministic, goal=_goal_config(args, goal_source),
         seed=args.seed, device=args.device,
     )
+    _warn_incomplete(config.data, config.actions)
     if matrix_mode:
         report = evaluate_matrix(config, navigators, references=not args.no_references, progress=True)
         print(format_matrix(report))
@@ -188,15 +195,30 @@ def _run_eval(args: argparse.Namespace) -> int:
         rows = [{"navigator": name, "action": a, "checkpoint": report["checkpoint"] or "", "goal_source": goal_source,
                  **{k: m[k] for k in CSV_COLUMNS if k in m}} for a, m in summary.items()]
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=1) + "\n")
+        text = json.dumps(report, indent=1) + "\n"
+        atomic_write(args.json, lambda tmp: tmp.write_text(text))
     if args.csv:
-        args.csv.parent.mkdir(parents=True, exist_ok=True)
-        with open(args.csv, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-            writer.writeheader()
-            writer.writerows(rows)
+        def write_csv(tmp: Path) -> None:
+            with open(tmp, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+                writer.writeheader()
+                writer.writerows(rows)
+
+        atomic_write(args.csv, write_csv)
     return 0
+
+
+def _warn_incomplete(data: Path, actions) -> None:
+    """A word on stderr when the episodes come from a build that did not finish (``complete`` false)."""
+    from a2data.metadata import read_dataset_info
+    from a2data.shards import DatasetLayout
+
+    info = read_dataset_info(DatasetLayout(data))
+    for action in sorted(actions or info.actions):
+        if action in info.actions and not info.actions[action].complete:
+            print(f"a2train eval: warning: the {action} build of {data} did not finish (meta/info.json: complete "
+                  f"false): evaluating the episodes it wrote; finish it with `a2data build ... --resume`",
+                  file=sys.stderr)
 
 
 def _parse_parser(parser: argparse.ArgumentParser) -> None:
@@ -230,6 +252,14 @@ def _run_parse(args: argparse.Namespace) -> int:
         raise InputError("give one instruction or --r2r FILE.json (not both)")
     if args.r2r is not None and args.out is None:
         raise InputError("--r2r needs --out FILE.jsonl")
+    from a2data.outputs import output_file, output_folder
+
+    if args.out is not None:
+        args.out = output_file(args.out, "--out")
+        if args.r2r is not None and args.out.resolve() == args.r2r.resolve():
+            raise InputError(f"--out {args.out}: is the --r2r input itself; a parse does not replace its input")
+    if args.parser == "llm" and not args.no_llm_cache:
+        output_folder(Path(args.llm_cache).expanduser(), "--llm-cache")
     llm = LLMConfig(url=args.llm_url, model=args.llm_model, api_key_env=args.llm_key_env, timeout_s=args.llm_timeout,
                     retries=args.llm_retries, cache_dir=None if args.no_llm_cache else args.llm_cache,
                     clip_model=args.clip_model, clip_weights=args.clip_weights)
@@ -377,10 +407,47 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+MAX_SEED = 2**63 - 1
+"""Largest --seed (numpy and torch take seeds up to an int64)."""
+MAX_LLM_TIMEOUT_S = 3600.0
+"""Longest --llm-timeout accepted (one request)."""
+
+
+def check_flags(args: argparse.Namespace) -> None:
+    """The numbers and devices every command shares, checked before any work: a seed of -1,
+    a learning rate of nan or a device this machine lacks are errors, not tracebacks later."""
+    import math
+
+    if getattr(args, "seed", None) is not None and not 0 <= args.seed <= MAX_SEED:
+        raise InputError(f"--seed must be in 0..2**63-1, got {args.seed}")
+    if getattr(args, "lr", None) is not None and not (math.isfinite(args.lr) and args.lr > 0):
+        raise InputError(f"--lr must be a finite number > 0, got {args.lr}")
+    if getattr(args, "goal_pose_weight", None) is not None and not (math.isfinite(args.goal_pose_weight)
+                                                                   and args.goal_pose_weight >= 0):
+        raise InputError(f"--goal-pose-weight must be a finite number >= 0, got {args.goal_pose_weight}")
+    for flag in ("beta_start", "beta_decay", "beta_min"):
+        value = getattr(args, flag, None)
+        if value is not None and not (math.isfinite(value) and 0 <= value <= 1):
+            raise InputError(f"--{flag.replace('_', '-')} must be in 0..1, got {value}")
+    timeout = getattr(args, "llm_timeout", None)
+    if timeout is not None and not (math.isfinite(timeout) and 0 < timeout <= MAX_LLM_TIMEOUT_S):
+        raise InputError(f"--llm-timeout must be a number of seconds in (0, {MAX_LLM_TIMEOUT_S:g}], got {timeout}")
+    if getattr(args, "llm_retries", None) is not None and not 0 <= args.llm_retries <= 100:
+        raise InputError(f"--llm-retries must be in 0..100, got {args.llm_retries}")
+    if getattr(args, "device", None) is not None:
+        from a2data.embed import check_device
+
+        check_device(args.device, allow_auto=args.command == "finetune")
+    weights = getattr(args, "clip_weights", None)
+    if weights is not None and not Path(weights).is_file():
+        raise InputError(f"--clip-weights {weights}: no such file")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(argv[0] if argv and argv[0] in COMMANDS else "").parse_args(argv)
     try:
+        check_flags(args)
         return int(COMMANDS[args.command][2](args) or 0)
     except InputError as error:
         print(f"a2train {args.command}: error: {error}", file=sys.stderr)

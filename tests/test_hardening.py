@@ -4,6 +4,7 @@ full disk costs no data, bad inputs are exit 2 with the input named."""
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import fcntl
 import json
@@ -489,3 +490,92 @@ def test_embed_refuses_an_embeddings_folder_that_is_a_link(ds, tmp_path, capsys)
     assert main(READERS["embed"](ds, tmp_path)) == 2
     assert "embeddings: a symbolic link" in capsys.readouterr().err
     assert not any(target.iterdir())
+
+
+# -- 13. nothing of the user's replaced ------------------------------------------------------
+
+
+def _tree(root: Path) -> dict:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_export_keeps_a_users_scene_file_and_a_damaged_dataset_leaves_the_old_export(ds, tmp_path, capsys):
+    out = tmp_path / "exp"
+    mine = out / "scenes" / "procedural-11.glb"
+    mine.parent.mkdir(parents=True)
+    mine.write_text("mine")
+    assert main(["export", "habitat", str(ds), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "procedural-11.glb exists with other content" in err and "nothing was written" in err
+    assert _tree(out) == {"scenes/procedural-11.glb": b"mine"}
+    mine.unlink()
+    assert main(["export", "habitat", str(ds), "--out", str(out)]) == 0
+    before = _tree(out)
+    shard = sorted((ds / "data").rglob("shard-*.parquet"))[-1]
+    shard.write_bytes(shard.read_bytes()[:-10])
+    assert main(["export", "habitat", str(ds), "--out", str(out), "--overwrite"]) == 2
+    assert "a2data verify" in capsys.readouterr().err
+    assert _tree(out) == before  # the damage was found before anything was replaced
+
+
+def test_stats_never_replaces_a_readme_it_did_not_write_nor_writes_into_the_dataset(ds, tmp_path, capsys):
+    out = tmp_path / "notes"
+    out.mkdir()
+    (out / "README.md").write_text("my notes")
+    assert main(["stats", str(ds), "--out", str(out)]) == 2
+    assert "is not an a2data stats report" in capsys.readouterr().err
+    assert _tree(out) == {"README.md": b"my notes"}
+    assert main(["stats", str(ds), "--out", str(ds / "meta" / "stats")]) == 2
+    assert "inside the dataset's own meta/ folder" in capsys.readouterr().err
+    assert not (ds / "meta" / "stats").exists()
+    report = tmp_path / "report"
+    assert main(["stats", str(ds), "--out", str(report)]) == 0
+    (report / "mine.png").write_bytes(b"mine")
+    assert main(["stats", str(ds), "--out", str(report)]) == 0  # its own earlier report is replaced, nothing else
+    assert (report / "mine.png").read_bytes() == b"mine" and not list(report.glob(".a2data-staging-*"))
+
+
+# -- 14. flags and outputs checked before the work ----------------------------------------
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--seed", "-1"], "--seed must be in 0..2**63-1"),
+    (["--device", "bogus"], "--device 'bogus': expected cpu, cuda or cuda:N"),
+    (["--json", "afile/x.json"], "afile is not a folder"),
+    (["--csv", "/proc/nope/x.csv"], "--csv /proc/nope/x.csv"),
+])
+def test_eval_flags_and_outputs_are_refused_before_the_evaluation(ds, tmp_path, capsys, monkeypatch, extra, expected):
+    from a2train.cli import main as a2train_main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
+    assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1", *extra]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--lr", "nan"], "--lr must be a finite number > 0"),
+    (["--lr", "inf"], "--lr must be a finite number > 0"),
+    (["--goal-pose-weight", "nan"], "--goal-pose-weight must be a finite number"),
+    (["--seed", "-1"], "--seed must be in"),
+    (["--device", "cuda:99"], "--device cuda:99"),
+])
+def test_finetune_flags_are_refused_before_training(ds, tmp_path, capsys, extra, expected):
+    from a2train.cli import main as a2train_main
+
+    out = tmp_path / "run"
+    assert a2train_main(["finetune", "--data", str(ds), "--action", "goTo", "--out", str(out), *extra]) == 2
+    assert expected in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_eval_of_an_unfinished_build_says_so(ds, capsys):
+    from a2train.cli import main as a2train_main
+
+    layout = DatasetLayout(ds)
+    info = read_dataset_info(layout)
+    info = info.replace(actions={"goTo": dataclasses.replace(info.actions["goTo"], complete=False)})
+    write_dataset_info(layout, info)
+    assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1"]) == 0
+    assert "did not finish" in capsys.readouterr().err

@@ -20,7 +20,8 @@ GOOD = {"subtasks": [["exit", "bedroom"], ["goPast", "couch"], ["goTo", "fridge"
 class ChatServer:
     """Answers POST /v1/chat/completions from a script: one step per request, the last one repeats.
 
-    A step is ``("answer", content)``, ``("status", code)`` or ``("sleep", seconds)``.
+    A step is ``("answer", content)``, ``("status", code)``, ``("sleep", seconds)`` or ``("drip",
+    seconds)``: a good answer sent one byte every ``seconds``.
     """
 
     def __init__(self, steps):
@@ -43,6 +44,9 @@ class ChatServer:
                 if kind == "sleep":
                     time.sleep(value)
                     kind, value = "answer", json.dumps(GOOD)
+                drip = value if kind == "drip" else None
+                if kind == "drip":
+                    value = json.dumps(GOOD)
                 if kind == "status":
                     self.send_response(value)
                     self.end_headers()
@@ -57,7 +61,13 @@ class ChatServer:
                     self.send_header("Content-Type", "application/json")
                     self.send_header("Content-Length", str(len(data)))
                     self.end_headers()
-                    self.wfile.write(data)
+                    if drip is not None:
+                        for i in range(len(data)):
+                            self.wfile.write(data[i:i + 1])
+                            self.wfile.flush()
+                            time.sleep(drip)
+                    else:
+                        self.wfile.write(data)
                 except (BrokenPipeError, ConnectionResetError):
                     pass
 
@@ -204,3 +214,33 @@ def test_invented_actions_mapped_with_a_clip_text_tower(tmp_path):
     with ChatServer([("answer", json.dumps({"subtasks": [["go_upstairs", "stairs"]]}))]) as server:
         parser = LLMParser(LLMConfig(url=server.url, cache_dir=None), mapper=mapper)
         assert parser.parse_detailed("Go up the stairs.").mappings == [m]
+
+
+def test_a_server_that_drips_is_bounded_by_the_whole_request_timeout(tmp_path):
+    with ChatServer([("drip", 0.05)]) as server:      # each byte well inside the timeout, the reply not
+        started = time.monotonic()
+        with pytest.raises(LLMError, match=r"no answer within 0.5 s, after 1 attempts"):
+            _parser(server, tmp_path, timeout_s=0.5, retries=0, cache_dir=None).parse(INSTRUCTION)
+        assert time.monotonic() - started < 3
+
+
+@pytest.mark.parametrize("answer", [["goTo", "fri\x1bdge"], ["go\x07To", "fridge"], ["goTo", "x" * 5000]])
+def test_control_characters_and_huge_landmarks_from_the_model_are_refused(answer):
+    with pytest.raises(ValueError, match="control characters|characters"):
+        validate_answer(json.dumps({"subtasks": [answer]}))
+
+
+def test_parse_flags_and_outputs_are_checked_before_any_work(tmp_path, capsys):
+    r2r = tmp_path / "r2r.json"
+    r2r.write_text("[]")
+    before = r2r.read_bytes()
+    assert main(["parse", "--r2r", str(r2r), "--out", str(r2r)]) == 2
+    assert "is the --r2r input itself" in capsys.readouterr().err and r2r.read_bytes() == before
+    assert main(["parse", "--r2r", str(r2r), "--out", "."]) == 2
+    assert "names a folder" in capsys.readouterr().err
+    assert main(["parse", "exit the bedroom", "--parser", "llm", "--llm-timeout", "inf"]) == 2
+    assert "--llm-timeout must be" in capsys.readouterr().err
+    cache = tmp_path / "afile"
+    cache.write_text("")
+    assert main(["parse", "exit the bedroom", "--parser", "llm", "--llm-cache", str(cache)]) == 2
+    assert "--llm-cache" in capsys.readouterr().err

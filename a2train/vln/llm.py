@@ -57,6 +57,14 @@ EXAMPLES: tuple[tuple[str, list[list[str]]], ...] = (
 """Correct parses shown to the model as earlier turns of the conversation."""
 
 
+MAX_REPLY_BYTES = 1 << 20
+"""Largest reply read from the endpoint (an answer is a few hundred bytes)."""
+MAX_LANDMARK_CHARS = 100
+"""Longest landmark accepted from the model (landmarks are short noun phrases)."""
+MAX_ACTION_CHARS = 40
+"""Longest action name accepted from the model (it is mapped to one of five)."""
+
+
 class LLMError(InputError):
     """The endpoint gave no valid answer (after the retries): names the URL and what went wrong."""
 
@@ -87,6 +95,16 @@ class LLMConfig:
     """open_clip model whose text tower maps invented actions (``None``: character n-gram TF-IDF)."""
     clip_weights: Path | None = None
     """Weights file for ``clip_model`` (else its default tag must already be in open_clip's cache)."""
+
+    def __post_init__(self) -> None:
+        import math
+
+        if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
+            raise InputError(f"--llm-timeout must be a finite number of seconds > 0, got {self.timeout_s}")
+        if not (math.isfinite(self.backoff_s) and self.backoff_s >= 0):
+            raise InputError(f"LLM back-off must be a finite number of seconds >= 0, got {self.backoff_s}")
+        if not 0 <= self.retries <= 100:
+            raise InputError(f"--llm-retries must be in 0..100, got {self.retries}")
 
 
 @dataclass(frozen=True)
@@ -127,7 +145,12 @@ def validate_answer(content: object) -> list[tuple[str, str]]:
         if isinstance(item, dict):
             item = [item.get("action"), item.get("landmark")]
         if not (isinstance(item, list) and len(item) == 2 and all(isinstance(v, str) and v.strip() for v in item)):
-            raise ValueError(f"subtasks[{k}]: expected [action, landmark] with two non-empty strings, got {item!r}")
+            raise ValueError(f"subtasks[{k}]: expected [action, landmark] with two non-empty strings, got {item!r}"[:300])
+        if not all(v.isprintable() for v in item):
+            raise ValueError(f"subtasks[{k}]: control characters in {item!r}"[:300])
+        if len(item[0]) > MAX_ACTION_CHARS or len(item[1]) > MAX_LANDMARK_CHARS:
+            raise ValueError(f"subtasks[{k}]: an action of {len(item[0])} or a landmark of {len(item[1])} characters "
+                             f"(at most {MAX_ACTION_CHARS} / {MAX_LANDMARK_CHARS})")
         out.append((item[0].strip(), " ".join(item[1].lower().split())))
     return out
 
@@ -206,8 +229,22 @@ class LLMParser:
             headers["Authorization"] = f"Bearer {key}"
         request = urllib.request.Request(_endpoint(self.config.url), data=body, headers=headers, method="POST")
         self.requests_sent += 1
+        # timeout_s bounds the whole request, not each read: a server that drips one byte a
+        # second would otherwise keep every read inside a per-read timeout for ever
+        deadline = time.monotonic() + self.config.timeout_s
+        chunks, size = [], 0
         with urllib.request.urlopen(request, timeout=self.config.timeout_s) as response:
-            reply = json.loads(response.read().decode("utf-8"))
+            while True:
+                if time.monotonic() > deadline:
+                    raise TimeoutError("request took longer than timeout_s")
+                chunk = response.read1(1 << 16)
+                if not chunk:
+                    break
+                size += len(chunk)
+                if size > MAX_REPLY_BYTES:
+                    raise ValueError(f"reply longer than {MAX_REPLY_BYTES} bytes")
+                chunks.append(chunk)
+        reply = json.loads(b"".join(chunks).decode("utf-8"))
         try:
             return reply["choices"][0]["message"]["content"]
         except (KeyError, IndexError, TypeError):
