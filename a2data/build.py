@@ -37,7 +37,7 @@ from .outputs import refuse_links
 from .paths import PathConfig
 from .render import RenderConfig
 from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
-from .scenes import SceneURI, load_scene, read_manifest
+from .scenes import SceneURI, load_scene, read_manifest, scene_input_digests
 from .seeds import derive_seed
 from .metadata import (
     ActionInfo,
@@ -399,9 +399,24 @@ def _settings_diff(old, new, prefix: str = "", removed_ok: bool = False) -> list
     return [] if old == new else [f"{prefix.rstrip('.')} ({old!r} → {new!r})"]
 
 
-def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes) -> list[str]:
+def _input_digests(uris: list[SceneURI]) -> dict[str, dict[str, str]]:
+    """scene id → {file: sha256} of each file-based scene's input files (generated houses have none)."""
+    digests = {u.scene_id: scene_input_digests(u) for u in uris}
+    return {scene: files for scene, files in digests.items() if files}
+
+
+def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes,
+                     inputs: dict) -> list[str]:
     """What differs between the earlier build of this action and this one (empty: --resume may go on)."""
     problems = [f"setting {d}" for d in _settings_diff(ours.settings, config.sampling_settings(), removed_ok=True)]
+    for scene_id, before in sorted(ours.inputs.items()):  # datasets older than this record have none to match
+        now = inputs.get(scene_id, {})
+        changed = sorted(set(before) | set(now), key=str)
+        changed = [f for f in changed if before.get(f) != now.get(f)]
+        if changed:
+            problems.append(f"scene {scene_id}: input file {changed[0]} " + (
+                "changed since the earlier build" if changed[0] in now and changed[0] in before else
+                "is new" if changed[0] in now else "is gone") + (f" (+{len(changed) - 1} more)" if len(changed) > 1 else ""))
     recorded = dict(ours.uris) or {
         **{r["scene_id"]: None for r in old_shards if r["action"] == config.action},
         **{r["scene_id"]: r["uri"] for r in old_scenes if r["action"] == config.action},
@@ -422,7 +437,8 @@ def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI]
     return problems
 
 
-def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI]) -> tuple[DatasetInfo, list, list]:
+def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI],
+                 inputs: dict) -> tuple[DatasetInfo, list, list]:
     """Check the output folder against this build; returns its info and meta rows (empty for a new dataset)."""
     root = layout.root
     if not layout.info_path.exists():
@@ -444,7 +460,7 @@ def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI
     old_shards = _old_rows(read_shard_rows, read_shards_table, layout, info, config)
     old_scenes = _old_rows(read_scene_rows, read_scenes_table, layout, info, config)
     if config.resume and ours:
-        problems = _resume_problems(config, ours, uris, old_shards, old_scenes)
+        problems = _resume_problems(config, ours, uris, old_shards, old_scenes, inputs)
         if problems:
             raise DatasetError(f"dataset at {root}: --resume needs the inputs of the earlier {config.action} build; "
                                f"these differ: " + "; ".join(problems) +
@@ -505,7 +521,8 @@ def build(config: BuildConfig, log=print) -> int:
 
 
 def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, started: float, log) -> int:
-    info, old_shards, old_scenes = _prepare_out(config, layout, uris)
+    inputs = _input_digests(uris)
+    info, old_shards, old_scenes = _prepare_out(config, layout, uris, inputs)
     try:
         for stale in layout.stale_temp_files():  # safe: the lock says no other build writes here
             stale.unlink()
@@ -536,6 +553,7 @@ def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, sta
         manifest=str(Path(config.scenes).resolve()),
         data_root=str(Path(config.data_root).resolve()) if config.data_root is not None else None,
         settings=config.sampling_settings(), complete=False, uris={u.scene_id: u.canonical for u in uris},
+        inputs=inputs,
     )
     meta = _Meta(layout, info.replace(
         agent=to_json(config.agent), camera={"intrinsics": config.agent.intrinsics().tolist()},

@@ -84,6 +84,9 @@ class ActionInfo:
     """scene id → ``{"status", "episodes"}`` (set when the build ends)."""
     uris: dict = field(default_factory=dict)
     """scene id → canonical URI of every scene of the manifest (set when the build starts)."""
+    inputs: dict = field(default_factory=dict)
+    """scene id → {absolute path: sha256} of the files the scene is read from (none for generated
+    houses); ``--resume`` refuses when one changed (an edited sidecar would mix old and new labels)."""
     extra: dict = field(default_factory=dict)
     """Keys this version does not know, written back unchanged."""
 
@@ -119,7 +122,11 @@ class ActionInfo:
                 problems.append(str(e))
         for key, uri in uris.items():
             _expect(problems, f"{where}.uris[{key!r}]", uri, str, "a URI")
-        return cls(manifest, data_root, settings, bool(complete), episodes, scenes, uris,
+        inputs = _expect(problems, f"{where}.inputs", values.get("inputs", {}), dict, "an object") or {}
+        for key, files in inputs.items():
+            if not isinstance(files, dict) or not all(isinstance(d, str) and _HEX64.fullmatch(d) for d in files.values()):
+                problems.append(f"{where}.inputs[{key!r}]: expected an object of file path → sha256")
+        return cls(manifest, data_root, settings, bool(complete), episodes, scenes, uris, inputs,
                    {k: v for k, v in values.items() if k not in known})
 
     def to_dict(self) -> dict:
@@ -127,7 +134,7 @@ class ActionInfo:
         for name in ("episodes",):
             if out[name] is None:
                 del out[name]
-        for name in ("scenes", "uris"):
+        for name in ("scenes", "uris", "inputs"):
             if not out[name]:
                 del out[name]
         return {**to_json(self.extra), **out}

@@ -18,6 +18,8 @@ __all__ = [
     "load_scene",
     "parse_uri",
     "read_manifest",
+    "scene_input_digests",
+    "scene_input_files",
     "scenes_equal",
 ]
 
@@ -47,3 +49,35 @@ def load_scene(uri: str | SceneURI, base: Path | None = None) -> Scene:
 
     scene = replace(loader(parsed.source_uri()), scene_id=parsed.scene_id, uri=parsed.text)
     return with_inferred_rooms(scene, parsed.region_mode)
+
+
+def scene_input_files(uri: SceneURI) -> list[Path]:
+    """The files a scene is read from (mesh, sidecar, ``.house``, HM3D semantics...), those that
+    exist; none for generated houses. A build records their sha256 so ``--resume`` notices an edit."""
+    from .mesh import sidecar_path
+
+    path = uri.path
+    if uri.scheme == "procedural":
+        return []
+    files = [path]
+    try:
+        if uri.scheme == "mesh":
+            files.append(sidecar_path(path))
+        elif uri.scheme == "hm3d":
+            from .hm3d import scene_files
+
+            files += list(scene_files(path).values())
+        elif uri.scheme == "mp3d":
+            from .mp3d import find_mesh
+
+            files.append(find_mesh(path, uri.options))
+    except SceneError:
+        pass  # the scene fails to load anyway; its own file is still recorded
+    return sorted({f for f in files if f.is_file()})
+
+
+def scene_input_digests(uri: SceneURI) -> dict[str, str]:
+    """Absolute path → sha256 of every file of :func:`scene_input_files`."""
+    from ..atomic import sha256_file
+
+    return {str(f.resolve()): sha256_file(f) for f in scene_input_files(uri)}
