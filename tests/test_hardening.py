@@ -21,6 +21,7 @@ import pytest
 
 from a2data import shards as shards_module
 from a2data.cli import main
+from a2data.errors import InputError
 from a2data.metadata import read_dataset_info, write_dataset_info, write_tables
 from a2data.shards import DatasetLayout, read_scenes_table, read_shards_table
 
@@ -579,3 +580,32 @@ def test_eval_of_an_unfinished_build_says_so(ds, capsys):
     write_dataset_info(layout, info)
     assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1"]) == 0
     assert "did not finish" in capsys.readouterr().err
+
+
+def test_resume_after_a_sidecar_edit_refuses(tmp_path, capsys):
+    from a2data.scenes import load_scene
+    from a2data.scenes.mesh import export_scene
+
+    glb, sidecar = export_scene(load_scene("procedural:11"), tmp_path / "meshes")
+    out = tmp_path / "ds"
+    assert build(tmp_path, out, "--workers", "1", uris=(str(glb),), episodes=2, shard=1) == 0
+    before = shard_bytes(out)
+    assert build(tmp_path, out, "--workers", "1", "--resume", uris=(str(glb),), episodes=2, shard=1) == 0
+    side = json.loads(sidecar.read_text())
+    side["regions"][0]["label"] = "edited"
+    sidecar.write_text(json.dumps(side))
+    assert build(tmp_path, out, "--workers", "1", "--resume", uris=(str(glb),), episodes=2, shard=1) == 2
+    err = capsys.readouterr().err
+    assert f"input file {sidecar.resolve()} changed since the earlier build" in err
+    assert shard_bytes(out) == before
+
+
+def test_a_manifest_of_many_houses_is_read_in_one_pass(tmp_path):
+    from a2data.scenes import read_manifest
+
+    manifest = tmp_path / "big.txt"
+    manifest.write_text("".join(f"procedural:{i}\n" for i in range(100_000)))
+    assert len(read_manifest(manifest)) == 100_000  # the duplicate check counted once (it was quadratic)
+    manifest.write_text("procedural:1\nprocedural:01\n")
+    with pytest.raises(InputError, match="more than once: procedural-1"):
+        read_manifest(manifest)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from a2data.errors import SceneError
+from a2data.errors import InputError, SceneError
 from a2data.scenes import load_scene, parse_uri, scenes_equal
 from a2data.polygons import signed_area
 from a2data.scenes.furniture import CATEGORY_COLOURS
@@ -387,9 +387,16 @@ def test_bad_options_name_uri_and_option(query, option):
     assert text in message and option in message and "expected" in message
 
 
-def test_negative_seed_is_refused():
-    with pytest.raises(SceneError, match="seed"):
-        load(parse_uri("procedural:-1"))
+@pytest.mark.parametrize("seed", ["-1", "1_0", "\u0663", " 3", "+3"])
+def test_seeds_other_than_ascii_digits_are_refused(seed):
+    with pytest.raises(InputError, match="ASCII digits"):
+        load(parse_uri(f"procedural:{seed}"))
+
+
+@pytest.mark.parametrize("query", ["floors=1000", "floors=1_0", "rooms=\u0663"])
+def test_counts_in_options_are_bounded_ascii_numbers(query):
+    with pytest.raises(SceneError, match="expected an integer"):
+        load(parse_uri(f"procedural:1?{query}"))
 
 
 def test_stored_furniture_primitives_are_trimeshs_primitives():

@@ -33,10 +33,12 @@ from .floorplan import EPS, Doorway, Room, house_footprint, layout_storey, polyg
 from .furniture import FurnitureConfig, PlacedPiece, RoomSpace, furnish_room
 from .materials import EXTERIOR_COLOUR, box_uv, room_textures, shade_factor, shade_image, triangle_normals
 from .model import Door, Level, Region, Scene, SceneObject
-from .uri import SceneURI
+from .uri import SceneURI, is_ascii_count
 
 MAX_ROOMS = 24
 """Most rooms per storey a config may ask for."""
+MAX_FLOORS = 8
+"""Most storeys a config may ask for (each is generated, meshed and mapped: 1000 would run for hours)."""
 CUT_MARGIN = 0.05
 """How far (m) door-cutting boxes reach past the wall faces and below the floor."""
 DIMENSION_SNAP = 0.01
@@ -127,8 +129,8 @@ class ProceduralConfig:
         lo, hi = self.rooms
         if not 1 <= lo <= hi <= MAX_ROOMS:
             errors.append(f"rooms must satisfy 1 <= low <= high <= {MAX_ROOMS}, got {self.rooms}")
-        if self.floors < 1:
-            errors.append(f"floors must be >= 1, got {self.floors}")
+        if not 1 <= self.floors <= MAX_FLOORS:
+            errors.append(f"floors must be in 1..{MAX_FLOORS}, got {self.floors}")
         for name in ("wall_thickness", "wall_height", "door_width", "door_height", "room_area", "footprint_aspect",
                      "l_footprint_cut", "split_fraction", "hallway_width"):  # fmt: skip
             low, high = getattr(self, name)
@@ -150,9 +152,15 @@ def _parse_bool(text: str) -> bool:
     return value[text.strip().lower()]
 
 
+def _parse_count(text: str) -> int:
+    if not is_ascii_count(text):
+        raise ValueError(text)
+    return int(text)
+
+
 def _parse_rooms(text: str) -> tuple[int, int]:
     low, _, high = text.partition("-")
-    return (int(low), int(high or low))
+    return (_parse_count(low), _parse_count(high or low))
 
 
 def _parse_probability(text: str) -> float:
@@ -164,7 +172,7 @@ def _parse_probability(text: str) -> float:
 
 URI_OPTIONS = {
     "rooms": ("rooms", _parse_rooms, f"an integer 1-{MAX_ROOMS} or a range like 4-8"),
-    "floors": ("floors", int, "an integer >= 1"),
+    "floors": ("floors", _parse_count, f"an integer 1-{MAX_FLOORS}"),
     "furniture": ("furniture", _parse_bool, "0/1, true/false, yes/no or on/off"),
     "ceilings": ("ceilings", _parse_bool, "0/1, true/false, yes/no or on/off"),
     "open_plan": ("open_plan_probability", _parse_probability, "a probability between 0 and 1"),

@@ -19,6 +19,7 @@ paths resolved against the manifest's folder (or ``data_root`` when given).
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from urllib.parse import parse_qsl
@@ -100,8 +101,7 @@ def parse_uri(text: str, base: Path | None = None) -> SceneURI:
         pairs = parse_qsl(query, keep_blank_values=True, strict_parsing=bool(query))
     except ValueError:
         raise InputError(f"scene URI {raw!r}: options after '?' must be key=value pairs joined by '&'") from None
-    keys = [k for k, _ in pairs]
-    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    repeated = sorted(k for k, n in Counter(k for k, _ in pairs).items() if n > 1)
     if repeated:
         raise InputError(f"scene URI {raw!r}: option {', '.join(map(repr, repeated))} given more than once; give each option once")
     options = dict(pairs)
@@ -120,10 +120,10 @@ def parse_uri(text: str, base: Path | None = None) -> SceneURI:
     else:
         scheme, target = "", body
     if scheme == "procedural":
-        try:
-            int(target)
-        except ValueError:
-            raise InputError(f"scene URI {raw!r}: procedural seed must be an integer, got {target!r}") from None
+        # ASCII digits only: int() also takes "1_0" (10), "٣" (3) and " 7", which would name
+        # the same house as another spelling, or a house nobody wrote down
+        if not is_ascii_count(target):
+            raise InputError(f"scene URI {raw!r}: procedural seed must be a number in ASCII digits (0-9), got {target!r}")
         return SceneURI("procedural", str(int(target)), options, raw)
     path = Path(target).expanduser()
     if not path.is_absolute() and base is not None:
@@ -139,6 +139,15 @@ def parse_uri(text: str, base: Path | None = None) -> SceneURI:
         if scheme == "mesh" and _hm3d_semantic_txt(path).exists():
             scheme = "hm3d"
     return SceneURI(scheme, str(path), options, raw)
+
+
+def is_ascii_count(text: str) -> bool:
+    """Whether ``text`` is a non-negative integer in ASCII digits only (what seeds and counts are).
+
+    >>> is_ascii_count("12"), is_ascii_count("1_0"), is_ascii_count("\u0663"), is_ascii_count("-1")
+    (True, False, False, False)
+    """
+    return text.isascii() and text.isdigit()
 
 
 def read_text_file(path: Path, error=InputError, what: str = "") -> str:
@@ -179,8 +188,8 @@ def read_manifest(path: str | Path, data_root: str | Path | None = None) -> list
             raise InputError(f"manifest {path}, line {number}: {error}") from None
     if not uris:
         raise InputError(f"manifest {path}: no scene URIs (only blank lines or comments)")
-    ids = [u.scene_id for u in uris]
-    duplicates = sorted({i for i in ids if ids.count(i) > 1})
+    counts = Counter(u.scene_id for u in uris)
+    duplicates = sorted(i for i, n in counts.items() if n > 1)
     if duplicates:
         raise InputError(f"manifest {path}: scene ids appear more than once: {', '.join(duplicates)}")
     return uris
