@@ -108,8 +108,7 @@ class EmbedConfig:
         object.__setattr__(self, "root", Path(self.root))
         if self.batch_size < 1:
             raise InputError(f"--batch-size must be >= 1, got {self.batch_size}")
-        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
-            raise InputError(f"--device must be cpu or cuda[:N], got {self.device!r}")
+        check_device(self.device)
         if self.weights is not None:
             object.__setattr__(self, "weights", Path(self.weights))
             if not self.weights.is_file():
@@ -181,8 +180,8 @@ def _missing_weights_message(clip_model: str, tag: str) -> str:
 
 def check_device(device: str, flag: str = "--device", allow_auto: bool = False) -> None:
     """:class:`InputError` unless ``device`` is a torch device this machine has (``auto`` where allowed)."""
-    if allow_auto and device == "auto":
-        return
+    if device == "cpu" or allow_auto and device == "auto":
+        return  # no torch import for the default
     import torch
 
     try:

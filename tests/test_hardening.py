@@ -609,3 +609,29 @@ def test_a_manifest_of_many_houses_is_read_in_one_pass(tmp_path):
     manifest.write_text("procedural:1\nprocedural:01\n")
     with pytest.raises(InputError, match="more than once: procedural-1"):
         read_manifest(manifest)
+
+
+# -- 15. output paths checked up front -------------------------------------------------------
+
+
+@pytest.mark.parametrize("flag, value, expected", [
+    ("--png", ".", "names a folder"),
+    ("--png", "afile/x.png", "afile is not a folder"),
+    ("--png", "/proc/nope/x.png", "--png /proc/nope/x.png"),
+    ("--save-navmap", "afile/x.npz", "afile is not a folder"),
+    ("--export", "afile", "exists and is not a folder"),
+])
+def test_scene_outputs_are_checked_before_the_scene_loads(tmp_path, capsys, monkeypatch, flag, value, expected):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
+    assert main(["scene", "procedural:1", flag, value]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+def test_scene_prints_the_names_it_writes(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["scene", "procedural:1", "--png", "map", "--save-navmap", "grid"]) == 0
+    out = capsys.readouterr().out
+    assert "→ map.png" in out and "→ grid.npz" in out
+    assert (tmp_path / "map.png").is_file() and (tmp_path / "grid.npz").is_file() and not (tmp_path / ".png").exists()

@@ -10,6 +10,7 @@ from pathlib import Path
 from ..entrances import MODES, EntranceConfig, find_entrances
 from ..errors import InputError
 from ..navmap import NavMapConfig, save_navmaps, scene_navmaps
+from ..outputs import output_file, output_folder
 from ..rooms import RoomLabelConfig, label_rooms_clip
 from ..scenes import load_scene
 
@@ -76,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.resolution) and args.resolution > 0):
         raise InputError(f"--resolution must be a finite number > 0 m, got {args.resolution}")
+    # every output checked before the scene loads; the names are the ones really written
+    png = output_file(args.png, "--png", suffix=".png") if args.png else None
+    npz = output_file(args.save_navmap, "--save-navmap", suffix=".npz") if args.save_navmap else None
+    export_dir = output_folder(args.export, "--export") if args.export else None
     scene = load_scene(args.uri, base=args.data_root)
     navmaps = scene_navmaps(scene, config=NavMapConfig(resolution=args.resolution))
     if args.room_labels == "clip":
@@ -98,16 +103,16 @@ def run(args: argparse.Namespace) -> int:
             count = sum(e.region_id == region.id for e in entrances)
             how = " (inferred" + (f", score {region.score:.2f})" if region.score is not None else ")") if region.inferred else ""
             print(f"  region {region.id:>3} {region.label:<14} level {region.level}  entrances {count}{how}")
-    if args.png:
-        written = save_topdown(args.png, navmaps, scene.regions, entrances, scene.doors, title=scene.scene_id)
+    if png:
+        written = save_topdown(png, navmaps, scene.regions, entrances, scene.doors, title=scene.scene_id)
         if not args.json:
             print(f"  top-down map → {written}")
-    if args.save_navmap:
-        save_navmaps(args.save_navmap, navmaps)
+    if npz:
+        save_navmaps(npz, navmaps)
         if not args.json:
-            print(f"  navigable grids → {args.save_navmap}")
-    if args.export:
-        glb, sidecar = export_scene(scene, args.export)
+            print(f"  navigable grids → {npz}")
+    if export_dir:
+        glb, sidecar = export_scene(scene, export_dir)
         if not args.json:
             print(f"  exported {glb} and {sidecar}")
     return 0

@@ -43,6 +43,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--max-faces must be >= 1, got {args.max_faces}")
     if args.save is not None and args.save.suffix != ".rrd":
         raise InputError(f"--save {args.save}: expected a .rrd file name")
+    if args.save is not None:
+        from ..outputs import output_file
+
+        args.save = output_file(args.save, "--save", inside=args.path)
     spawn = args.save is None and not args.serve
     if spawn and (problem := display_problem()) is not None:  # before loading anything
         raise InputError(problem)

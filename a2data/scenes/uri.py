@@ -123,7 +123,7 @@ def parse_uri(text: str, base: Path | None = None) -> SceneURI:
         # ASCII digits only: int() also takes "1_0" (10), "٣" (3) and " 7", which would name
         # the same house as another spelling, or a house nobody wrote down
         if not is_ascii_count(target):
-            raise InputError(f"scene URI {raw!r}: procedural seed must be a number in ASCII digits (0-9), got {target!r}")
+            raise InputError(f"scene URI {raw!r}: procedural seed must be an integer in ASCII digits (0-9), got {target!r}")
         return SceneURI("procedural", str(int(target)), options, raw)
     path = Path(target).expanduser()
     if not path.is_absolute() and base is not None:
