@@ -16,6 +16,8 @@ from .errors import InputError
 #: Discrete actions, habitat ids.
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
 ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
+MAX_IMAGE_SIDE = 4096
+"""Largest rendered image side (px) a config may ask for (ZSON renders 128)."""
 
 
 @dataclass(frozen=True)
@@ -51,10 +53,11 @@ class AgentConfig:
 
     def __post_init__(self) -> None:
         for name in ("radius", "height", "forward_step", "turn_deg", "collision_substep", "success_distance"):
-            if getattr(self, name) <= 0:
-                raise InputError(f"AgentConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.image_width <= 0 or self.image_height <= 0:
-            raise InputError("AgentConfig image size must be positive")
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise InputError(f"AgentConfig.{name} must be a finite number > 0, got {getattr(self, name)}")
+        for name in ("image_width", "image_height"):
+            if not 1 <= getattr(self, name) <= MAX_IMAGE_SIDE:
+                raise InputError(f"AgentConfig.{name} must be in 1..{MAX_IMAGE_SIDE} px, got {getattr(self, name)}")
         if not 0 < self.hfov_deg < 180:
             raise InputError(f"AgentConfig.hfov_deg must be in (0, 180), got {self.hfov_deg}")
 

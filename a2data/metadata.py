@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 
-from .errors import DatasetError
-from .jsontypes import to_json
+from .errors import DatasetError, InputError
+from .jsontypes import config_from_json, to_json
 from .names import check_path_name
 from .shards import (
     SCENE_STATUSES,
@@ -109,6 +109,10 @@ class ActionInfo:
                 problems.append(str(e))
         data_root = _expect(problems, f"{where}.data_root", values.get("data_root"), str, "a path", optional=True)
         settings = _expect(problems, f"{where}.settings", values.get("settings", {}), dict, "an object") or {}
+        if settings:
+            from .build import recorded_settings_problems  # the build's own config classes and bounds
+
+            problems += recorded_settings_problems(settings, f"{where}.settings")
         complete = _expect(problems, f"{where}.complete", values.get("complete", False), bool, "true or false")
         episodes = _expect(problems, f"{where}.episodes", values.get("episodes"), int, "an int", optional=True)
         if episodes is not None and episodes < 0:
@@ -168,6 +172,13 @@ class DatasetInfo:
         version = _expect(problems, f"{where}: schema_version", values.get("schema_version"), int, "an int")
         code = _expect(problems, f"{where}: code_version", values.get("code_version"), str, "a string", optional=True)
         agent = _expect(problems, f"{where}: agent", values.get("agent", {}), dict, "an object") or {}
+        if agent:
+            from .agent import AgentConfig
+
+            try:  # the same class and bounds the CLI builds it with, so a reader can trust it
+                config_from_json(AgentConfig, agent, f"{where}: agent")
+            except InputError as error:
+                problems.append(str(error))
         camera = _expect(problems, f"{where}: camera", values.get("camera", {}), dict, "an object") or {}
         raw_actions = _expect(problems, f"{where}: actions", values.get("actions", {}), dict, "an object") or {}
         actions = {}

@@ -32,6 +32,14 @@ from .scenes.meshio import face_normals
 from .scenes.model import Level, Scene
 
 
+MIN_RESOLUTION = 0.001
+"""Finest grid cell (m) a config may ask for (the default is 0.05)."""
+MAX_RESOLUTION = 1.0
+"""Coarsest grid cell (m): coarser and the agent (0.1 m radius) no longer fits the map's meaning."""
+MAX_GRID_CELLS = 1_000_000_000
+"""Upper bound of ``max_cells`` itself."""
+
+
 @dataclass(frozen=True)
 class NavMapConfig:
     """How navigable maps are computed."""
@@ -66,8 +74,11 @@ class NavMapConfig:
     is 1000× too large) is refused before memory is allocated for it."""
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.resolution) and self.resolution > 0):
-            raise InputError(f"navigable map resolution must be a finite number > 0 m, got {self.resolution}")
+        if not (math.isfinite(self.resolution) and MIN_RESOLUTION <= self.resolution <= MAX_RESOLUTION):
+            raise InputError(f"navigable map resolution must be a number in {MIN_RESOLUTION}..{MAX_RESOLUTION} m, "
+                             f"got {self.resolution}")
+        if not 1 <= self.max_cells <= MAX_GRID_CELLS:
+            raise InputError(f"navigable map max_cells must be in 1..{MAX_GRID_CELLS:,}, got {self.max_cells}")
 
 
 @dataclass(frozen=True)

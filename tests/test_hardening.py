@@ -635,3 +635,45 @@ def test_scene_prints_the_names_it_writes(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "→ map.png" in out and "→ grid.npz" in out
     assert (tmp_path / "map.png").is_file() and (tmp_path / "grid.npz").is_file() and not (tmp_path / ".png").exists()
+
+
+# -- 16. values read from files -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda i: i["agent"].update(image_width="128"), "agent: image_width: expected an int, got str '128'"),
+    (lambda i: i["agent"].update(height=-1.5), "AgentConfig.height must be a finite number > 0"),
+    (lambda i: i["agent"].update(image_width=20000), "AgentConfig.image_width must be in 1..4096"),
+    (lambda i: i["actions"]["goTo"]["settings"]["navmap"].update(resolution=1e-9), "resolution must be a number in"),
+    (lambda i: i["actions"]["goTo"]["settings"]["navmap"].update(resolution="0.05"), "resolution: expected a finite number"),
+    (lambda i: i["actions"]["goTo"]["settings"].update(episodes_per_scene=10**15), "settings.episodes_per_scene: expected"),
+])
+def test_info_settings_are_checked_by_the_cli_config_classes_on_every_load(ds, tmp_path, capsys, edit, expected):
+    from a2train.cli import main as a2train_main
+
+    info = raw_info(ds)
+    edit(info)
+    write_raw_info(ds, info)
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert expected in capsys.readouterr().out
+    assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+def test_deeply_nested_json_is_refused_with_the_file_named(ds, tmp_path, capsys):
+    deep = "[" * 5000 + "]" * 5000
+    (ds / "meta" / "info.json").write_text(deep)
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert "info.json: JSON nested deeper than 100 levels" in capsys.readouterr().out
+    house = tmp_path / "house.json"
+    house.write_text('{"rooms": ' + deep + ', "walls": []}')
+    assert main(["scene", str(house)]) == 2
+    assert f"{house}: JSON nested deeper" in capsys.readouterr().err
+    from a2data.scenes import load_scene
+    from a2data.scenes.mesh import export_scene
+
+    glb, sidecar = export_scene(load_scene("procedural:1"), tmp_path / "meshes")
+    sidecar.write_text('{"regions": ' + deep + "}")
+    assert main(["scene", str(glb)]) == 2
+    assert f"regions file {sidecar}: JSON nested deeper" in capsys.readouterr().err
