@@ -36,7 +36,7 @@ import pyarrow.parquet as pq
 from a2data.arrow import arrow_array
 from a2data.atomic import atomic_write, sha256_file
 from a2data.errors import DatasetError
-from a2data.jsontypes import to_json
+from a2data.jsontypes import parse_json, to_json
 from a2data.names import UnsafeNameError, check_path_name
 # EpisodeRecord is also reachable here, its documented name (a2data.shards.EpisodeRecord).
 from a2data.records import PATH_COMPONENT, EpisodeRecord
@@ -417,7 +417,7 @@ def _schema_problems(schema: pa.Schema, expected: pa.Schema, table: str) -> list
     try:
         meta = json.loads(raw)
         version, kind = meta["schema_version"], meta.get("table")
-    except (ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError, RecursionError):
         return [f"unreadable {A2DATA_METADATA_KEY.decode()!r} schema metadata {raw[:80]!r}"]
     if version != SCHEMA_VERSION:
         return [f"schema version {version}, this a2data reads {SCHEMA_VERSION}"]
@@ -517,9 +517,10 @@ def read_info(layout: DatasetLayout) -> dict:
     if not path.is_file():
         raise DatasetError(f"no dataset at {layout.root} ({META_DIR}/{INFO_NAME} missing)")
     try:
-        info = json.loads(path.read_text(encoding="utf-8"))
-    except (ValueError, UnicodeDecodeError) as e:
-        raise DatasetError(f"{path}: not valid JSON ({e})") from None
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DatasetError(f"{path}: not UTF-8 text ({e})") from None
+    info = parse_json(text, str(path), DatasetError)
     if not isinstance(info, dict) or "schema_version" not in info:
         raise DatasetError(f"{path}: expected a JSON object with a 'schema_version' key")
     if info["schema_version"] != SCHEMA_VERSION:

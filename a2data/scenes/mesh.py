@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import SceneError
 from .meshio import read_mesh_arrays
 from .model import Door, Level, Region, Scene, SceneObject
+from ..jsontypes import parse_json
 from .uri import SceneURI, read_text_file
 
 SIDECAR_SUFFIX = ".regions.json"
@@ -183,10 +184,7 @@ def read_sidecar(path: Path) -> dict:
 
     Raises :class:`SceneError` naming the file and every bad field.
     """
-    try:
-        data = json.loads(read_text_file(path, SceneError, "regions file "))
-    except json.JSONDecodeError as error:
-        raise SceneError(f"regions file {path}: not valid JSON: {error}") from None
+    data = parse_json(read_text_file(path, SceneError, "regions file "), f"regions file {path}", SceneError)
     if not isinstance(data, dict):
         raise SceneError(f"regions file {path}: expected a JSON object at the top level")
     problems = _Problems()

@@ -178,7 +178,7 @@ def _gltf_json(path: Path) -> dict | None:
             if chunk_type != _GLB_JSON_CHUNK:
                 return None
             return json.loads(handle.read(chunk_length).decode("utf-8"))
-    except (OSError, ValueError, UnicodeDecodeError):
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
         return None
 
 

@@ -33,7 +33,6 @@ colour, or a colour derived (md5) from a material's name when it has none.
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +41,7 @@ import numpy as np
 from ..errors import SceneError
 from ..polygons import points_in_polygon
 from .model import Door, Level, Region, Scene, SceneObject
+from ..jsontypes import parse_json
 from .uri import SceneURI, read_text_file
 
 
@@ -170,10 +170,7 @@ def material_color(material, fallback_name: str) -> np.ndarray:
 
 def read_house(path: Path) -> dict:
     """The parsed JSON of a ProcTHOR house file (errors name the file)."""
-    try:
-        house = json.loads(read_text_file(path, SceneError))
-    except json.JSONDecodeError as error:
-        raise SceneError(f"{path}, line {error.lineno}: not valid JSON ({error.msg})") from None
+    house = parse_json(read_text_file(path, SceneError), str(path), SceneError)
     if not isinstance(house, dict) or "rooms" not in house or "walls" not in house:
         raise SceneError(f"{path}: expected a ProcTHOR house object with 'rooms' and 'walls' lists")
     return house

@@ -138,6 +138,8 @@ def validate_answer(content: object) -> list[tuple[str, str]]:
         value = json.loads(text)
     except json.JSONDecodeError as e:
         raise ValueError(f"not JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
+    except RecursionError:
+        raise ValueError("JSON nested too deep") from None
     if not isinstance(value, dict) or not isinstance(value.get("subtasks"), list):
         raise ValueError('expected an object {"subtasks": [...]}')
     out = []
@@ -207,7 +209,7 @@ class LLMParser:
             content = json.loads(path.read_text(encoding="utf-8"))["content"]
             validate_answer(content)
             return content
-        except (OSError, ValueError, KeyError, TypeError):
+        except (OSError, ValueError, KeyError, TypeError, RecursionError):
             return None                     # a damaged entry is asked again and rewritten
 
     def _store(self, path: Path | None, instruction: str, content: str) -> None:
@@ -244,7 +246,10 @@ class LLMParser:
                 if size > MAX_REPLY_BYTES:
                     raise ValueError(f"reply longer than {MAX_REPLY_BYTES} bytes")
                 chunks.append(chunk)
-        reply = json.loads(b"".join(chunks).decode("utf-8"))
+        try:
+            reply = json.loads(b"".join(chunks).decode("utf-8"))
+        except RecursionError:
+            raise ValueError("reply JSON nested too deep") from None
         try:
             return reply["choices"][0]["message"]["content"]
         except (KeyError, IndexError, TypeError):

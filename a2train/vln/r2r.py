@@ -51,10 +51,9 @@ def read_r2r(path: Path | str) -> list[R2RInstruction]:
         raise InputError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"{path}: cannot read as UTF-8 text: {e}") from None
-    try:
-        items = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}: not valid JSON: {e.msg} at line {e.lineno} column {e.colno}") from None
+    from a2data.jsontypes import parse_json
+
+    items = parse_json(text, str(path), InputError)
     if not isinstance(items, list):
         raise InputError(f"{path}: expected a JSON list of R2R items (objects with path_id and instructions), "
                          f"got a JSON {type(items).__name__}")
