@@ -311,10 +311,34 @@ def shard_row_problems(layout: DatasetLayout, row: Mapping[str, Any]) -> list[st
     return problems
 
 
-def _checked_shard_rows(layout: DatasetLayout, rows: list[dict]) -> list[dict]:
+def expected_shard_seed(info: DatasetInfo, row: Mapping[str, Any]) -> int | None:
+    """The seed a shard's episodes were sampled with, derived from the dataset seed its action
+    records, its scene and its index (None when ``info`` records no seed for the action)."""
+    from .seeds import derive_seed
+
+    seed = info.action(row["action"]).settings.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool) or row["shard_index"] is None:
+        return None
+    return derive_seed(seed, row["scene_id"], row["action"], int(row["shard_index"]))
+
+
+def shard_seed_problem(info: DatasetInfo, row: Mapping[str, Any]) -> str | None:
+    """Why a shards-table row's seed is not the one its dataset seed, scene and index give
+    (a shard of another build, copied in with its checksums re-recorded); None if it is."""
+    expected = expected_shard_seed(info, row)
+    if expected is None or row["seed"] == expected:
+        return None
+    return (f"seed {row['seed']}, but the dataset seed {info.action(row['action']).settings['seed']} gives {expected} "
+            f"for {row['scene_id']} {row['action']} shard {row['shard_index']}: a shard of another build")
+
+
+def _checked_shard_rows(layout: DatasetLayout, rows: list[dict], info: DatasetInfo | None = None) -> list[dict]:
     problems, keys = [], set()
     for i, row in enumerate(rows):
         problems += [f"row {i}: {p}" for p in shard_row_problems(layout, row)]
+        seed_problem = shard_seed_problem(info, row) if info is not None else None
+        if seed_problem is not None:
+            problems.append(f"row {i}: {seed_problem}")
         key = (row["action"], row["scene_id"], row["shard_index"])
         if key in keys:
             problems.append(f"row {i}: {key} listed twice")
@@ -343,7 +367,7 @@ def read_shard_rows(layout: DatasetLayout, info: DatasetInfo, missing_ok: bool =
     """Rows of ``meta/shards.parquet``, its sha256 checked against ``info`` and every row's names,
     path and counts validated; :class:`DatasetError` pointing at ``a2data verify`` otherwise."""
     _check_table_sha(layout, info, SHARDS_NAME)
-    return _checked_shard_rows(layout, read_shards_table(layout, missing_ok=missing_ok))
+    return _checked_shard_rows(layout, read_shards_table(layout, missing_ok=missing_ok), info)
 
 
 def read_scene_rows(layout: DatasetLayout, info: DatasetInfo, missing_ok: bool = False) -> list[dict]:

@@ -36,7 +36,8 @@ import pyarrow as pa
 from .agent import ACTION_NAMES, STOP
 from .errors import DatasetError, InputError
 from .images import decode_png
-from .metadata import DatasetInfo, read_dataset_info, shard_row_problems, table_checksum_problem
+from .metadata import (DatasetInfo, expected_shard_seed, read_dataset_info, shard_row_problems, shard_seed_problem,
+                       table_checksum_problem)
 from .outputs import links_under
 from .records import ROTATION_NORM_TOLERANCE
 from .shards import (
@@ -148,8 +149,9 @@ class _SceneFacts:
 
 def check_rows(table: pa.Table, file: str, action: str, scene_id: str, first_episode_id: int,
                scene: _SceneFacts | None, image_shape: tuple[int, int] | None,
-               config: VerifyConfig = VerifyConfig()) -> list[Problem]:
-    """Invariants of the rows of one shard (``table`` read with :func:`a2data.shards.read_shard`)."""
+               config: VerifyConfig = VerifyConfig(), expected_seed: int | None = None) -> list[Problem]:
+    """Invariants of the rows of one shard (``table`` read with :func:`a2data.shards.read_shard`);
+    ``expected_seed``: the seed every row must carry (derived from the dataset seed, scene and index)."""
     n = table.num_rows
     limit = config.max_rows_per_check
     tol = config.position_tolerance
@@ -158,6 +160,11 @@ def check_rows(table: pa.Table, file: str, action: str, scene_id: str, first_epi
     for name, expected in (("scene_id", scene_id), ("action", action)):
         values = np.asarray(table.column(name).to_pylist(), dtype=object)
         out += _report(file, values != expected, lambda r, v=values, c=name, e=expected: f"{c} {v[r]!r}, expected {e!r}", limit)
+
+    if expected_seed is not None:
+        seeds = table.column("seed").to_numpy()
+        out += _report(file, seeds != expected_seed, lambda r: f"seed {seeds[r]}, expected {expected_seed} (derived from "
+                                                               f"the dataset seed, scene and shard index)", limit)
 
     ids = table.column("episode_id").to_numpy()
     expected_ids = first_episode_id + np.arange(n)
@@ -311,6 +318,9 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
             continue
         file_problems = verify_shard_against(row, layout)
         problems += _file_problems(file_problems, file)
+        seed_problem = shard_seed_problem(info, row)
+        if seed_problem is not None:
+            problems.append(Problem(SHARDS_FILE, None, f"row for {file!r}: {seed_problem}"))
         if not config.rows or any(m.endswith(": missing") or "not a readable Parquet file" in m for m in file_problems):
             continue
         try:
@@ -324,7 +334,8 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
             if scene_id not in scenes:
                 scenes[scene_id] = _load_scene_facts(scene_id, uris.get(scene_id), problems)
             scene = scenes[scene_id]
-        problems += check_rows(table, file, row["action"], row["scene_id"], first, scene, image_shape, config)
+        problems += check_rows(table, file, row["action"], row["scene_id"], first, scene, image_shape, config,
+                               expected_seed=expected_shard_seed(info, row))
         checked_rows += table.num_rows
         if log is not None:
             log(f"  checked {file} ({table.num_rows} rows)")

@@ -677,3 +677,24 @@ def test_deeply_nested_json_is_refused_with_the_file_named(ds, tmp_path, capsys)
     sidecar.write_text('{"regions": ' + deep + "}")
     assert main(["scene", str(glb)]) == 2
     assert f"regions file {sidecar}: JSON nested deeper" in capsys.readouterr().err
+
+
+def test_a_foreign_shard_with_re_recorded_checksums_is_caught(ds, tmp_path, capsys):
+    from a2data.atomic import sha256_file
+
+    other = tmp_path / "seed7"
+    assert build(tmp_path, other, "--workers", "1", "--seed", "7", uris=SCENES[:1]) == 0
+    layout = DatasetLayout(ds)
+    rows = read_shards_table(layout)
+    foreign = {r["path"]: r for r in read_shards_table(DatasetLayout(other))}
+    for with_its_seed in (False, True):  # the foreign row with its seed rewritten to ours, or as it was
+        row = rows[0]
+        shutil.copy(other / row["path"], ds / row["path"])
+        changed = {**row, "sha256": sha256_file(ds / row["path"]), "rows": foreign[row["path"]]["rows"],
+                   "seed": foreign[row["path"]]["seed"] if with_its_seed else row["seed"]}
+        write_tables(layout, read_dataset_info(layout), shard_rows=[changed, *rows[1:]])
+        assert main(["verify", str(ds), "--no-scenes"]) == 1
+        out = capsys.readouterr().out
+        assert ("a shard of another build" if with_its_seed else "(derived from the dataset seed") in out, out
+    assert main(READERS["export"](ds, tmp_path)) == 2  # the reader refuses a row of another seed on open
+    assert "a shard of another build" in capsys.readouterr().err
