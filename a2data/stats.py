@@ -33,6 +33,8 @@ from .names import check_path_name
 from .outputs import Staging
 from .reader import Dataset
 
+HIST_MIN_SPAN = 1e-6
+"""Relative spread below which a histogram's values count as one value (drawn over ±0.5)."""
 FIGURES = ("geodesic_distance", "geodesic_ratio", "episodes_per_scene", "rejections", "goal_images")
 """Figures every report may write (and ``topdown_<scene>``): the PNGs of an earlier report it replaces."""
 README_NAME = "README.md"
@@ -165,8 +167,9 @@ def _histograms(values: Mapping[str, np.ndarray], xlabel: str, title: str, path:
     actions = list(values)
     fig, axes = plt.subplots(1, max(len(actions), 1), figsize=(3.2 * max(len(actions), 1), 2.8), squeeze=False)
     for ax, action in zip(axes[0], actions):
-        data = values[action]
-        ax.hist(data, bins=config.bins, color="tab:blue", alpha=0.85)
+        data = np.asarray(values[action], dtype=np.float64)
+        data = data[np.isfinite(data)]  # a damaged row's NaN is reported elsewhere, not drawn
+        ax.hist(data, bins=config.bins, range=_hist_range(data), color="tab:blue", alpha=0.85)
         if len(data):
             ax.axvline(float(np.median(data)), color="tab:red", lw=1, ls="--", label=f"median {np.median(data):.2f}")
             ax.legend(fontsize=7)
@@ -175,6 +178,22 @@ def _histograms(values: Mapping[str, np.ndarray], xlabel: str, title: str, path:
     axes[0][0].set_ylabel("episodes", fontsize=8)
     fig.suptitle(title, fontsize=10)
     return _save(fig, path, config.dpi)
+
+
+def _hist_range(data: np.ndarray) -> tuple[float, float] | None:
+    """The histogram's x range: the data's, widened around a (nearly) single value, where
+    numpy cannot make ``bins`` bins (all paths straight: tortuosity 1.0 and 0.9999999999999998).
+
+    >>> _hist_range(np.array([1.0, 0.9999999999999998]))
+    (0.5, 1.5)
+    """
+    if not len(data):
+        return None
+    lo, hi = float(data.min()), float(data.max())
+    if hi - lo <= HIST_MIN_SPAN * max(1.0, abs(hi)):
+        middle = round((lo + hi) / 2, 6)
+        return middle - 0.5, middle + 0.5
+    return lo, hi
 
 
 def _grouped_bars(groups: list[str], series: Mapping[str, list[float]], ylabel: str, title: str, path: Path,

@@ -698,3 +698,25 @@ def test_a_foreign_shard_with_re_recorded_checksums_is_caught(ds, tmp_path, caps
         assert ("a shard of another build" if with_its_seed else "(derived from the dataset seed") in out, out
     assert main(READERS["export"](ds, tmp_path)) == 2  # the reader refuses a row of another seed on open
     assert "a shard of another build" in capsys.readouterr().err
+
+
+def test_stats_on_straight_paths_and_on_a_flipped_shard_reports_instead_of_crashing(ds, tmp_path, capsys):
+    from a2data.shards import read_shard_records, write_shard
+
+    layout = DatasetLayout(ds)
+    rows = read_shards_table(layout)
+    for row in rows:  # every path straight: tortuosity 1.0 and 0.9999999999999998
+        records = [dataclasses.replace(r, geodesic_distance=r.euclidean_distance * (1 - 2e-16 * (i % 2)))
+                   for i, r in enumerate(read_shard_records(ds / row["path"]))]
+        row["sha256"] = write_shard(ds / row["path"], records).sha256
+    write_tables(layout, read_dataset_info(layout), shard_rows=rows)
+    assert main(["stats", str(ds), "--out", str(tmp_path / "straight"), "--no-progress"]) == 0
+    assert (tmp_path / "straight" / "geodesic_ratio.png").stat().st_size > 0
+    shard = ds / rows[0]["path"]
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0x04
+    shard.write_bytes(bytes(data))
+    assert main(["stats", str(ds), "--out", str(tmp_path / "flipped"), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "left out" in err and "Traceback" not in err
+    assert "6 episodes" in (tmp_path / "flipped" / "README.md").read_text()
