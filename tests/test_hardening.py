@@ -720,3 +720,56 @@ def test_stats_on_straight_paths_and_on_a_flipped_shard_reports_instead_of_crash
     err = capsys.readouterr().err
     assert "left out" in err and "Traceback" not in err
     assert "6 episodes" in (tmp_path / "flipped" / "README.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def exported_scene(tmp_path_factory):
+    from a2data.scenes import load_scene
+    from a2data.scenes.mesh import export_scene
+
+    glb, sidecar = export_scene(load_scene("procedural:1"), tmp_path_factory.mktemp("meshes"))
+    return glb, sidecar, json.loads(sidecar.read_text())
+
+
+def _region(side, **values):
+    side["regions"][0].update(values)
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda s: _region(s, aabb_min=[100, 0, 100], aabb_max=[101, 2, 101]), "lies outside the mesh"),
+    (lambda s: _region(s, floor_polygon=[[0, 0], [2, 2], [2, 0], [0, 2]]), "floor_polygon intersects itself"),
+    (lambda s: _region(s, floor_polygon=[[0, 0], [1, 1], [2, 2]]), "floor_polygon has area 0"),
+    (lambda s: s["objects"][0].update(region_id=999), "object 0: region_id 999 names no region"),
+    (lambda s: s["doors"][0].update(center=[1e308, 0, 0]), "lies outside the mesh"),
+    (lambda s: _region(s, label="bed\x1b[31mroom\x07"), "holds control characters"),
+    (lambda s: _region(s, level=7), "level 7"),
+])
+def test_scene_semantics_that_cannot_be_true_are_refused(exported_scene, tmp_path, capsys, edit, expected):
+    glb, sidecar, pristine = exported_scene
+    side = json.loads(json.dumps(pristine))
+    edit(side)
+    mesh = tmp_path / glb.name
+    shutil.copy(glb, mesh)
+    (tmp_path / sidecar.name).write_text(json.dumps(side))
+    assert main(["scene", str(mesh), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and str(tmp_path / "procedural-1.") in err and "\x1b" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("record, index, token, expected", [
+    ("H", 10, "-3", "field 'num_regions' must be a count >= 0"),
+    ("R", 9, "nan", "field 'xlo' must be a number, got 'nan'"),
+    ("R", 1, "1_0", "field 'region_index' must be an integer"),
+])
+def test_house_records_with_negative_counts_or_nan_boxes_are_refused(tmp_path, capsys, record, index, token, expected):
+    import formats
+
+    lines = formats.mp3d_house_text().splitlines()
+    number = next(i for i, line in enumerate(lines) if line.startswith(f"{record} "))
+    tokens = lines[number].split()
+    tokens[index] = token
+    lines[number] = " ".join(tokens)
+    house = formats.write_mp3d(tmp_path, text="\n".join(lines) + "\n")
+    assert main(["scene", str(house), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert f"line {number + 1}" in err and expected in err

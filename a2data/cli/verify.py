@@ -29,8 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.bounds_margin) and args.bounds_margin >= 0):
         raise InputError(f"--bounds-margin must be a finite number >= 0 m, got {args.bounds_margin}")
+    if args.max_rows_per_check < 1:
+        raise InputError(f"--max-rows-per-check must be >= 1, got {args.max_rows_per_check}")
     config = VerifyConfig(rows=not args.files_only, scenes=not args.no_scenes, bounds_margin=args.bounds_margin,
-                          max_rows_per_check=max(args.max_rows_per_check, 1))
+                          max_rows_per_check=args.max_rows_per_check)
     report = verify_dataset(args.path, config, log=print if args.verbose else None)
     for problem in report.problems:
         print(problem)

@@ -42,13 +42,28 @@ def load_scene(uri: str | SceneURI, base: Path | None = None) -> Scene:
     if parsed.scheme != "procedural" and not parsed.path.exists():
         raise SceneError(f"scene {parsed.text!r}: file {parsed.path} does not exist")
     if parsed.region_mode is None:
-        return loader(parsed)
+        return _checked(loader(parsed), parsed)
     from dataclasses import replace
 
     from ..rooms import with_inferred_rooms
 
-    scene = replace(loader(parsed.source_uri()), scene_id=parsed.scene_id, uri=parsed.text)
+    scene = replace(_checked(loader(parsed.source_uri()), parsed), scene_id=parsed.scene_id, uri=parsed.text)
     return with_inferred_rooms(scene, parsed.region_mode)
+
+
+MAX_LISTED_PROBLEMS = 5
+"""Semantics problems named in one error (the rest are counted)."""
+
+
+def _checked(scene: Scene, uri: SceneURI) -> Scene:
+    """``scene``, or a :class:`SceneError` naming every semantics problem of its source files."""
+    from .model import semantics_problems
+
+    problems = semantics_problems(scene)
+    if problems:
+        more = f" (+{len(problems) - MAX_LISTED_PROBLEMS} more)" if len(problems) > MAX_LISTED_PROBLEMS else ""
+        raise SceneError(f"scene {uri.text!r}: " + "; ".join(problems[:MAX_LISTED_PROBLEMS]) + more)
+    return scene
 
 
 def scene_input_files(uri: SceneURI) -> list[Path]:

@@ -6,6 +6,7 @@ convert before they build a ``Scene``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -188,6 +189,89 @@ class Scene:
         import trimesh
 
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+SEMANTICS_MARGIN = 1.0
+"""How far (m) a region box, object box or door may reach past the mesh's bounds."""
+MAX_POLYGON_POINTS = 10_000
+"""Most points of a floor polygon checked for self-intersection (the test is quadratic)."""
+MIN_POLYGON_AREA = 1e-4
+"""Smallest floor-polygon area (m²): below it the polygon is a line or a point."""
+
+
+def _polygon_problem(poly: np.ndarray) -> str | None:
+    """Why an (k, 2) x-z floor polygon is unusable (None: it is fine)."""
+    if not np.isfinite(poly).all():
+        return "has non-finite points"
+    k = len(poly)
+    if k > MAX_POLYGON_POINTS:
+        return f"has {k} points, more than {MAX_POLYGON_POINTS}"
+    a, b = poly, np.roll(poly, -1, axis=0)
+    i, j = np.triu_indices(k, 2)
+    keep = ~((i == 0) & (j == k - 1))  # the first and last edges share a point
+    i, j = i[keep], j[keep]
+
+    def orient(p, q, r):
+        return np.sign((q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0]))
+
+    crossing = ((orient(a[i], b[i], a[j]) * orient(a[i], b[i], b[j]) < 0)
+                & (orient(a[j], b[j], a[i]) * orient(a[j], b[j], b[i]) < 0))
+    if crossing.any():
+        first = int(np.flatnonzero(crossing)[0])
+        return f"intersects itself (edges {int(i[first])} and {int(j[first])} cross)"
+    x, z = poly[:, 0], poly[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(z, -1)) - np.dot(z, np.roll(x, -1))))
+    if area < MIN_POLYGON_AREA:
+        return f"has area {area:.3g} m² (a line or a point)"
+    return None
+
+
+def semantics_problems(scene: Scene) -> list[str]:
+    """What in a scene's semantics cannot be true of the mesh it annotates (empty: nothing):
+    labels with control characters, boxes or doors that are not finite or lie more than
+    :data:`SEMANTICS_MARGIN` outside the mesh, unusable floor polygons, objects naming no
+    region, regions on a level the scene does not have."""
+    problems = []
+    if len(scene.vertices):
+        lo = scene.vertices.min(axis=0).astype(np.float64) - SEMANTICS_MARGIN
+        hi = scene.vertices.max(axis=0).astype(np.float64) + SEMANTICS_MARGIN
+    else:
+        lo = hi = None
+
+    def outside(box_min, box_max) -> bool:
+        return lo is not None and bool(np.any(box_max < lo) or np.any(box_min > hi))
+
+    levels = {level.index for level in scene.levels}
+    region_ids = {r.id for r in scene.regions}
+    for r in scene.regions:
+        where = f"region {r.id}"
+        if not r.label.isprintable():
+            problems.append(f"{where}: label {r.label!r} holds control characters")
+        if not (np.isfinite(r.aabb_min).all() and np.isfinite(r.aabb_max).all()):
+            problems.append(f"{where}: box is not finite")
+        elif outside(r.aabb_min, r.aabb_max):
+            problems.append(f"{where} ({r.label!r}): box {[round(float(v), 2) for v in r.aabb_min]}.."
+                            f"{[round(float(v), 2) for v in r.aabb_max]} lies outside the mesh")
+        if r.floor_polygon is not None:
+            problem = _polygon_problem(r.floor_polygon)
+            if problem is not None:
+                problems.append(f"{where}: floor_polygon {problem}")
+        if levels and r.level not in levels:
+            problems.append(f"{where}: level {r.level}, but the scene's levels are {sorted(levels)}")
+    for o in scene.objects:
+        where = f"object {o.id}"
+        if not o.category.isprintable():
+            problems.append(f"{where}: category {o.category!r} holds control characters")
+        if o.region_id != -1 and o.region_id not in region_ids:
+            problems.append(f"{where}: region_id {o.region_id} names no region")
+        if not (np.isfinite(o.aabb_min).all() and np.isfinite(o.aabb_max).all()):
+            problems.append(f"{where}: box is not finite")
+    for k, d in enumerate(scene.doors):
+        if not (np.isfinite(d.center).all() and math.isfinite(d.width)):
+            problems.append(f"door {k}: centre or width is not finite")
+        elif outside(d.center, d.center):
+            problems.append(f"door {k}: centre {[round(float(v), 2) for v in d.center]} lies outside the mesh")
+    return problems
 
 
 def scenes_equal(a: Scene, b: Scene) -> bool:

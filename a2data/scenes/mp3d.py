@@ -30,6 +30,7 @@ Decisions where the format leaves a choice:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -140,9 +141,17 @@ class House:
             )
         token = record.tokens[index]
         try:
-            return kind(token)
+            if kind is int and not (token.removeprefix("-").isascii() and token.removeprefix("-").isdigit()):
+                raise ValueError(token)  # int() takes "1_0" and non-ASCII digits
+            value = kind(token)
+            if kind is float and not math.isfinite(value):
+                raise ValueError(token)
+            if kind is int and name.startswith("num_") and value < 0:
+                raise ValueError(token)
+            return value
         except ValueError:
-            what = "an integer" if kind is int else "a number" if kind is float else kind.__name__
+            what = ("a count >= 0" if name.startswith("num_") else "an integer") if kind is int else \
+                "a number" if kind is float else kind.__name__
             raise SceneError(
                 f"{self.path}, line {record.line}: {record.kind} record field '{name}' must be {what}, got {token!r}"
             ) from None
