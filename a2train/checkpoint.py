@@ -268,14 +268,26 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     if odd:
         raise CheckpointError(f"{path}: 'state_dict' holds {', '.join(odd)} besides tensors; refused")
     model_args = payload.get("model_args")
-    cfg = PolicyConfig.from_dict(model_args) if isinstance(model_args, dict) else None
+    try:
+        cfg = PolicyConfig.from_dict(model_args) if isinstance(model_args, dict) else None
+    except InputError as error:
+        raise CheckpointError(f"{path}: model_args: {error}") from None
+    counters = {}
+    for name in ("step", "update"):
+        value = payload.get(name, 0)
+        value = 0 if value is None else value
+        if isinstance(value, torch.Tensor) and value.numel() == 1 and not value.is_floating_point():
+            value = int(value.item())
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise CheckpointError(f"{path}: '{name}' is {repr(value)[:40]}, expected an int >= 0")
+        counters[name] = value
     return Checkpoint(
         state_dict=policy_state_dict(payload["state_dict"]),
         config=payload.get("config"),
         model_args=cfg,
         optimizer=payload.get("optimizer"),
-        step=int(payload.get("step", 0) or 0),
-        update=int(payload.get("update", 0) or 0),
+        step=counters["step"],
+        update=counters["update"],
         path=path,
     )
 

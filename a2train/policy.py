@@ -59,6 +59,14 @@ BACKBONE_STRIDE = 32
 MIN_RUNNING_VAR = 1e-2
 
 
+MAX_WIDTH = 65_536
+"""Largest width (channels, features, image side) a policy config may ask for."""
+MAX_DEPTH = 64
+"""Most blocks per backbone stage and recurrent layers."""
+MAX_PARAMETERS = 2_000_000_000
+"""Most parameters a policy may have (ZSON's has about 40 M)."""
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     """Architecture of :class:`ZSONPolicy`; :meth:`zson` gives the published numbers."""
@@ -123,11 +131,25 @@ class PolicyConfig:
             problems.append(f"compressed_size {self.compressed_size} is not a multiple of {spatial}² (image_size/32 squared)")
         if self.base_planes % self.ngroups:
             problems.append(f"base_planes {self.base_planes} is not divisible by ngroups {self.ngroups}")
-        for name in ("mlp_hidden", "hidden_size", "goal_dim", "action_embedding_dim", "num_actions", "rnn_layers"):
-            if getattr(self, name) < 1:
-                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("mlp_hidden", "hidden_size", "goal_dim", "action_embedding_dim", "num_actions", "rnn_layers",
+                     "base_planes", "ngroups", "compressed_size", "image_size"):
+            if not 1 <= getattr(self, name) <= MAX_WIDTH:
+                problems.append(f"{name} must be in 1..{MAX_WIDTH}, got {getattr(self, name)}")
+        if self.rnn_layers > MAX_DEPTH or max(self.layers, default=0) > MAX_DEPTH:
+            problems.append(f"rnn_layers and layers must be at most {MAX_DEPTH}, got {self.rnn_layers} and {self.layers}")
+        if not problems and self.parameter_estimate() > MAX_PARAMETERS:
+            problems.append(f"about {self.parameter_estimate():,} parameters, more than the {MAX_PARAMETERS:,} a "
+                            f"policy may have (a config asking for a tensor of hundreds of GB)")
         if problems:
             raise ValueError("invalid PolicyConfig: " + "; ".join(problems))
+
+    def parameter_estimate(self) -> int:
+        """A rough upper bound of the parameter count (the largest layers), checked before any
+        tensor is allocated."""
+        stem = 64 * self.base_planes * self.base_planes * 9 * sum(self.layers)
+        mlp = self.compressed_size * self.mlp_hidden + self.mlp_hidden * self.hidden_size
+        rnn = 4 * self.rnn_layers * (self.rnn_input_size + self.hidden_size) * self.hidden_size
+        return int(stem + mlp + rnn + self.goal_dim * self.hidden_size)
 
     @classmethod
     def zson(cls, **overrides) -> "PolicyConfig":

@@ -112,3 +112,22 @@ def test_a_run_folder_stands_for_its_newest_checkpoint(policy, tmp_path):
     assert read_checkpoint(run).update == 10
     with pytest.raises(CheckpointError, match="without checkpoints/ckpt"):
         read_checkpoint(tmp_path)
+
+
+@pytest.mark.parametrize("change, expected", [
+    ({"step": "abc"}, "'step' is 'abc', expected an int >= 0"),
+    ({"update": -1}, "'update' is -1, expected an int >= 0"),
+    ({"model_args": {**PolicyConfig.small(goal_dim=8).to_dict(), "hidden_size": 4_000_000}}, "hidden_size must be in 1..65536"),
+    ({"model_args": {**PolicyConfig.small(goal_dim=8).to_dict(), "hidden_size": 60_000, "mlp_hidden": 60_000}},
+     "parameters, more than"),
+    ({"model_args": {**PolicyConfig.small(goal_dim=8).to_dict(), "image_size": "64"}}, "image_size: expected an int"),
+])
+def test_counters_and_model_args_of_a_checkpoint_are_checked(policy, dataset, tmp_path, capsys, change, expected):
+    path = tmp_path / "odd.pt"
+    torch.save({"state_dict": weights(policy), "model_args": PolicyConfig.small(goal_dim=8).to_dict(), **change}, path)
+    with pytest.raises(CheckpointError, match="odd.pt: "):
+        read_checkpoint(path)
+    assert main(["eval", "--data", str(dataset), "--checkpoint", str(path), "--goal-source", "pixels",
+                 "--pixel-goal-dim", "8"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
