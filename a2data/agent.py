@@ -16,6 +16,8 @@ from .errors import InputError
 #: Discrete actions, habitat ids.
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
 ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
+MAX_EPISODE_STEPS = 100_000
+"""Largest episode step limit (ZSON: 500)."""
 MAX_IMAGE_SIDE = 4096
 """Largest rendered image side (px) a config may ask for (ZSON renders 128)."""
 
@@ -58,6 +60,13 @@ class AgentConfig:
         for name in ("image_width", "image_height"):
             if not 1 <= getattr(self, name) <= MAX_IMAGE_SIDE:
                 raise InputError(f"AgentConfig.{name} must be in 1..{MAX_IMAGE_SIDE} px, got {getattr(self, name)}")
+        if not 0 < self.angle_success_deg <= 180:
+            raise InputError(f"AgentConfig.angle_success_deg must be in (0, 180], got {self.angle_success_deg}")
+        if not 1 <= self.max_steps <= MAX_EPISODE_STEPS:
+            raise InputError(f"AgentConfig.max_steps must be in 1..{MAX_EPISODE_STEPS:,}, got {self.max_steps}")
+        for name in ("max_climb", "camera_height"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise InputError(f"AgentConfig.{name} must be a finite number >= 0, got {getattr(self, name)}")
         if not 0 < self.hfov_deg < 180:
             raise InputError(f"AgentConfig.hfov_deg must be in (0, 180), got {self.hfov_deg}")
 

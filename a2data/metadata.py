@@ -339,6 +339,8 @@ def _checked_shard_rows(layout: DatasetLayout, rows: list[dict], info: DatasetIn
         seed_problem = shard_seed_problem(info, row) if info is not None else None
         if seed_problem is not None:
             problems.append(f"row {i}: {seed_problem}")
+        if info is not None and row["action"] not in info.actions:
+            problems.append(f"row {i}: {row['action']} shards, but {layout.info_path.name} records no {row['action']} build")
         key = (row["action"], row["scene_id"], row["shard_index"])
         if key in keys:
             problems.append(f"row {i}: {key} listed twice")

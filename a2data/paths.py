@@ -87,6 +87,14 @@ def cell_graph(navigable: np.ndarray, resolution: float, steps=EIGHT_NEIGHBOURS)
     return graph, index, cells
 
 
+MIN_CELLS = 0.05
+"""Smallest step or tolerance (cells) a path config may ask for."""
+MAX_CELLS = 100
+"""Largest step, tolerance or slack (cells) a path config may ask for."""
+MAX_WALL_MARGIN = 5.0
+"""Largest wall margin (m)."""
+
+
 @dataclass(frozen=True)
 class PathConfig:
     """How a :class:`PathFinder` builds its graph and answers queries."""
@@ -113,15 +121,16 @@ class PathConfig:
     """Sampling step (cells) of the cheap pre-check that rejects blocked segments
     before the exact quarter-cell test."""
     def __post_init__(self) -> None:
+        # bounded as well as positive: a prefilter step of 1e-9 cells asks for 10^9 samples per segment
         for name in ("simplify_tolerance_cells", "corner_probe_cells", "prefilter_step_cells"):
-            if getattr(self, name) <= 0:
-                raise InputError(f"PathConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.wall_margin < 0:
-            raise InputError(f"PathConfig.wall_margin must be >= 0, got {self.wall_margin}")
+            if not MIN_CELLS <= getattr(self, name) <= MAX_CELLS:
+                raise InputError(f"PathConfig.{name} must be in {MIN_CELLS}..{MAX_CELLS} cells, got {getattr(self, name)}")
+        if not 0 <= self.wall_margin <= MAX_WALL_MARGIN:
+            raise InputError(f"PathConfig.wall_margin must be in 0..{MAX_WALL_MARGIN} m, got {self.wall_margin}")
         if self.kernel_shape not in _KERNELS:
             raise InputError(f"PathConfig.kernel_shape must be one of {sorted(_KERNELS)}, got {self.kernel_shape!r}")
-        if self.edge_slack_cells < 0:
-            raise InputError(f"PathConfig.edge_slack_cells must be >= 0, got {self.edge_slack_cells}")
+        if not 0 <= self.edge_slack_cells <= MAX_CELLS:
+            raise InputError(f"PathConfig.edge_slack_cells must be in 0..{MAX_CELLS}, got {self.edge_slack_cells}")
 
 
 @dataclass(frozen=True)

@@ -318,6 +318,8 @@ def verify_dataset(path: Path | str, config: VerifyConfig = VerifyConfig(), log=
             continue
         file_problems = verify_shard_against(row, layout)
         problems += _file_problems(file_problems, file)
+        if row["action"] not in info.actions:
+            problems.append(Problem(SHARDS_FILE, None, f"row for {file!r}: {INFO_FILE} records no {row['action']} build"))
         seed_problem = shard_seed_problem(info, row)
         if seed_problem is not None:
             problems.append(Problem(SHARDS_FILE, None, f"row for {file!r}: {seed_problem}"))

@@ -212,7 +212,8 @@ def _polygon_problem(poly: np.ndarray) -> str | None:
     i, j = i[keep], j[keep]
 
     def orient(p, q, r):
-        return np.sign((q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0]))
+        with np.errstate(over="ignore", invalid="ignore"):
+            return np.sign((q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0]))
 
     crossing = ((orient(a[i], b[i], a[j]) * orient(a[i], b[i], b[j]) < 0)
                 & (orient(a[j], b[j], a[i]) * orient(a[j], b[j], b[i]) < 0))
@@ -220,8 +221,9 @@ def _polygon_problem(poly: np.ndarray) -> str | None:
         first = int(np.flatnonzero(crossing)[0])
         return f"intersects itself (edges {int(i[first])} and {int(j[first])} cross)"
     x, z = poly[:, 0], poly[:, 1]
-    area = 0.5 * abs(float(np.dot(x, np.roll(z, -1)) - np.dot(z, np.roll(x, -1))))
-    if area < MIN_POLYGON_AREA:
+    with np.errstate(over="ignore", invalid="ignore"):
+        area = 0.5 * abs(float(np.dot(x, np.roll(z, -1)) - np.dot(z, np.roll(x, -1))))
+    if not (math.isfinite(area) and area >= MIN_POLYGON_AREA):
         return f"has area {area:.3g} m² (a line or a point)"
     return None
 
@@ -252,7 +254,10 @@ def semantics_problems(scene: Scene) -> list[str]:
         elif outside(r.aabb_min, r.aabb_max):
             problems.append(f"{where} ({r.label!r}): box {[round(float(v), 2) for v in r.aabb_min]}.."
                             f"{[round(float(v), 2) for v in r.aabb_max]} lies outside the mesh")
-        if r.floor_polygon is not None:
+        if r.floor_polygon is not None and lo is not None and np.isfinite(r.floor_polygon).all() and (
+                np.any(r.floor_polygon < lo[[0, 2]]) or np.any(r.floor_polygon > hi[[0, 2]])):
+            problems.append(f"{where}: floor_polygon reaches outside the mesh")
+        elif r.floor_polygon is not None:
             problem = _polygon_problem(r.floor_polygon)
             if problem is not None:
                 problems.append(f"{where}: floor_polygon {problem}")

@@ -33,6 +33,7 @@ colour, or a colour derived (md5) from a material's name when it has none.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,9 +100,19 @@ def _fail(path: Path, where: str, message: str) -> SceneError:
     return SceneError(f"{path}: {where}: {message}")
 
 
+def _number(value) -> bool:
+    """A finite JSON number (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
 def _point(path: Path, where: str, value, axes: str = "xyz") -> np.ndarray:
-    if not isinstance(value, dict) or any(not isinstance(value.get(a), (int, float)) for a in axes):
-        raise _fail(path, where, f"expected a point {{{', '.join(axes)}}} of numbers, got {value!r}")
+    if not isinstance(value, dict) or any(not _number(value.get(a)) for a in axes):
+        raise _fail(path, where, f"expected a point {{{', '.join(axes)}}} of finite numbers, got {value!r:.80}")
     return np.array([float(value[a]) for a in axes])
 
 
@@ -160,8 +171,8 @@ def material_color(material, fallback_name: str) -> np.ndarray:
     """
     material = material if isinstance(material, dict) else {}
     color = material.get("color")
-    if isinstance(color, dict) and all(isinstance(color.get(c), (int, float)) for c in "rgb"):
-        return np.clip(np.rint([255 * color[c] for c in "rgb"]), 0, 255).astype(np.uint8)
+    if isinstance(color, dict) and all(_number(color.get(c)) for c in "rgb"):
+        return np.clip(np.rint([255 * float(color[c]) for c in "rgb"]), 0, 255).astype(np.uint8)
     name = str(material.get("name") or fallback_name)
     digest = hashlib.md5(name.encode("utf-8")).digest()
     # Pale, distinct colours: each channel in [96, 223].
@@ -214,8 +225,11 @@ def _walls(path: Path, house: dict) -> dict[str, _Wall]:
         base, top = corners[:, 1].min(), corners[:, 1].max()
         if top <= base or np.allclose(corners[0, [0, 2]], corners[1, [0, 2]]):
             raise _fail(path, where, "field 'polygon' must span a wall: polygon[0], polygon[1] its bottom edge, some corner higher")
+        room_id = item.get("roomId", "")
+        if not isinstance(room_id, str):
+            raise _fail(path, where, f"field 'roomId' must be a string (empty for an exterior wall), got {room_id!r:.60}")
         color = material_color(item.get("material"), "wall")
-        walls[wall_id] = _Wall(wall_id, str(item.get("roomId", "")), corners[0, [0, 2]], corners[1, [0, 2]],
+        walls[wall_id] = _Wall(wall_id, room_id, corners[0, [0, 2]], corners[1, [0, 2]],
                                float(base), float(top - base), color)  # fmt: skip
     return walls
 
@@ -230,7 +244,10 @@ def _holes(path: Path, house: dict, walls: dict[str, _Wall], room_ids: set[str])
             hole_id = _string(path, where, item, "id")
             where = f"{kind} {hole_id!r}"
             room0 = _string(path, where, item, "room0")
-            room1 = item.get("room1") or None
+            room1 = item.get("room1")
+            if room1 is not None and not isinstance(room1, str):
+                raise _fail(path, where, f"field 'room1' must be a room id (a string), got {room1!r:.60}")
+            room1 = room1 or None
             for field, value in (("room0", room0), ("room1", room1)):
                 if value is not None and value not in room_ids:
                     raise _fail(path, where, f"field '{field}' names room {value!r}; expected one of {', '.join(sorted(room_ids))}")
@@ -241,6 +258,9 @@ def _holes(path: Path, house: dict, walls: dict[str, _Wall], room_ids: set[str])
             hi = _point(path, f"{where} holePolygon[1]", polygon[1], "xy")
             lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
             wall0, wall1 = item.get("wall0"), item.get("wall1")
+            for field, value in (("wall0", wall0), ("wall1", wall1)):
+                if value is not None and not isinstance(value, str):
+                    raise _fail(path, where, f"field '{field}' must be a wall id (a string), got {value!r:.60}")
             if wall0 in walls:
                 wall, x0, x1 = walls[wall0], lo[0], hi[0]
             elif wall1 in walls:  # holes run the other way along wall1 (AI2-THOR)
@@ -355,7 +375,7 @@ def build_structure(
 
 def _object_box(item: dict) -> tuple[np.ndarray, np.ndarray] | None:
     def vec(value):
-        if isinstance(value, dict) and all(isinstance(value.get(a), (int, float)) for a in "xyz"):
+        if isinstance(value, dict) and all(_number(value.get(a)) for a in "xyz"):
             return np.array([float(value[a]) for a in "xyz"])
         return None
 
@@ -371,13 +391,18 @@ def _object_box(item: dict) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
+def _list(value) -> list:
+    """A list field of an object (anything else counts as none: objects are optional detail)."""
+    return value if isinstance(value, list) else []
+
+
 def house_objects(house: dict, rooms: list[_Room]) -> tuple[tuple[SceneObject, ...], int]:
     """Objects with boxes (children included) and the number skipped for having none."""
     objects, skipped = [], 0
-    stack = [item for item in reversed(house.get("objects", []) or []) if isinstance(item, dict)]
+    stack = [item for item in reversed(_list(house.get("objects"))) if isinstance(item, dict)]
     while stack:
         item = stack.pop()
-        stack.extend(child for child in reversed(item.get("children", []) or []) if isinstance(child, dict))
+        stack.extend(child for child in reversed(_list(item.get("children"))) if isinstance(child, dict))
         box = _object_box(item)
         if box is None:
             skipped += 1
