@@ -773,3 +773,10 @@ def test_house_records_with_negative_counts_or_nan_boxes_are_refused(tmp_path, c
     assert main(["scene", str(house), "--json"]) == 2
     err = capsys.readouterr().err
     assert f"line {number + 1}" in err and expected in err
+
+
+def test_exports_are_never_written_into_the_datasets_own_folders(ds, capsys):
+    for out in (ds / "data" / "exp", ds / "meta"):
+        assert main(["export", "habitat", str(ds), "--out", str(out)]) == 2
+        assert "inside the dataset's own" in capsys.readouterr().err
+    assert not (ds / "data" / "exp").exists() and not (ds / "meta" / "train").exists()
