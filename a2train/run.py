@@ -160,10 +160,10 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
         return ZSONPolicy(default_cfg).to(device), None, 0, 0
     # strict: actor, critic and normaliser all come from the checkpoint
     policy, ckpt = load_policy(source, default_cfg=default_cfg, goals="image" if env_goal_dim is None else env_goal_dim)
-    goal_fields = {"goal_dim": 0, "goal_encoder": "", "goal_pose_head": False}
-    if resume_from is None and replace(policy.cfg, **goal_fields) != replace(default_cfg, **goal_fields):
-        differ = [f.name for f in dataclasses.fields(default_cfg)
-                  if f.name not in goal_fields and getattr(policy.cfg, f.name) != getattr(default_cfg, f.name)]
+    goal_fields = ("goal_dim", "goal_encoder", "goal_pose_head")  # set by the data and the algorithm, not the preset
+    differ = [f.name for f in dataclasses.fields(default_cfg)
+              if f.name not in goal_fields and getattr(policy.cfg, f.name) != getattr(default_cfg, f.name)]
+    if resume_from is None and differ:
         print(f"a2train finetune: warning: --init {source} is another architecture than --preset {config.preset} "
               f"({', '.join(differ[:6])} differ); training it as the checkpoint describes it", file=sys.stderr)
     if pose_head and not policy.cfg.goal_pose_head:  # --init from a navigator trained without one: a fresh head
