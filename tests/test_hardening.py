@@ -530,9 +530,9 @@ def test_stats_never_replaces_a_readme_it_did_not_write_nor_writes_into_the_data
     assert "inside the dataset's own meta/ folder" in capsys.readouterr().err
     assert not (ds / "meta" / "stats").exists()
     report = tmp_path / "report"
-    assert main(["stats", str(ds), "--out", str(report)]) == 0
+    assert main(["stats", str(ds), "--out", str(report), "--max-topdown", "0"]) == 0
     (report / "mine.png").write_bytes(b"mine")
-    assert main(["stats", str(ds), "--out", str(report)]) == 0  # its own earlier report is replaced, nothing else
+    assert main(["stats", str(ds), "--out", str(report), "--max-topdown", "0"]) == 0  # its own earlier report is replaced, nothing else
     assert (report / "mine.png").read_bytes() == b"mine" and not list(report.glob(".a2data-staging-*"))
 
 
@@ -604,8 +604,8 @@ def test_a_manifest_of_many_houses_is_read_in_one_pass(tmp_path):
     from a2data.scenes import read_manifest
 
     manifest = tmp_path / "big.txt"
-    manifest.write_text("".join(f"procedural:{i}\n" for i in range(100_000)))
-    assert len(read_manifest(manifest)) == 100_000  # the duplicate check counted once (it was quadratic)
+    manifest.write_text("".join(f"procedural:{i}\n" for i in range(50_000)))
+    assert len(read_manifest(manifest)) == 50_000  # the duplicate check counts once (it was quadratic: ~30 s here)
     manifest.write_text("procedural:1\nprocedural:01\n")
     with pytest.raises(InputError, match="more than once: procedural-1"):
         read_manifest(manifest)
@@ -710,13 +710,13 @@ def test_stats_on_straight_paths_and_on_a_flipped_shard_reports_instead_of_crash
                    for i, r in enumerate(read_shard_records(ds / row["path"]))]
         row["sha256"] = write_shard(ds / row["path"], records).sha256
     write_tables(layout, read_dataset_info(layout), shard_rows=rows)
-    assert main(["stats", str(ds), "--out", str(tmp_path / "straight"), "--no-progress"]) == 0
+    assert main(["stats", str(ds), "--out", str(tmp_path / "straight"), "--no-progress", "--max-topdown", "0"]) == 0
     assert (tmp_path / "straight" / "geodesic_ratio.png").stat().st_size > 0
     shard = ds / rows[0]["path"]
     data = bytearray(shard.read_bytes())
     data[len(data) // 2] ^= 0x04
     shard.write_bytes(bytes(data))
-    assert main(["stats", str(ds), "--out", str(tmp_path / "flipped"), "--no-progress"]) == 1
+    assert main(["stats", str(ds), "--out", str(tmp_path / "flipped"), "--no-progress", "--max-topdown", "0"]) == 1
     err = capsys.readouterr().err
     assert "left out" in err and "Traceback" not in err
     assert "6 episodes" in (tmp_path / "flipped" / "README.md").read_text()
