@@ -131,3 +131,12 @@ def test_counters_and_model_args_of_a_checkpoint_are_checked(policy, dataset, tm
                  "--pixel-goal-dim", "8"]) == 2
     err = capsys.readouterr().err
     assert expected in err and "Traceback" not in err
+
+
+def test_init_of_another_architecture_than_the_preset_says_so(policy, dataset, tmp_path, capsys):
+    path = save_checkpoint(tmp_path / "small.pt", policy)
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--init", str(path), "--preset", "zson",
+                 "--out", str(tmp_path / "run"), "--goal-source", "pixels", "--pixel-goal-dim", "8", "--algo", "bc",
+                 "--total-steps", "8", "--bc-batch-episodes", "2", "--in-process-envs", "--num-envs", "1", "--no-progress",
+                 "--no-augment"]) == 0
+    assert "is another architecture than --preset zson" in capsys.readouterr().err
