@@ -312,6 +312,34 @@ def closed_faces(vertices: np.ndarray, faces: np.ndarray, decimals: int = 5) -> 
     return ~open_component[face_label]
 
 
+INSIDE_OUT_BAND = 0.25
+"""Height (m) above the mesh's lowest point searched for its floor when checking for inverted normals."""
+INSIDE_OUT_RATIO = 0.1
+"""The lowest band counts as inside-out when its up-facing area is below this fraction of its down-facing area."""
+
+
+class InsideOutWarning(UserWarning):
+    """A mesh's lowest surface faces down: its normals look inverted, so its roof would be taken for the floor."""
+
+
+def _warn_if_inside_out(scene: Scene, normals: np.ndarray, areas: np.ndarray, up: np.ndarray,
+                        config: NavMapConfig) -> None:
+    """Warn when the lowest surfaces of the mesh face down and none face up: a closed room
+    whose normals point outward (inside-out), whose ceiling would become its floor."""
+    if not len(scene.faces):
+        return
+    import warnings
+
+    face_y = scene.vertices[scene.faces][:, :, 1].mean(axis=1)
+    band = face_y <= float(scene.vertices[:, 1].min()) + INSIDE_OUT_BAND
+    down_area = float(areas[band & (normals[:, 1] < -config.up_normal_min)].sum())
+    up_area = float(areas[band & up].sum())
+    if down_area >= config.min_floor_area and up_area < INSIDE_OUT_RATIO * down_area:
+        warnings.warn(f"scene {scene.uri or scene.scene_id}: its lowest surface ({down_area:.1f} m²) faces down and "
+                      f"nothing there faces up: the mesh's normals look inverted (inside-out), so a ceiling would be "
+                      f"taken for the floor; fix the winding of its faces", InsideOutWarning, stacklevel=3)
+
+
 def find_floor_levels(scene: Scene, config: NavMapConfig = NavMapConfig()) -> tuple[Level, ...]:
     """Floor heights of a scene: its declared levels, else the heights with the most
     up-facing surface area (at least ``min_floor_area`` m², ``min_level_separation`` apart).
@@ -322,6 +350,7 @@ def find_floor_levels(scene: Scene, config: NavMapConfig = NavMapConfig()) -> tu
         return scene.levels
     normals, areas = face_normals(scene.vertices, scene.faces)
     up = normals[:, 1] > config.up_normal_min
+    _warn_if_inside_out(scene, normals, areas, up, config)
     if not up.any():
         raise SceneError(f"scene {scene.uri or scene.scene_id}: no floor: the mesh has no up-facing surface")
     heights = scene.vertices[scene.faces[up]][:, :, 1].mean(axis=1).astype(np.float64)

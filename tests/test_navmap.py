@@ -182,3 +182,25 @@ def test_cross_sections_are_trimeshs_mesh_plane_to_the_bit():
             on_plane = np.abs(np.asarray(vertices, float)[np.asarray(faces)][..., 1] - y) <= 1e-8
             cases |= set(on_plane.sum(axis=1).tolist())
     assert cases == {0, 1, 2, 3}  # faces with no, one, two and three vertices on a plane were cut
+
+
+def test_an_inside_out_room_is_warned_about():
+    import warnings
+
+    import trimesh
+
+    from a2data.navmap import InsideOutWarning, find_floor_levels
+    from a2data.scenes import Scene
+
+    box = trimesh.creation.box(extents=(5.0, 2.5, 4.0))  # normals outward: a room seen from inside is inside-out
+    box.apply_translation((2.5, 1.25, 2.0))
+
+    def scene(faces):
+        return Scene("box", "mesh", box.vertices, faces, np.full(len(faces), -1))
+
+    with pytest.warns(InsideOutWarning, match="inside-out"):
+        levels = find_floor_levels(scene(box.faces))
+    assert levels[0].floor_y == pytest.approx(2.5)  # what it would otherwise take silently: the roof
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InsideOutWarning)
+        assert find_floor_levels(scene(box.faces[:, ::-1]))[0].floor_y == pytest.approx(0.0)
