@@ -33,12 +33,13 @@ from .errors import A2DataError, DatasetError, InputError, OutputError
 from .executors import probe_ray, run_local, run_ray
 from .expert import ExpertConfig
 from .navmap import NavMapConfig, keep_navmaps, scene_navmaps
+from .outputs import refuse_links
 from .paths import PathConfig
 from .provenance import differences, environment
 from .render import RenderConfig
 from .rooms import RoomLabelConfig, label_rooms_clip
 from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
-from .scenes import SceneURI, load_scene, read_manifest
+from .scenes import SceneURI, load_scene, read_manifest, scene_input_digests
 from .seeds import derive_seed
 from .metadata import (
     ActionInfo,
@@ -162,6 +163,33 @@ class BuildConfig:
             **({"vln": self.vln} if self.action == VLN_ACTION else {}),
             **({"room_labels": self.room_labels} if self.room_labels is not None else {}),
         })
+
+
+MAX_SEED = 2**63 - 1
+"""Largest |seed| recorded (seeds are int64 in the shards)."""
+
+
+def recorded_settings_problems(settings: dict, where: str) -> list[str]:
+    """What is wrong with the ``settings`` an ``info.json`` records (empty: nothing): each
+    section through the config class the CLI fills, with its types and bounds, and the
+    counts within the bounds :class:`BuildConfig` enforces."""
+    from .jsontypes import config_from_json
+
+    sections = {"navmap": NavMapConfig, "entrances": EntranceConfig, "paths": PathConfig, "render": RenderConfig,
+                "sampling": SamplingConfig, "expert": ExpertConfig, "vln": VLNConfig}
+    problems = []
+    for name, cls in sections.items():
+        if name in settings:
+            try:
+                config_from_json(cls, settings[name], f"{where}.{name}")
+            except InputError as error:
+                problems.append(str(error))
+    for name, low, high in (("episodes_per_scene", 1, MAX_EPISODES_PER_SCENE), ("shard_size", 1, MAX_SHARD_SIZE),
+                            ("seed", -MAX_SEED - 1, MAX_SEED)):
+        value = settings.get(name)
+        if name in settings and not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
+            problems.append(f"{where}.{name}: expected an int in {low:,}..{high:,}, got {str(value)[:40]!r}")
+    return problems
 
 
 @dataclass(frozen=True)
@@ -410,7 +438,14 @@ def _settings_diff(old, new, prefix: str = "", removed_ok: bool = False) -> list
     return [] if old == new else [f"{prefix.rstrip('.')} ({old!r} → {new!r})"]
 
 
-def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes) -> list[str]:
+def _input_digests(uris: list[SceneURI]) -> dict[str, dict[str, str]]:
+    """scene id → {file: sha256} of each file-based scene's input files (generated houses have none)."""
+    digests = {u.scene_id: scene_input_digests(u) for u in uris}
+    return {scene: files for scene, files in digests.items() if files}
+
+
+def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes,
+                     inputs: dict) -> list[str]:
     """What differs between the earlier build of this action and this one (empty: --resume may go on)."""
     problems = [f"setting {d}" for d in _settings_diff(ours.settings, config.sampling_settings(), removed_ok=True)]
     # The CPU level is recorded, not compared: no result should depend on it (a2data.hitrefine).
@@ -418,6 +453,14 @@ def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI]
     if versions:
         problems.append(f"versions {'; '.join(versions)} (shards of two environments may differ in their bytes: "
                         f"install the recorded versions, as requirements/lock.txt pins them)")
+    for scene_id, before in sorted(ours.inputs.items()):  # datasets older than this record have none to match
+        now = inputs.get(scene_id, {})
+        changed = sorted(set(before) | set(now), key=str)
+        changed = [f for f in changed if before.get(f) != now.get(f)]
+        if changed:
+            problems.append(f"scene {scene_id}: input file {changed[0]} " + (
+                "changed since the earlier build" if changed[0] in now and changed[0] in before else
+                "is new" if changed[0] in now else "is gone") + (f" (+{len(changed) - 1} more)" if len(changed) > 1 else ""))
     recorded = dict(ours.uris) or {
         **{r["scene_id"]: None for r in old_shards if r["action"] == config.action},
         **{r["scene_id"]: r["uri"] for r in old_scenes if r["action"] == config.action},
@@ -438,7 +481,8 @@ def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI]
     return problems
 
 
-def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI]) -> tuple[DatasetInfo, list, list]:
+def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI],
+                 inputs: dict) -> tuple[DatasetInfo, list, list]:
     """Check the output folder against this build; returns its info and meta rows (empty for a new dataset)."""
     root = layout.root
     if not layout.info_path.exists():
@@ -460,7 +504,7 @@ def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI
     old_shards = _old_rows(read_shard_rows, read_shards_table, layout, info, config)
     old_scenes = _old_rows(read_scene_rows, read_scenes_table, layout, info, config)
     if config.resume and ours:
-        problems = _resume_problems(config, ours, uris, old_shards, old_scenes)
+        problems = _resume_problems(config, ours, uris, old_shards, old_scenes, inputs)
         if problems:
             raise DatasetError(f"dataset at {root}: --resume needs the inputs of the earlier {config.action} build; "
                                f"these differ: " + "; ".join(problems) +
@@ -514,13 +558,15 @@ def build(config: BuildConfig, log=print) -> int:
         raise InputError(f"--out {layout.root}: exists and is not a directory")
     if layout.root.is_dir() and any(layout.root.iterdir()) and not layout.meta_dir.is_dir():
         raise DatasetError(f"--out {layout.root}: not empty and not an a2data dataset (no meta/); choose another directory")
+    refuse_links(layout.root, "the dataset")  # before the lock file: meta/ itself may be the link
     probe_ray(config)
     with _locked(layout), _ctrl_c():
         return _build(config, uris, layout, started, log)
 
 
 def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, started: float, log) -> int:
-    info, old_shards, old_scenes = _prepare_out(config, layout, uris)
+    inputs = _input_digests(uris)
+    info, old_shards, old_scenes = _prepare_out(config, layout, uris, inputs)
     try:
         for stale in layout.stale_temp_files():  # safe: the lock says no other build writes here
             stale.unlink()
@@ -552,6 +598,7 @@ def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, sta
         data_root=str(Path(config.data_root).resolve()) if config.data_root is not None else None,
         settings=config.sampling_settings(), complete=False, uris={u.scene_id: u.canonical for u in uris},
         environment=environment(),
+        inputs=inputs,
     )
     meta = _Meta(layout, info.replace(
         agent=to_json(config.agent), camera={"intrinsics": config.agent.intrinsics().tolist()},

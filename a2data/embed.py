@@ -108,8 +108,7 @@ class EmbedConfig:
         object.__setattr__(self, "root", Path(self.root))
         if self.batch_size < 1:
             raise InputError(f"--batch-size must be >= 1, got {self.batch_size}")
-        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
-            raise InputError(f"--device must be cpu or cuda[:N], got {self.device!r}")
+        check_device(self.device)
         if self.weights is not None:
             object.__setattr__(self, "weights", Path(self.weights))
             if not self.weights.is_file():
@@ -179,6 +178,26 @@ def _missing_weights_message(clip_model: str, tag: str) -> str:
     )
 
 
+def check_device(device: str, flag: str = "--device", allow_auto: bool = False) -> None:
+    """:class:`InputError` unless ``device`` is a torch device this machine has (``auto`` where allowed)."""
+    if device == "cpu" or allow_auto and device == "auto":
+        return  # no torch import for the default
+    import torch
+
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, ValueError, TypeError):
+        parsed = None
+    if parsed is None or parsed.type not in ("cpu", "cuda"):
+        raise InputError(f"{flag} {device!r}: expected cpu, cuda or cuda:N" + (" or auto" if allow_auto else ""))
+    if parsed.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise InputError(f"{flag} {device}: this machine has no CUDA GPU torch can use; use --device cpu")
+        if parsed.index is not None and parsed.index >= count:
+            raise InputError(f"{flag} {device}: this machine has {count} CUDA GPU(s) (cuda:0..cuda:{count - 1})")
+
+
 def load_clip(clip_model: str, weights: Path | None = None, pretrained: str | None = None,
               device: str = "cpu", cache_dir: Path | None = None):
     """Build an open_clip model offline → ``(model in eval mode, preprocess, weights_meta)``.
@@ -211,7 +230,7 @@ def load_clip(clip_model: str, weights: Path | None = None, pretrained: str | No
     try:
         model, _, preprocess = open_clip.create_model_and_transforms(clip_model, pretrained=source, device=device, **kwargs)
     except (RuntimeError, OSError, KeyError, ValueError, EOFError, pickle.UnpicklingError) as e:
-        raise InputError(f"cannot build CLIP {clip_model} from {source or 'random weights'}: {e}") from None
+        raise InputError(f"cannot build CLIP {clip_model} from {source or 'random weights'}: not a weights file of this model ({type(e).__name__}: {str(e)[:200]})") from None
     model.eval()
     return model, preprocess, meta
 
@@ -256,7 +275,7 @@ def _write_json(path: Path, value: dict) -> str:
 def _read_json(path: Path) -> dict | None:
     try:
         value = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     return value if isinstance(value, dict) else None
 
@@ -289,6 +308,9 @@ def embed_dataset(config: EmbedConfig, progress: Callable[[int], None] | None = 
     layout = DatasetLayout(config.root)
     if not layout.info_path.is_file():
         raise DatasetError(f"no dataset at {config.root} ({layout.info_path} missing)")
+    from .outputs import refuse_links
+
+    refuse_links(layout.root, "the dataset")
     rows = sorted(read_meta(layout).shards, key=lambda r: (r["action"], r["scene_id"], r["shard_index"]))
     if config.actions:
         unknown = sorted(set(config.actions) - {r["action"] for r in rows})

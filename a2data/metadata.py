@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 
-from .errors import DatasetError
-from .jsontypes import to_json
+from .errors import DatasetError, InputError
+from .jsontypes import config_from_json, to_json
 from .names import check_path_name
 from .shards import (
     SCENE_STATUSES,
@@ -88,6 +88,9 @@ class ActionInfo:
     """Versions that shaped the bytes (:func:`a2data.provenance.environment`: the packages,
     python, zlib and the CPU level), recorded when the build starts; empty for datasets
     built before they were recorded."""
+    inputs: dict = field(default_factory=dict)
+    """scene id → {absolute path: sha256} of the files the scene is read from (none for generated
+    houses); ``--resume`` refuses when one changed (an edited sidecar would mix old and new labels)."""
     extra: dict = field(default_factory=dict)
     """Keys this version does not know, written back unchanged."""
 
@@ -110,6 +113,10 @@ class ActionInfo:
                 problems.append(str(e))
         data_root = _expect(problems, f"{where}.data_root", values.get("data_root"), str, "a path", optional=True)
         settings = _expect(problems, f"{where}.settings", values.get("settings", {}), dict, "an object") or {}
+        if settings:
+            from .build import recorded_settings_problems  # the build's own config classes and bounds
+
+            problems += recorded_settings_problems(settings, f"{where}.settings")
         complete = _expect(problems, f"{where}.complete", values.get("complete", False), bool, "true or false")
         episodes = _expect(problems, f"{where}.episodes", values.get("episodes"), int, "an int", optional=True)
         if episodes is not None and episodes < 0:
@@ -126,7 +133,11 @@ class ActionInfo:
         environment = _expect(problems, f"{where}.environment", values.get("environment", {}), dict, "an object") or {}
         for key, version in environment.items():
             _expect(problems, f"{where}.environment[{key!r}]", version, str, "a version string")
-        return cls(manifest, data_root, settings, bool(complete), episodes, scenes, uris, environment,
+        inputs = _expect(problems, f"{where}.inputs", values.get("inputs", {}), dict, "an object") or {}
+        for key, files in inputs.items():
+            if not isinstance(files, dict) or not all(isinstance(d, str) and _HEX64.fullmatch(d) for d in files.values()):
+                problems.append(f"{where}.inputs[{key!r}]: expected an object of file path → sha256")
+        return cls(manifest, data_root, settings, bool(complete), episodes, scenes, uris, environment, inputs,
                    {k: v for k, v in values.items() if k not in known})
 
     def to_dict(self) -> dict:
@@ -134,7 +145,7 @@ class ActionInfo:
         for name in ("episodes",):
             if out[name] is None:
                 del out[name]
-        for name in ("scenes", "uris", "environment"):
+        for name in ("scenes", "uris", "environment", "inputs"):
             if not out[name]:
                 del out[name]
         return {**to_json(self.extra), **out}
@@ -168,6 +179,13 @@ class DatasetInfo:
         version = _expect(problems, f"{where}: schema_version", values.get("schema_version"), int, "an int")
         code = _expect(problems, f"{where}: code_version", values.get("code_version"), str, "a string", optional=True)
         agent = _expect(problems, f"{where}: agent", values.get("agent", {}), dict, "an object") or {}
+        if agent:
+            from .agent import AgentConfig
+
+            try:  # the same class and bounds the CLI builds it with, so a reader can trust it
+                config_from_json(AgentConfig, agent, f"{where}: agent")
+            except InputError as error:
+                problems.append(str(error))
         camera = _expect(problems, f"{where}: camera", values.get("camera", {}), dict, "an object") or {}
         raw_actions = _expect(problems, f"{where}: actions", values.get("actions", {}), dict, "an object") or {}
         actions = {}
@@ -300,10 +318,36 @@ def shard_row_problems(layout: DatasetLayout, row: Mapping[str, Any]) -> list[st
     return problems
 
 
-def _checked_shard_rows(layout: DatasetLayout, rows: list[dict]) -> list[dict]:
+def expected_shard_seed(info: DatasetInfo, row: Mapping[str, Any]) -> int | None:
+    """The seed a shard's episodes were sampled with, derived from the dataset seed its action
+    records, its scene and its index (None when ``info`` records no seed for the action)."""
+    from .seeds import derive_seed
+
+    seed = info.action(row["action"]).settings.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool) or row["shard_index"] is None:
+        return None
+    return derive_seed(seed, row["scene_id"], row["action"], int(row["shard_index"]))
+
+
+def shard_seed_problem(info: DatasetInfo, row: Mapping[str, Any]) -> str | None:
+    """Why a shards-table row's seed is not the one its dataset seed, scene and index give
+    (a shard of another build, copied in with its checksums re-recorded); None if it is."""
+    expected = expected_shard_seed(info, row)
+    if expected is None or row["seed"] == expected:
+        return None
+    return (f"seed {row['seed']}, but the dataset seed {info.action(row['action']).settings['seed']} gives {expected} "
+            f"for {row['scene_id']} {row['action']} shard {row['shard_index']}: a shard of another build")
+
+
+def _checked_shard_rows(layout: DatasetLayout, rows: list[dict], info: DatasetInfo | None = None) -> list[dict]:
     problems, keys = [], set()
     for i, row in enumerate(rows):
         problems += [f"row {i}: {p}" for p in shard_row_problems(layout, row)]
+        seed_problem = shard_seed_problem(info, row) if info is not None else None
+        if seed_problem is not None:
+            problems.append(f"row {i}: {seed_problem}")
+        if info is not None and row["action"] not in info.actions:
+            problems.append(f"row {i}: {row['action']} shards, but {layout.info_path.name} records no {row['action']} build")
         key = (row["action"], row["scene_id"], row["shard_index"])
         if key in keys:
             problems.append(f"row {i}: {key} listed twice")
@@ -332,7 +376,7 @@ def read_shard_rows(layout: DatasetLayout, info: DatasetInfo, missing_ok: bool =
     """Rows of ``meta/shards.parquet``, its sha256 checked against ``info`` and every row's names,
     path and counts validated; :class:`DatasetError` pointing at ``a2data verify`` otherwise."""
     _check_table_sha(layout, info, SHARDS_NAME)
-    return _checked_shard_rows(layout, read_shards_table(layout, missing_ok=missing_ok))
+    return _checked_shard_rows(layout, read_shards_table(layout, missing_ok=missing_ok), info)
 
 
 def read_scene_rows(layout: DatasetLayout, info: DatasetInfo, missing_ok: bool = False) -> list[dict]:

@@ -148,3 +148,31 @@ def test_a_habitat_file_without_an_architecture_says_which_preset_fits(policy, t
     torch.save({"state_dict": weights(policy), "config": _yacs_like(monkeypatch)(RL={})}, path)
     with pytest.raises(CheckpointError, match="fits --preset zson"):
         load_policy(path, default_cfg=PolicyConfig.small(goal_dim=16))
+
+
+@pytest.mark.parametrize("change, expected", [
+    ({"step": "abc"}, "'step' is 'abc', expected an int >= 0"),
+    ({"update": -1}, "'update' is -1, expected an int >= 0"),
+    ({"model_args": {**PolicyConfig.small(goal_dim=8).to_dict(), "hidden_size": 4_000_000}}, "hidden_size must be in 1..65536"),
+    ({"model_args": {**PolicyConfig.small(goal_dim=8).to_dict(), "hidden_size": 60_000, "mlp_hidden": 60_000}},
+     "parameters, more than"),
+    ({"model_args": {**PolicyConfig.small(goal_dim=8).to_dict(), "image_size": "64"}}, "image_size: expected an int"),
+])
+def test_counters_and_model_args_of_a_checkpoint_are_checked(policy, dataset, tmp_path, capsys, change, expected):
+    path = tmp_path / "odd.pt"
+    torch.save({"state_dict": weights(policy), "model_args": PolicyConfig.small(goal_dim=8).to_dict(), **change}, path)
+    with pytest.raises(CheckpointError, match="odd.pt: "):
+        read_checkpoint(path)
+    assert main(["eval", "--data", str(dataset), "--checkpoint", str(path), "--goal-source", "pixels",
+                 "--pixel-goal-dim", "8"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+def test_init_of_another_architecture_than_the_preset_says_so(policy, dataset, tmp_path, capsys):
+    path = save_checkpoint(tmp_path / "small.pt", policy)
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--init", str(path), "--preset", "zson",
+                 "--out", str(tmp_path / "run"), "--goal-source", "pixels", "--pixel-goal-dim", "8", "--algo", "bc",
+                 "--total-steps", "8", "--bc-batch-episodes", "2", "--in-process-envs", "--num-envs", "1", "--no-progress",
+                 "--no-augment"]) == 0
+    assert "is another architecture than --preset zson" in capsys.readouterr().err

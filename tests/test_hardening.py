@@ -4,6 +4,7 @@ full disk costs no data, bad inputs are exit 2 with the input named."""
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import fcntl
 import json
@@ -20,6 +21,7 @@ import pytest
 
 from a2data import shards as shards_module
 from a2data.cli import main
+from a2data.errors import InputError
 from a2data.metadata import read_dataset_info, write_dataset_info, write_tables
 from a2data.shards import DatasetLayout, read_scenes_table, read_shards_table
 
@@ -444,3 +446,337 @@ def test_pool_workers_fork_until_this_process_has_used_embree():
              "RayCaster(box.vertices, box.faces).cast([[0, 0, 0]], [[1, 0, 0]]); print(start_method())")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["fork", "forkserver"]
+
+
+# -- 12. links inside a dataset ------------------------------------------------------------
+
+
+def _victim(tmp: Path) -> Path:
+    victim = tmp / "victim"
+    victim.mkdir()
+    (victim / "shard-00000.parquet").write_text("mine")
+    (victim / ".x.tmp-1-2").write_text("mine too")
+    return victim
+
+
+def test_build_overwrite_refuses_a_link_in_the_dataset_and_deletes_nothing(ds, tmp_path, capsys):
+    victim = _victim(tmp_path)
+    (ds / "data" / "goTo" / "evil").symlink_to(victim)
+    assert build(tmp_path, ds, "--workers", "1", "--overwrite") == 2
+    err = capsys.readouterr().err
+    assert "data/goTo/evil" in err and "symbolic link" in err and "Traceback" not in err
+    assert sorted(p.name for p in victim.iterdir()) == [".x.tmp-1-2", "shard-00000.parquet"]
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert "data/goTo/evil: symbolic link" in capsys.readouterr().out
+
+
+def test_resume_refuses_a_scene_folder_that_is_a_link(ds, tmp_path, capsys):
+    victim = tmp_path / "victim"
+    scene_dir = ds / "data" / "goTo" / "procedural-11"
+    shutil.copytree(scene_dir, victim)
+    shutil.rmtree(scene_dir)
+    scene_dir.symlink_to(victim)
+    before = {p.name: p.read_bytes() for p in victim.iterdir()}
+    assert build(tmp_path, ds, "--workers", "1", "--resume") == 2
+    assert "procedural-11: a symbolic link" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in victim.iterdir()} == before
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert "symbolic link" in capsys.readouterr().out
+
+
+def test_embed_refuses_an_embeddings_folder_that_is_a_link(ds, tmp_path, capsys):
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    (ds / "embeddings").symlink_to(target)
+    assert main(READERS["embed"](ds, tmp_path)) == 2
+    assert "embeddings: a symbolic link" in capsys.readouterr().err
+    assert not any(target.iterdir())
+
+
+# -- 13. nothing of the user's replaced ------------------------------------------------------
+
+
+def _tree(root: Path) -> dict:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_export_keeps_a_users_scene_file_and_a_damaged_dataset_leaves_the_old_export(ds, tmp_path, capsys):
+    out = tmp_path / "exp"
+    mine = out / "scenes" / "procedural-11.glb"
+    mine.parent.mkdir(parents=True)
+    mine.write_text("mine")
+    assert main(["export", "habitat", str(ds), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "procedural-11.glb exists with other content" in err and "nothing was written" in err
+    assert _tree(out) == {"scenes/procedural-11.glb": b"mine"}
+    mine.unlink()
+    assert main(["export", "habitat", str(ds), "--out", str(out)]) == 0
+    before = _tree(out)
+    shard = sorted((ds / "data").rglob("shard-*.parquet"))[-1]
+    shard.write_bytes(shard.read_bytes()[:-10])
+    assert main(["export", "habitat", str(ds), "--out", str(out), "--overwrite"]) == 2
+    assert "a2data verify" in capsys.readouterr().err
+    assert _tree(out) == before  # the damage was found before anything was replaced
+
+
+def test_stats_never_replaces_a_readme_it_did_not_write_nor_writes_into_the_dataset(ds, tmp_path, capsys):
+    out = tmp_path / "notes"
+    out.mkdir()
+    (out / "README.md").write_text("my notes")
+    assert main(["stats", str(ds), "--out", str(out)]) == 2
+    assert "is not an a2data stats report" in capsys.readouterr().err
+    assert _tree(out) == {"README.md": b"my notes"}
+    assert main(["stats", str(ds), "--out", str(ds / "meta" / "stats")]) == 2
+    assert "inside the dataset's own meta/ folder" in capsys.readouterr().err
+    assert not (ds / "meta" / "stats").exists()
+    report = tmp_path / "report"
+    assert main(["stats", str(ds), "--out", str(report), "--max-topdown", "0"]) == 0
+    (report / "mine.png").write_bytes(b"mine")
+    assert main(["stats", str(ds), "--out", str(report), "--max-topdown", "0"]) == 0  # its own earlier report is replaced, nothing else
+    assert (report / "mine.png").read_bytes() == b"mine" and not list(report.glob(".a2data-staging-*"))
+
+
+# -- 14. flags and outputs checked before the work ----------------------------------------
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--seed", "-1"], "--seed must be in 0..2**63-1"),
+    (["--device", "bogus"], "--device 'bogus': expected cpu, cuda or cuda:N"),
+    (["--json", "afile/x.json"], "afile is not a folder"),
+    (["--csv", "/proc/nope/x.csv"], "--csv /proc/nope/x.csv"),
+])
+def test_eval_flags_and_outputs_are_refused_before_the_evaluation(ds, tmp_path, capsys, monkeypatch, extra, expected):
+    from a2train.cli import main as a2train_main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
+    assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1", *extra]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--lr", "nan"], "--lr must be a finite number > 0"),
+    (["--lr", "inf"], "--lr must be a finite number > 0"),
+    (["--goal-pose-weight", "nan"], "--goal-pose-weight must be a finite number"),
+    (["--seed", "-1"], "--seed must be in"),
+    (["--device", "cuda:99"], "--device cuda:99"),
+])
+def test_finetune_flags_are_refused_before_training(ds, tmp_path, capsys, extra, expected):
+    from a2train.cli import main as a2train_main
+
+    out = tmp_path / "run"
+    assert a2train_main(["finetune", "--data", str(ds), "--action", "goTo", "--out", str(out), *extra]) == 2
+    assert expected in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_eval_of_an_unfinished_build_says_so(ds, capsys):
+    from a2train.cli import main as a2train_main
+
+    layout = DatasetLayout(ds)
+    info = read_dataset_info(layout)
+    info = info.replace(actions={"goTo": dataclasses.replace(info.actions["goTo"], complete=False)})
+    write_dataset_info(layout, info)
+    assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1"]) == 0
+    assert "did not finish" in capsys.readouterr().err
+
+
+def test_resume_after_a_sidecar_edit_refuses(tmp_path, capsys):
+    from a2data.scenes import load_scene
+    from a2data.scenes.mesh import export_scene
+
+    glb, sidecar = export_scene(load_scene("procedural:11"), tmp_path / "meshes")
+    out = tmp_path / "ds"
+    assert build(tmp_path, out, "--workers", "1", uris=(str(glb),), episodes=2, shard=1) == 0
+    before = shard_bytes(out)
+    assert build(tmp_path, out, "--workers", "1", "--resume", uris=(str(glb),), episodes=2, shard=1) == 0
+    side = json.loads(sidecar.read_text())
+    side["regions"][0]["label"] = "edited"
+    sidecar.write_text(json.dumps(side))
+    assert build(tmp_path, out, "--workers", "1", "--resume", uris=(str(glb),), episodes=2, shard=1) == 2
+    err = capsys.readouterr().err
+    assert f"input file {sidecar.resolve()} changed since the earlier build" in err
+    assert shard_bytes(out) == before
+
+
+def test_a_manifest_of_many_houses_is_read_in_one_pass(tmp_path):
+    from a2data.scenes import read_manifest
+
+    manifest = tmp_path / "big.txt"
+    manifest.write_text("".join(f"procedural:{i}\n" for i in range(50_000)))
+    assert len(read_manifest(manifest)) == 50_000  # the duplicate check counts once (it was quadratic: ~30 s here)
+    manifest.write_text("procedural:1\nprocedural:01\n")
+    with pytest.raises(InputError, match="more than once: procedural-1"):
+        read_manifest(manifest)
+
+
+# -- 15. output paths checked up front -------------------------------------------------------
+
+
+@pytest.mark.parametrize("flag, value, expected", [
+    ("--png", ".", "names a folder"),
+    ("--png", "afile/x.png", "afile is not a folder"),
+    ("--png", "/proc/nope/x.png", "--png /proc/nope/x.png"),
+    ("--save-navmap", "afile/x.npz", "afile is not a folder"),
+    ("--export", "afile", "exists and is not a folder"),
+])
+def test_scene_outputs_are_checked_before_the_scene_loads(tmp_path, capsys, monkeypatch, flag, value, expected):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
+    assert main(["scene", "procedural:1", flag, value]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+def test_scene_prints_the_names_it_writes(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["scene", "procedural:1", "--png", "map", "--save-navmap", "grid"]) == 0
+    out = capsys.readouterr().out
+    assert "→ map.png" in out and "→ grid.npz" in out
+    assert (tmp_path / "map.png").is_file() and (tmp_path / "grid.npz").is_file() and not (tmp_path / ".png").exists()
+
+
+# -- 16. values read from files -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda i: i["agent"].update(image_width="128"), "agent: image_width: expected an int, got str '128'"),
+    (lambda i: i["agent"].update(height=-1.5), "AgentConfig.height must be a finite number > 0"),
+    (lambda i: i["agent"].update(image_width=20000), "AgentConfig.image_width must be in 1..4096"),
+    (lambda i: i["actions"]["goTo"]["settings"]["navmap"].update(resolution=1e-9), "resolution must be a number in"),
+    (lambda i: i["actions"]["goTo"]["settings"]["navmap"].update(resolution="0.05"), "resolution: expected a finite number"),
+    (lambda i: i["actions"]["goTo"]["settings"].update(episodes_per_scene=10**15), "settings.episodes_per_scene: expected"),
+])
+def test_info_settings_are_checked_by_the_cli_config_classes_on_every_load(ds, tmp_path, capsys, edit, expected):
+    from a2train.cli import main as a2train_main
+
+    info = raw_info(ds)
+    edit(info)
+    write_raw_info(ds, info)
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert expected in capsys.readouterr().out
+    assert a2train_main(["eval", "--policy", "random", "--data", str(ds), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+def test_deeply_nested_json_is_refused_with_the_file_named(ds, tmp_path, capsys):
+    deep = "[" * 5000 + "]" * 5000
+    (ds / "meta" / "info.json").write_text(deep)
+    assert main(["verify", str(ds), "--files-only"]) == 1
+    assert "info.json: JSON nested deeper than 100 levels" in capsys.readouterr().out
+    house = tmp_path / "house.json"
+    house.write_text('{"rooms": ' + deep + ', "walls": []}')
+    assert main(["scene", str(house)]) == 2
+    assert f"{house}: JSON nested deeper" in capsys.readouterr().err
+    from a2data.scenes import load_scene
+    from a2data.scenes.mesh import export_scene
+
+    glb, sidecar = export_scene(load_scene("procedural:1"), tmp_path / "meshes")
+    sidecar.write_text('{"regions": ' + deep + "}")
+    assert main(["scene", str(glb)]) == 2
+    assert f"regions file {sidecar}: JSON nested deeper" in capsys.readouterr().err
+
+
+def test_a_foreign_shard_with_re_recorded_checksums_is_caught(ds, tmp_path, capsys):
+    from a2data.atomic import sha256_file
+
+    other = tmp_path / "seed7"
+    assert build(tmp_path, other, "--workers", "1", "--seed", "7", uris=SCENES[:1]) == 0
+    layout = DatasetLayout(ds)
+    rows = read_shards_table(layout)
+    foreign = {r["path"]: r for r in read_shards_table(DatasetLayout(other))}
+    for with_its_seed in (False, True):  # the foreign row with its seed rewritten to ours, or as it was
+        row = rows[0]
+        shutil.copy(other / row["path"], ds / row["path"])
+        changed = {**row, "sha256": sha256_file(ds / row["path"]), "rows": foreign[row["path"]]["rows"],
+                   "seed": foreign[row["path"]]["seed"] if with_its_seed else row["seed"]}
+        write_tables(layout, read_dataset_info(layout), shard_rows=[changed, *rows[1:]])
+        assert main(["verify", str(ds), "--no-scenes"]) == 1
+        out = capsys.readouterr().out
+        assert ("a shard of another build" if with_its_seed else "(derived from the dataset seed") in out, out
+    assert main(READERS["export"](ds, tmp_path)) == 2  # the reader refuses a row of another seed on open
+    assert "a shard of another build" in capsys.readouterr().err
+
+
+def test_stats_on_straight_paths_and_on_a_flipped_shard_reports_instead_of_crashing(ds, tmp_path, capsys):
+    from a2data.shards import read_shard_records, write_shard
+
+    layout = DatasetLayout(ds)
+    rows = read_shards_table(layout)
+    for row in rows:  # every path straight: tortuosity 1.0 and 0.9999999999999998
+        records = [dataclasses.replace(r, geodesic_distance=r.euclidean_distance * (1 - 2e-16 * (i % 2)))
+                   for i, r in enumerate(read_shard_records(ds / row["path"]))]
+        row["sha256"] = write_shard(ds / row["path"], records).sha256
+    write_tables(layout, read_dataset_info(layout), shard_rows=rows)
+    assert main(["stats", str(ds), "--out", str(tmp_path / "straight"), "--no-progress", "--max-topdown", "0"]) == 0
+    assert (tmp_path / "straight" / "geodesic_ratio.png").stat().st_size > 0
+    shard = ds / rows[0]["path"]
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0x04
+    shard.write_bytes(bytes(data))
+    assert main(["stats", str(ds), "--out", str(tmp_path / "flipped"), "--no-progress", "--max-topdown", "0"]) == 1
+    err = capsys.readouterr().err
+    assert "left out" in err and "Traceback" not in err
+    assert "6 episodes" in (tmp_path / "flipped" / "README.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def exported_scene(tmp_path_factory):
+    from a2data.scenes import load_scene
+    from a2data.scenes.mesh import export_scene
+
+    glb, sidecar = export_scene(load_scene("procedural:1"), tmp_path_factory.mktemp("meshes"))
+    return glb, sidecar, json.loads(sidecar.read_text())
+
+
+def _region(side, **values):
+    side["regions"][0].update(values)
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda s: _region(s, aabb_min=[100, 0, 100], aabb_max=[101, 2, 101]), "lies outside the mesh"),
+    (lambda s: _region(s, floor_polygon=[[0, 0], [2, 2], [2, 0], [0, 2]]), "floor_polygon intersects itself"),
+    (lambda s: _region(s, floor_polygon=[[0, 0], [1, 1], [2, 2]]), "floor_polygon has area 0"),
+    (lambda s: s["objects"][0].update(region_id=999), "object 0: region_id 999 names no region"),
+    (lambda s: s["doors"][0].update(center=[1e308, 0, 0]), "lies outside the mesh"),
+    (lambda s: _region(s, label="bed\x1b[31mroom\x07"), "holds control characters"),
+    (lambda s: _region(s, level=7), "level 7"),
+])
+def test_scene_semantics_that_cannot_be_true_are_refused(exported_scene, tmp_path, capsys, edit, expected):
+    glb, sidecar, pristine = exported_scene
+    side = json.loads(json.dumps(pristine))
+    edit(side)
+    mesh = tmp_path / glb.name
+    shutil.copy(glb, mesh)
+    (tmp_path / sidecar.name).write_text(json.dumps(side))
+    assert main(["scene", str(mesh), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and str(tmp_path / "procedural-1.") in err and "\x1b" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("record, index, token, expected", [
+    ("H", 10, "-3", "field 'num_regions' must be a count >= 0"),
+    ("R", 9, "nan", "field 'xlo' must be a number, got 'nan'"),
+    ("R", 1, "1_0", "field 'region_index' must be an integer"),
+])
+def test_house_records_with_negative_counts_or_nan_boxes_are_refused(tmp_path, capsys, record, index, token, expected):
+    import formats
+
+    lines = formats.mp3d_house_text().splitlines()
+    number = next(i for i, line in enumerate(lines) if line.startswith(f"{record} "))
+    tokens = lines[number].split()
+    tokens[index] = token
+    lines[number] = " ".join(tokens)
+    house = formats.write_mp3d(tmp_path, text="\n".join(lines) + "\n")
+    assert main(["scene", str(house), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert f"line {number + 1}" in err and expected in err
+
+
+def test_exports_are_never_written_into_the_datasets_own_folders(ds, capsys):
+    for out in (ds / "data" / "exp", ds / "meta"):
+        assert main(["export", "habitat", str(ds), "--out", str(out)]) == 2
+        assert "inside the dataset's own" in capsys.readouterr().err
+    assert not (ds / "data" / "exp").exists() and not (ds / "meta" / "train").exists()

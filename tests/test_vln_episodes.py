@@ -275,3 +275,17 @@ def test_the_expert_at_finer_turns_keeps_its_detour_angle_and_has_fallbacks():
     assert [v.lookahead for v in variants[1:3]] == [0.25, 1.0] and all(v.detour_turns == 4 for v in variants)
     assert variants[-1].goal_tolerance == 2 * ExpertConfig().goal_tolerance
     assert turn_variants(ExpertConfig(), 30.0, 45.0)[0].detour_turns == 2
+
+
+def test_vlnce_export_overwrite_keeps_the_users_files(dataset, tmp_path, capsys):
+    out = tmp_path / "r2r"
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(out)]) == 0
+    (out / "val" / "notes.txt").write_text("mine")
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(out), "--overwrite"]) == 0
+    assert (out / "val" / "notes.txt").read_text() == "mine" and (out / "val" / "val.json.gz").exists()
+    other = tmp_path / "other"
+    glb = next((out / "scenes").glob("*.glb"))
+    (other / "scenes").mkdir(parents=True)
+    (other / "scenes" / glb.name).write_text("mine")
+    assert run_command("export", ["vlnce", str(dataset), "--out", str(other)]) == 2
+    assert (other / "scenes" / glb.name).read_text() == "mine" and not (other / "val").exists()
