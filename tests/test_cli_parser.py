@@ -74,6 +74,6 @@ def test_a_command_line_imports_only_its_own_command_module():
         out = subprocess.run([sys.executable, "-c", script, *argv], capture_output=True, text=True, check=True).stdout
         return set(out.splitlines()[-1].split()[1:])
 
-    assert command_modules("build", "--help") == {"a2data.cli.build", "a2data.cli.parser"}
+    assert command_modules("build", "--help") == {"a2data.cli.build", "a2data.cli.parser", "a2data.cli.roomlabels"}
     assert command_modules("--help") == {"a2data.cli.parser"}
     assert command_modules("view", "--help") == {"a2data.cli.view", "a2data.cli.parser"}

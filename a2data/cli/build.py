@@ -8,7 +8,7 @@ from pathlib import Path
 from ..build import EXECUTORS, BuildConfig, build
 from ..sampling import ACTIONS, REJECTION_REASONS
 from ..vln.chain import VLN_REJECTION_REASONS
-from .scene import add_room_label_arguments, room_label_config
+from .roomlabels import add_room_label_arguments, room_label_config
 
 _DEFAULTS = BuildConfig(action="goTo", scenes=Path("."))
 EPILOG_COLUMNS = 100

@@ -11,8 +11,9 @@ from ..entrances import MODES, EntranceConfig, find_entrances
 from ..errors import InputError
 from ..navmap import NavMapConfig, save_navmaps, scene_navmaps
 from ..outputs import output_file, output_folder
-from ..rooms import RoomLabelConfig, label_rooms_clip
+from ..rooms import label_rooms_clip
 from ..scenes import load_scene
+from .roomlabels import add_room_label_arguments, room_label_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,25 +26,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--export", type=Path, metavar="DIR", help="write the scene as <DIR>/<scene>.glb + regions JSON")
     parser.add_argument("--data-root", type=Path, help="folder relative scene paths are resolved against")
     add_room_label_arguments(parser)
-
-
-def add_room_label_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--room-labels`` and the CLIP model options (``a2data scene`` and ``a2data build``)."""
-    labels = parser.add_argument_group("room labels (for rooms inferred with ?regions=infer or ?regions=auto)")
-    labels.add_argument("--room-labels", choices=("room", "clip"), default="room",
-                        help="'room' (default) or 'clip': zero-shot CLIP classification of rendered views")
-    labels.add_argument("--clip-model", default=RoomLabelConfig.clip_model, help="open_clip model name (default %(default)s)")
-    weights = labels.add_mutually_exclusive_group()
-    weights.add_argument("--clip-weights", type=Path, metavar="FILE", help="local weights file for the model")
-    weights.add_argument("--clip-pretrained", metavar="TAG",
-                         help="open_clip pretrained tag already in its cache; 'none' = random weights, for tests")
-
-
-def room_label_config(args: argparse.Namespace) -> RoomLabelConfig | None:
-    """The :class:`RoomLabelConfig` of ``--room-labels clip``; None for ``room``."""
-    if args.room_labels != "clip":
-        return None
-    return RoomLabelConfig(clip_model=args.clip_model, weights=args.clip_weights, pretrained=args.clip_pretrained)
 
 
 def describe(scene, navmaps, entrances) -> dict:

@@ -30,13 +30,13 @@ The expert row walks the ground-truth ``locations`` themselves.
 from __future__ import annotations
 
 import gzip
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from a2data.errors import InputError
+from a2data.jsontypes import parse_json
 
 LAYOUTS = ("r2r", "rxr")
 MAX_SUBTASK_STEPS = {"r2r": 100, "rxr": 50}
@@ -115,11 +115,12 @@ class Benchmark:
 def read_json_gz(path: Path, what: str):
     try:
         with gzip.open(path, "rt", encoding="utf-8") as f:
-            return json.load(f)
+            text = f.read()
     except FileNotFoundError:
         raise InputError(f"{path}: no such {what} file") from None
-    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as e:
+    except (OSError, EOFError, UnicodeDecodeError) as e:
         raise InputError(f"{path}: not a gzipped JSON {what} file ({e})") from None
+    return parse_json(text, str(path))
 
 
 def gt_path(path: Path) -> Path:
@@ -283,9 +284,10 @@ def read_fgr2r(path: Path) -> dict:
 
     path = Path(path)
     try:
-        items = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"{path}: cannot read FG-R2R JSON: {e}") from None
+    items = parse_json(text, str(path))
     if not isinstance(items, list):
         raise InputError(f"{path}: expected FG-R2R's JSON list of paths")
     out, problems = {}, []
