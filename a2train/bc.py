@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
-from a2train.env import DEMONSTRATIONS, NavEnv, dataset_selection
+from a2train.env import DEMONSTRATIONS, NavEnv, dataset_selection, view_key
 from a2train.ppo import all_reduce_gradients, broadcast_module, is_distributed
 from a2train.run import Run, all_ranks_sum
 
@@ -104,16 +104,16 @@ class ImitationBatch(NamedTuple):
 
 
 def bc_batch(episodes: list[tuple[np.ndarray, ...]], coef: float | None, device: torch.device,
-             prev_actions: list[np.ndarray] | None = None, goal_pose: bool = False):
-    """B episodes (rgb (m, H, W, 3), goal (D,) or (H, W, 3), actions (m,)[, goal pose (m, 4)])
-    → time-major T·B tensors padded to T = max m.
+             prev_actions: list[np.ndarray] | None = None, goal_pose: bool = False, view_key: str = "rgb"):
+    """B episodes (views (m, H, W, 3) or probe observations (m, P), goal (D,), (H, W, 3) or (3,),
+    actions (m,)[, goal pose (m, 4)]) → time-major T·B tensors padded to T = max m; the views
+    go under ``view_key`` (:func:`a2train.env.view_key`).
 
     ``prev_actions`` (m,) per episode: the action taken before each step (DAgger: the
     learner's); None: the target actions shifted by one (teacher forcing). ``goal_pose``:
     batch each episode's fourth item, the goal-pose targets. Padded rows weigh 0."""
     b, t_max = len(episodes), max(len(e[2]) for e in episodes)
-    h, w, _ = episodes[0][0].shape[1:]
-    rgb = np.zeros((t_max, b, h, w, 3), np.uint8)
+    rgb = np.zeros((t_max, b, *episodes[0][0].shape[1:]), episodes[0][0].dtype)
     goal = np.zeros((t_max, b, *episodes[0][1].shape), episodes[0][1].dtype)
     actions = np.zeros((t_max, b), np.int64)
     weights = np.zeros((t_max, b), np.float32)
@@ -135,7 +135,7 @@ def bc_batch(episodes: list[tuple[np.ndarray, ...]], coef: float | None, device:
     def flat(x):
         return torch.from_numpy(x.reshape(t_max * b, *x.shape[2:])).to(device)
 
-    return ImitationBatch({"rgb": flat(rgb), "goal": flat(goal)}, flat(prev), flat(masks), flat(actions),
+    return ImitationBatch({view_key: flat(rgb), "goal": flat(goal)}, flat(prev), flat(masks), flat(actions),
                           flat(weights), b, None if pose is None else flat(pose))
 
 
@@ -227,8 +227,8 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
                     cached_frames += len(item.actions)
                 batch.append(item)
             aux = cfg.goal_pose_weight > 0
-            stats = imitation_step(run, optimizer, bc_batch(batch, coef, run.device, goal_pose=aux), cfg.max_grad_norm,
-                                   cfg.goal_pose_weight)
+            tensors = bc_batch(batch, coef, run.device, goal_pose=aux, view_key=view_key(run.env_config))
+            stats = imitation_step(run, optimizer, tensors, cfg.max_grad_norm, cfg.goal_pose_weight)
             run.advance(stats.frames)
             if run.log_due():
                 run.log({"epoch": epoch, "loss": stats.loss, "accuracy": stats.accuracy,

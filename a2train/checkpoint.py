@@ -43,6 +43,7 @@ from a2data.atomic import atomic_write
 from a2data.jsontypes import to_json
 from a2data.errors import InputError
 from a2train.policy import PolicyConfig, ZSONPolicy, goal_mismatch
+from a2train.probe import ProbeConfig, ProbePolicy, is_probe_args
 
 #: Prefix habitat puts on every policy key (the PPO agent's attribute name).
 POLICY_PREFIX = "actor_critic."
@@ -83,8 +84,9 @@ class Checkpoint:
     """Policy parameters and buffers, no ``actor_critic.`` prefix."""
     config: Any
     """The run config stored with it (our dict, or habitat's config object)."""
-    model_args: PolicyConfig | None
-    """Architecture it was saved with; None for a habitat/ZSON file."""
+    model_args: PolicyConfig | ProbeConfig | None
+    """Architecture it was saved with (a probe navigator's :class:`~a2train.probe.ProbeConfig`);
+    None for a habitat/ZSON file."""
     optimizer: dict | None
     """Optimizer state, when saved."""
     step: int
@@ -268,7 +270,10 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     if odd:
         raise CheckpointError(f"{path}: 'state_dict' holds {', '.join(odd)} besides tensors; refused")
     model_args = payload.get("model_args")
-    cfg = PolicyConfig.from_dict(model_args) if isinstance(model_args, dict) else None
+    if is_probe_args(model_args):
+        cfg = ProbeConfig.from_dict(model_args)
+    else:
+        cfg = PolicyConfig.from_dict(model_args) if isinstance(model_args, dict) else None
     return Checkpoint(
         state_dict=policy_state_dict(payload["state_dict"]),
         config=payload.get("config"),
@@ -297,24 +302,40 @@ def load_into(policy: ZSONPolicy, state_dict: dict[str, torch.Tensor], source: s
     policy.load_state_dict(state_dict, strict=strict)
 
 
-def load_policy(path: str | os.PathLike, cfg: PolicyConfig | None = None, strict: bool = True,
-                map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | None = None,
-                goals: int | str | None = None) -> tuple[ZSONPolicy, Checkpoint]:
+def make_policy(cfg: PolicyConfig | ProbeConfig) -> ZSONPolicy | ProbePolicy:
+    """The policy an architecture config describes: a ZSON navigator or a probe navigator."""
+    return ProbePolicy(cfg) if isinstance(cfg, ProbeConfig) else ZSONPolicy(cfg)
+
+
+def policy_goal_mismatch(cfg: PolicyConfig | ProbeConfig, goals: int | str) -> str | None:
+    """Why a policy cannot take the environments' goals (``goals`` as in :func:`load_policy`), or None."""
+    probe = isinstance(cfg, ProbeConfig)
+    if probe and goals != "pose":
+        return "a probe navigator reads the goal's pose, not images: use --goal-source pose"
+    if not probe and goals == "pose":
+        return "the navigator takes goal images or embeddings; --goal-source pose is for probe navigators"
+    return None if probe else goal_mismatch(cfg, None if goals == "image" else goals)
+
+
+def load_policy(path: str | os.PathLike, cfg: PolicyConfig | ProbeConfig | None = None, strict: bool = True,
+                map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | ProbeConfig | None = None,
+                goals: int | str | None = None) -> tuple[ZSONPolicy | ProbePolicy, Checkpoint]:
     """Build the policy a checkpoint describes and load its weights.
 
     ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
     ZSON) uses ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the
-    environments give, goal embeddings of that width (int) or ``"image"`` (goal images);
-    a policy that cannot take them is an :class:`~a2data.errors.InputError`. None: not checked.
+    environments give, goal embeddings of that width (int), ``"image"`` (goal images) or
+    ``"pose"`` (goal poses, probe navigators); a policy that cannot take them is an
+    :class:`~a2data.errors.InputError`. None: not checked.
     """
-    if goals is not None and goals != "image" and not isinstance(goals, int):
-        raise ValueError(f"goals must be an embedding width, 'image' or None, got {goals!r}")
+    if goals is not None and goals not in ("image", "pose") and not isinstance(goals, int):
+        raise ValueError(f"goals must be an embedding width, 'image', 'pose' or None, got {goals!r}")
     ckpt = read_checkpoint(path, map_location)
     cfg = cfg or ckpt.model_args or default_cfg or PolicyConfig.zson()
     if goals is not None:
-        problem = goal_mismatch(cfg, None if goals == "image" else goals)
+        problem = policy_goal_mismatch(cfg, goals)
         if problem:
             raise InputError(f"{path}: {problem}")
-    policy = ZSONPolicy(cfg)
+    policy = make_policy(cfg)
     load_into(policy, ckpt.state_dict, source=str(path), strict=strict)
     return policy, ckpt

@@ -21,7 +21,8 @@ def _add_goal_arguments(parser: argparse.ArgumentParser, d: GoalConfig, from_che
     default = "default: what the checkpoint was trained with" if from_checkpoint else "default %(default)s"
     parser.add_argument("--goal-source", choices=GOAL_SOURCES, default=None if from_checkpoint else d.source,
                         help="clip: embeddings from `a2data embed`; learned: the goal image, encoded by the policy and "
-                             f"trained with it; pixels: random projection of the goal image (tests/dev) ({default})")
+                             "trained with it; pixels: random projection of the goal image (tests/dev); pose: the goal "
+                             f"image camera's pose, for probe navigators (nothing rendered) ({default})")
     parser.add_argument("--clip-model", default=d.clip_model, help="CLIP model of the stored embeddings (default: the only one)")
     parser.add_argument("--pixel-goal-dim", type=int, default=d.pixel_dim, metavar="D",
                         help="goal width with --goal-source pixels (default %(default)s)")
@@ -32,8 +33,8 @@ def _goal_config(args: argparse.Namespace, source: str | None = None) -> GoalCon
 
 
 def _finetune_parser(parser: argparse.ArgumentParser) -> None:
-    from a2train.finetune import ALGOS, FinetuneConfig
-    from a2train.policy import LEARNED_GOAL_ENCODERS, PRESETS
+    from a2train.finetune import ALGOS, PRESET_NAMES, FinetuneConfig
+    from a2train.policy import LEARNED_GOAL_ENCODERS
 
     d = FinetuneConfig(data=Path("."), action="goTo")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
@@ -48,7 +49,9 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="environments per process (default %(default)s)")
     parser.add_argument("--in-process-envs", action="store_true", help="step the environments in this process (no workers)")
     parser.add_argument("--out", type=Path, default=d.out, metavar="runs/NAME", help="run directory (default %(default)s)")
-    parser.add_argument("--preset", choices=tuple(PRESETS), default=d.preset, help="architecture (default %(default)s)")
+    parser.add_argument("--preset", choices=PRESET_NAMES, default=d.preset,
+                        help="architecture: small, zson, or probe (a perception-free navigator on the known map and "
+                             "the goal's pose; needs --goal-source pose and --algo bc or dagger) (default %(default)s)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its newest checkpoint (same settings; without it a "
                              "folder holding a run is refused)")

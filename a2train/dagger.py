@@ -31,7 +31,7 @@ import torch
 
 from a2data.errors import InputError
 from a2train.bc import bc_batch, dataset_inflection_coefficient, imitation_optimizer, imitation_step
-from a2train.env import dataset_selection, make_vec_env
+from a2train.env import VIEW_KEYS, dataset_selection, make_vec_env, view_key
 from a2train.policy import to_torch
 from a2train.run import EpisodeStats, Run, all_ranks_sum
 
@@ -89,7 +89,7 @@ class LabelledEpisode:
     """One played episode: what the learner saw, did and should have done."""
 
     rgb: np.ndarray
-    """(m, H, W, 3) uint8 views before each step."""
+    """(m, H, W, 3) uint8 views (or (m, P) probe observations) before each step."""
     goal: np.ndarray
     """(D,) float32."""
     labels: np.ndarray
@@ -112,6 +112,7 @@ class EpisodeCollector:
         self.envs, self.policy, self.device = envs, policy, device
         n = envs.num_envs
         self.observations = envs.reset()
+        self.view_key = next(k for k in VIEW_KEYS if k in self.observations)
         self.hidden = policy.initial_hidden(n, device)
         self.prev = torch.zeros(n, dtype=torch.long, device=device)
         self.masks = torch.zeros(n, dtype=torch.bool, device=device)
@@ -133,7 +134,7 @@ class EpisodeCollector:
                                       generator=generator)
             executed = np.where(rng.random(n) < beta, labels, act.actions.cpu().numpy())
             for i, ep in enumerate(self.running):
-                ep["rgb"].append(self.observations["rgb"][i])
+                ep["rgb"].append(self.observations[self.view_key][i])
                 ep["labels"].append(labels[i])
                 ep["prev"].append(int(self.prev[i]))
                 ep["executed"].append(int(executed[i]))
@@ -198,7 +199,7 @@ def train_dagger(run: Run) -> torch.optim.Optimizer:
             for _ in range(cfg.updates_per_iteration):
                 batch = buffer.sample(cfg.batch_episodes, rng)
                 tensors = bc_batch([(e.rgb, e.goal, e.labels) for e in batch], coef, run.device,
-                                   prev_actions=[e.prev_actions for e in batch])
+                                   prev_actions=[e.prev_actions for e in batch], view_key=view_key(run.env_config))
                 loss, accuracy, *_ = imitation_step(run, optimizer, tensors, cfg.max_grad_norm)
                 losses.append(loss)
                 accuracies.append(accuracy)

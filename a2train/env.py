@@ -20,6 +20,10 @@ Goals (:class:`GoalConfig`, ``EnvConfig.goal``)
     ``"learned"`` (no CLIP weights needed): the goal image itself, ``(H, W, 3)`` uint8
     at the size of the RGB view (:func:`goal_image_observation`), for a policy that
     learns its own goal encoder (``PolicyConfig.goal_encoder``).
+    ``"pose"`` (probe navigators, :mod:`a2train.probe`): no perception at all. Nothing
+    is rendered; the goal is the goal image camera's world pose ``(3,)`` float32
+    ``[x, z, yaw]`` and each step observes ``"probe"`` instead of ``"rgb"``: the packed
+    egocentric map crop and the goal's relative pose (:mod:`a2train.egocentric`).
 
 Episode order: deterministic given the seed (:func:`episode_order`). Environment
 ``g`` of ``G`` (over all DD-PPO ranks) plays its own share of scenes when there are
@@ -53,9 +57,13 @@ from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer
 from a2data.scenes import load_scene
 from a2data.sim import Simulator, apply_action, replay_actions
+from a2train.egocentric import ProbeViewConfig, probe_observation, probe_observations
+from a2train.regions import RegionConfig, RegionTask, region_success, region_task
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
 
-GOAL_SOURCES = ("clip", "pixels", "learned")
+GOAL_SOURCES = ("clip", "pixels", "learned", "pose")
+#: Per-step observation key: the rendered view, or (goal source ``pose``) the probe's packed observation.
+VIEW_KEYS = ("rgb", "probe")
 #: Side of the thumbnail the ``"pixels"`` goal embedding projects.
 PIXEL_GOAL_THUMBNAIL = 8
 #: Seed of the fixed random projection of the ``"pixels"`` goal embedding.
@@ -71,7 +79,8 @@ class GoalConfig:
 
     source: str = "clip"
     """``"clip"``: stored CLIP embeddings (``a2data embed``); ``"learned"``: the goal image, for a
-    policy with its own goal encoder; ``"pixels"``: random projection of the goal image (tests/dev)."""
+    policy with its own goal encoder; ``"pixels"``: random projection of the goal image (tests/dev);
+    ``"pose"``: the goal image camera's pose, for a probe navigator (no rendering at all)."""
     clip_model: str | None = None
     """CLIP model of the stored embeddings; None: the only one the dataset has."""
     pixel_dim: int = 32
@@ -104,6 +113,10 @@ class EnvConfig:
     """Scenes (maps, path finders, renderer) a worker keeps loaded."""
     reward: RewardConfig | None = None
     """Reward and thresholds; None: :meth:`RewardConfig.from_agent` of the dataset's agent."""
+    probe_view: ProbeViewConfig = field(default_factory=ProbeViewConfig)
+    """The probe observation (goal source ``pose``): crop and goal encoding, as the probe policy reads it."""
+    region: RegionConfig = field(default_factory=RegionConfig)
+    """Thresholds of region success (:mod:`a2train.regions`)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "data", Path(self.data))
@@ -277,14 +290,25 @@ class EpisodeSpec:
     expert_actions: np.ndarray
     """(m,) int8."""
     goal: np.ndarray
-    """(D,) float32 goal embedding, or (H, W, 3) uint8 goal image (``"learned"``)."""
+    """(D,) float32 goal embedding, (H, W, 3) uint8 goal image (``"learned"``) or (3,) float32
+    ``[x, z, yaw]`` goal image camera pose (``"pose"``)."""
+    goal_image_xz: np.ndarray | None = None
+    """(2,) float64 x-z of the goal image camera."""
+    goal_image_yaw: float = 0.0
+    region: RegionTask | None = None
+    """What region success checks for this episode (None: the action has no region rule)."""
 
 
 @dataclass
 class _SceneSim:
     levels: dict[int, tuple[NavMap, PathFinder]]
-    renderer: Renderer
+    renderer: Renderer | None
+    """None with the ``pose`` goal source: nothing is rendered."""
     embeddings: np.ndarray | None
+    scene: object = None
+    """The loaded :class:`a2data.scenes.model.Scene` (regions for region success)."""
+    entrances: tuple | None = None
+    """The scene's entrances, found on the first episode that needs them."""
     cell_graphs: dict[int, CellGraph] = field(default_factory=dict)
     """Per level, built on the first expert query (DAgger)."""
 
@@ -296,14 +320,29 @@ def dataset_selection(config: EnvConfig) -> Dataset:
 
 
 def goal_dim(config: EnvConfig) -> int | None:
-    """Width of the goal embedding of these environments; None when the goal is an image (``"learned"``)."""
-    if config.goal.source == "learned":
+    """Width of the goal embedding of these environments; None when the goal is an image (``"learned"``)
+    or a pose (``"pose"``: see :func:`goal_kind`)."""
+    if config.goal.source in ("learned", "pose"):
         return None
     if config.goal.source == "pixels":
         return config.goal.pixel_dim
     from a2data.embed import embedding_info
 
     return int(embedding_info(config.data, config.goal.clip_model)["dim"])
+
+
+def goal_kind(config: EnvConfig) -> int | str:
+    """What the environments give as goals, as :func:`a2train.checkpoint.load_policy` checks it:
+    an embedding width, ``"image"`` or ``"pose"``."""
+    if config.goal.source == "pose":
+        return "pose"
+    width = goal_dim(config)
+    return "image" if width is None else width
+
+
+def view_key(config: EnvConfig) -> str:
+    """Key of the per-step observation: ``"probe"`` for the ``pose`` goal source, else ``"rgb"``."""
+    return VIEW_KEYS[1] if config.goal.source == "pose" else VIEW_KEYS[0]
 
 
 def image_shape(config: EnvConfig, dataset: Dataset | None = None) -> tuple[int, int, int]:
@@ -338,6 +377,7 @@ class NavEnv:
         self._path_config = config_from_json(PathConfig, settings.get("paths", {}))
         self._render_config = config_from_json(RenderConfig, settings.get("render", {}))
         self._expert_config = config_from_json(ExpertConfig, settings.get("expert", {}))
+        self._entrance_mode = settings.get("entrances", {}).get("mode", "auto")  # region cells as entrances see them
         self._expert: ExpertQuery | None = None  # the current episode's, built on the first query
         self._keys = iter(episodes) if episodes is not None else \
             episode_order(list(self.dataset.keys()), config.seed, env_index, num_envs)
@@ -349,10 +389,15 @@ class NavEnv:
         self.dtg = self.atg = 0.0
         h, w, _ = image_shape(config, self.dataset)
         self._view_shape = (h, w)
+        self._pose = config.goal.source == "pose"
+        self._positions: list[np.ndarray] = []  # x-z of the current episode's poses, for region success
         width = goal_dim(config)
         # an exhausted environment shows a black view and a unit goal (a zero goal has no direction)
-        blank_goal = np.zeros((h, w, 3), np.uint8) if width is None else np.full(width, width ** -0.5, np.float32)
-        self._blank = {"rgb": np.zeros((h, w, 3), np.uint8), "goal": blank_goal}
+        if self._pose:
+            self._blank = {"probe": np.zeros(config.probe_view.num_bytes, np.uint8), "goal": np.zeros(3, np.float32)}
+        else:
+            blank_goal = np.zeros((h, w, 3), np.uint8) if width is None else np.full(width, width ** -0.5, np.float32)
+            self._blank = {"rgb": np.zeros((h, w, 3), np.uint8), "goal": blank_goal}
 
     # -- scenes and episodes ------------------------------------------------------------
     def _scene(self, scene_id: str) -> _SceneSim:
@@ -361,8 +406,8 @@ class NavEnv:
     def _load_scene(self, scene_id: str) -> _SceneSim:
         # loaded here, not through Dataset.load_scene, so that only ``scene_cache`` scenes stay in memory
         scene = load_scene(self.dataset.scene_uri(scene_id))
-        renderer = Renderer(scene, self.render_agent, self._render_config)
-        shared = None if self._render_config.robust else renderer.caster
+        renderer = None if self._pose else Renderer(scene, self.render_agent, self._render_config)
+        shared = None if self._render_config.robust or renderer is None else renderer.caster
         navmaps = scene_navmaps(scene, self.agent, self._navmap_config, raycaster=shared)
         levels = {m.level: (m, PathFinder(m, self._path_config)) for m in navmaps if m.navigable.any()}
         embeddings = None
@@ -370,22 +415,49 @@ class NavEnv:
             from a2data.embed import load_embeddings
 
             embeddings = load_embeddings(self.config.data, self.config.action, scene_id, self.config.goal.clip_model)
-        return _SceneSim(levels, renderer, embeddings)
+        return _SceneSim(levels, renderer, embeddings, scene)
+
+    def _entrances(self, scene_id: str) -> tuple:
+        from a2data.entrances import EntranceConfig, find_entrances
+
+        sim = self._scenes[scene_id]
+        if sim.entrances is None:
+            config = config_from_json(EntranceConfig, self.dataset.settings(self.config.action).get("entrances", {}))
+            sim.entrances = find_entrances(sim.scene, tuple(m for m, _ in sim.levels.values()), config)
+        return sim.entrances
 
     def _spec(self, key: EpisodeKey) -> EpisodeSpec:
         scene_id, action, episode_id = key
         record = self.dataset.record(scene_id, action, episode_id)
         sim = self._scene(scene_id)
+        image_xz = np.asarray(record.goal_image_position, np.float64)[[0, 2]]
+        image_yaw = float(quaternion_to_yaw(record.goal_image_rotation))
         if sim.embeddings is not None:
             goal = sim.embeddings[episode_id]
+        elif self._pose:
+            goal = np.array([image_xz[0], image_xz[1], image_yaw], np.float32)
         elif self.config.goal.source == "learned":
             goal = goal_image_observation(decode_png(record.goal_image), self._view_shape)
         else:
             goal = pixel_goal_embedding(decode_png(record.goal_image)[None], self.config.goal.pixel_dim)[0]
+        navmap = sim.levels[record.level][0]
+        region = region_task(action, record.region_id, record.level, image_xz, np.asarray(record.path)[:, [0, 2]],
+                             sim.scene, navmap, lambda: self._entrances(scene_id), self.config.region,
+                             use_polygon=self._entrance_mode != "box")
         return EpisodeSpec(key, record.level, np.asarray(record.start_position, np.float64),
                            float(quaternion_to_yaw(record.start_rotation)), np.asarray(record.goal_position)[[0, 2]],
                            float(quaternion_to_yaw(record.goal_rotation)), float(record.geodesic_distance),
-                           np.asarray(record.expert_actions), goal if goal.dtype == np.uint8 else np.asarray(goal, np.float32))
+                           np.asarray(record.expert_actions), goal if goal.dtype == np.uint8 else np.asarray(goal, np.float32),
+                           image_xz, image_yaw, region)
+
+    def _view(self, rgb: np.ndarray | None) -> dict[str, np.ndarray]:
+        """The observation at the agent's current pose: the rendered view, or the probe's."""
+        if not self._pose:
+            return {"rgb": rgb, "goal": self.episode.goal}
+        spec, state = self.episode, self.sim.state
+        probe = probe_observation(self.sim.navmap, state.position_xz, state.yaw, spec.goal_image_xz, spec.goal_image_yaw,
+                                  self.config.probe_view)
+        return {"probe": probe, "goal": spec.goal}
 
     # -- the task -----------------------------------------------------------------------
     @property
@@ -415,7 +487,8 @@ class NavEnv:
         self.dtg, self.atg = self._measure()
         self.tracker.reset(np.array([True]), np.array([self.dtg]), np.array([self.atg]), self.position[None],
                            shortest_path=np.array([self.episode.geodesic_distance]))
-        return {"rgb": rgb, "goal": self.episode.goal}
+        self._positions = [self.sim.state.position_xz.copy()]
+        return self._view(rgb)
 
     def expert_action(self) -> int:
         """The expert's action from the agent's current pose (:mod:`a2data.expert_query`):
@@ -457,7 +530,11 @@ class NavEnv:
         else:
             raise ValueError(f"demonstration must be one of {DEMONSTRATIONS}, got {demonstration!r}")
         positions, yaws, _ = replay_actions(navmap, spec.start_position[[0, 2]], spec.start_yaw, actions, self.agent)
-        rgb = scene.renderer.render_agent(positions[:-1], yaws[:-1]).rgb
+        if self._pose:
+            rgb = probe_observations(navmap, positions[:-1, [0, 2]], yaws[:-1], spec.goal_image_xz, spec.goal_image_yaw,
+                                     self.config.probe_view)
+        else:
+            rgb = scene.renderer.render_agent(positions[:-1], yaws[:-1]).rgb
         pose = goal_pose_targets(positions[:-1, [0, 2]], yaws[:-1], spec.goal_xz, spec.goal_yaw)
         return ExpertFrames(rgb, spec.goal, actions, pose)
 
@@ -481,15 +558,20 @@ class NavEnv:
             dtg = self.dtg
         self.dtg, self.atg = dtg, atg
         out = self.tracker.step(np.array([action]), np.array([dtg]), np.array([atg]), self.position[None])
+        self._positions.append(self.sim.state.position_xz.copy())
         done = bool(out.done[0])
         info = {"key": self.episode.key, "collided": bool(collided), "dtg": dtg, "atg": atg, "unreachable": unreachable}
         if done:
             info["metrics"] = {k: float(v[0]) for k, v in out.metrics.items()}
+            # region success: the action's own rule (goTo, which has none, takes its point success)
+            stopped = int(action) == STOP
+            info["metrics"]["region_success"] = info["metrics"]["success"] if self.episode.region is None else \
+                float(region_success(self.episode.region, np.asarray(self._positions), stopped))
         if done and auto_reset:
             observation = self.reset()
             info["exhausted"] = self.exhausted
         else:
-            observation = {"rgb": result.observation, "goal": self.episode.goal}
+            observation = self._view(result.observation)
         return observation, float(out.reward[0]), done, info
 
 

@@ -21,11 +21,12 @@ import numpy as np
 from a2data.errors import InputError
 from a2data.jsontypes import to_json
 from a2data.reader import open_dataset
-from a2train.env import EnvConfig, GoalConfig, goal_dim, make_vec_env
+from a2train.env import EnvConfig, GoalConfig, goal_kind, make_vec_env
 
 POLICIES = ("checkpoint", "random", "expert")
-#: Metrics reported per action (means over episodes).
-REPORTED = ("success", "spl", "angle_success", "distance_to_goal", "soft_spl", "path_length", "num_steps")
+#: Metrics reported per action (means over episodes); ``region_success`` is :mod:`a2train.regions`'.
+REPORTED = ("success", "region_success", "spl", "angle_success", "distance_to_goal", "soft_spl", "path_length",
+            "num_steps")
 #: Rendered size for the reference policies, which do not look at the images.
 REFERENCE_IMAGE_SIZE = 32
 
@@ -86,23 +87,25 @@ def split_by_scene(keys: list[tuple[str, str, int]], parts: int) -> list[list[tu
     return [ordered[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int | None):
-    """→ (image size, act(observations, dones, episodes) -> actions (n,))."""
+def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str):
+    """→ (environment overrides (image size, probe view), act(observations, dones, episodes) -> actions (n,));
+    ``goals`` what the environments give (:func:`a2train.env.goal_kind`)."""
+    reference = {"image_size": REFERENCE_IMAGE_SIZE}
     if config.policy == "random":
         rng = np.random.default_rng(config.seed)
-        return REFERENCE_IMAGE_SIZE, lambda obs, dones, specs, t: rng.integers(0, 4, size=num_envs)
+        return reference, lambda obs, dones, specs, t: rng.integers(0, 4, size=num_envs)
     if config.policy == "expert":
         def expert(obs, dones, specs, t):
             return np.array([s.expert_actions[min(ti, len(s.expert_actions) - 1)] if s is not None else 0
                              for s, ti in zip(specs, t)])
-        return REFERENCE_IMAGE_SIZE, expert
+        return reference, expert
 
     import torch
 
     from a2train.checkpoint import load_policy
     from a2train.policy import to_torch
 
-    policy, _ = load_policy(config.checkpoint, map_location=config.device, goals="image" if goal_width is None else goal_width)
+    policy, _ = load_policy(config.checkpoint, map_location=config.device, goals=goals)
     policy.to(config.device).eval()
     device = torch.device(config.device)
     generator = torch.Generator(device=device).manual_seed(config.seed)
@@ -114,7 +117,10 @@ def _policy_actor(config: EvalConfig, num_envs: int, goal_width: int | None):
         state["hidden"], state["prev"] = result.hidden, result.actions
         return result.actions.cpu().numpy()
 
-    return policy.cfg.image_size, act
+    overrides = {"image_size": policy.cfg.image_size}
+    if hasattr(policy.cfg, "view"):  # a probe navigator: the environments pack what it reads
+        overrides["probe_view"] = policy.cfg.view
+    return overrides, act
 
 
 def evaluate_action(config: EvalConfig, action: str) -> dict:
@@ -122,9 +128,9 @@ def evaluate_action(config: EvalConfig, action: str) -> dict:
     dataset = open_dataset(config.data).filter(action=action, split=config.split)
     keys = select_episodes(list(dataset.keys()), config.episodes)
     num_envs = min(config.num_envs, len(keys))
-    probe = EnvConfig(config.data, action, split=config.split, goal=config.goal)
-    image_size, act = _policy_actor(config, num_envs, goal_dim(probe))
-    env_config = replace(probe, image_size=image_size)
+    base = EnvConfig(config.data, action, split=config.split, goal=config.goal)
+    overrides, act = _policy_actor(config, num_envs, goal_kind(base))
+    env_config = replace(base, **overrides)
     envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=split_by_scene(keys, num_envs))
     finished: list[dict] = []
     try:
@@ -172,8 +178,9 @@ def evaluate(config: EvalConfig) -> dict:
 def format_table(report: dict) -> str:
     """Plain-text table: one row per action."""
     name = report["policy"] if report["policy"] != "checkpoint" else Path(report["checkpoint"]).name
-    lines = [f"{'policy':<22} {'action':<10} {'episodes':>8} {'SR':>6} {'SPL':>6} {'angleSR':>8} {'DTG(m)':>7}"]
+    lines = [f"{'policy':<22} {'action':<10} {'episodes':>8} {'SR':>6} {'regionSR':>8} {'SPL':>6} {'angleSR':>8} "
+             f"{'DTG(m)':>7}"]
     for action, m in report["actions"].items():
-        lines.append(f"{name:<22} {action:<10} {m['episodes']:>8d} {m['success']:>6.3f} {m['spl']:>6.3f} "
-                     f"{m['angle_success']:>8.3f} {m['distance_to_goal']:>7.2f}")
+        lines.append(f"{name:<22} {action:<10} {m['episodes']:>8d} {m['success']:>6.3f} {m['region_success']:>8.3f} "
+                     f"{m['spl']:>6.3f} {m['angle_success']:>8.3f} {m['distance_to_goal']:>7.2f}")
     return "\n".join(lines)

@@ -42,9 +42,11 @@ from a2train.dagger import DAGGER_STATS, DAggerConfig, train_dagger
 from a2train.env import EnvConfig, GoalConfig, make_vec_env
 from a2train.policy import LEARNED_GOAL_ENCODERS, PRESETS, to_torch
 from a2train.ppo import PPO, PPOConfig, RolloutStorage, bootstrap_value, is_distributed
-from a2train.run import SCRATCH, EpisodeStats, Run, init_distributed, latest_checkpoint
+from a2train.run import PROBE_PRESET, SCRATCH, EpisodeStats, Run, init_distributed, latest_checkpoint
 
 ALGOS = ("ppo", "bc", "dagger")
+#: ``--preset`` values: the ZSON architectures, and the perception-free probe navigator.
+PRESET_NAMES = (*PRESETS, PROBE_PRESET)
 PPO_STATS = ("value_loss", "action_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
 
 __all__ = ["ALGOS", "FinetuneConfig", "finetune", "latest_checkpoint", "train_bc", "train_dagger", "train_ppo"]
@@ -66,7 +68,8 @@ class FinetuneConfig:
     """``scratch``, a checkpoint (ours, habitat's or ZSON's) or a run folder (its newest
     checkpoint) to start from; its critic is kept."""
     preset: str = "small"
-    """Architecture for ``scratch`` or a file without model args: ``small`` or ``zson``."""
+    """Architecture for ``scratch`` or a file without model args: ``small`` or ``zson``, or ``probe``
+    (:mod:`a2train.probe`: no perception, goal source ``pose``; trained by ``bc`` or ``dagger``)."""
     total_steps: int = 100_000_000
     """Environment steps (PPO, DAgger) or expert frames (BC) to train, over all ranks (A²Nav: 100M)."""
     num_envs: int = 4
@@ -114,8 +117,13 @@ class FinetuneConfig:
             problems.append(f"--algo must be one of {ALGOS}, got {self.algo!r}")
         if self.goal_encoder not in LEARNED_GOAL_ENCODERS:
             problems.append(f"--goal-encoder must be one of {LEARNED_GOAL_ENCODERS}, got {self.goal_encoder!r}")
-        if self.preset not in PRESETS:
-            problems.append(f"--preset must be one of {tuple(PRESETS)}, got {self.preset!r}")
+        if self.preset not in PRESET_NAMES:
+            problems.append(f"--preset must be one of {PRESET_NAMES}, got {self.preset!r}")
+        if (self.preset == PROBE_PRESET) != (self.goal.source == "pose"):
+            problems.append("a probe navigator reads the goal's pose: give --preset probe with --goal-source pose, "
+                            f"and neither without the other (got --preset {self.preset}, --goal-source {self.goal.source})")
+        if self.preset == PROBE_PRESET and self.algo == "ppo":
+            problems.append("probe navigators train by imitation: --algo bc or dagger")
         for name in ("total_steps", "num_envs", "checkpoint_interval", "log_interval"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")

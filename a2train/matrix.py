@@ -9,7 +9,8 @@ evaluated with the goal source it was trained with (read from its run config)
 unless one is given.
 
 Rows are navigators, columns actions; each cell holds the success rate with its 95 %
-Wilson score interval, SPL and angle success. :func:`matrix_rows` flattens it for
+Wilson score interval, the region success rate (:mod:`a2train.regions`) with its own,
+SPL and angle success. :func:`matrix_rows` flattens it for
 CSV, :func:`format_matrix` prints it.
 """
 
@@ -31,7 +32,8 @@ REFERENCE_ROWS = ("random", "expert")
 #: Goal source of the reference rows (they ignore the goal; this one needs no embeddings).
 REFERENCE_GOAL_SOURCE = "learned"
 #: Columns of :func:`matrix_rows`.
-CSV_COLUMNS = ("navigator", "action", "episodes", "successes", "success", "success_low", "success_high", "spl",
+CSV_COLUMNS = ("navigator", "action", "episodes", "successes", "success", "success_low", "success_high",
+               "region_successes", "region_success", "region_success_low", "region_success_high", "spl",
                "angle_success", "soft_spl", "distance_to_goal", "num_steps", "checkpoint", "goal_source")
 
 
@@ -99,18 +101,26 @@ def parse_navigators(specs: list[str], goal_source: str | None) -> list[Navigato
 
 
 def evaluate_matrix(config: EvalConfig, navigators: list[Navigator], references: bool = True,
-                    progress: bool = False) -> dict:
+                    progress: bool = False, reference_goal_source: str | None = None) -> dict:
     """Each navigator (then random and expert) on each action of ``config``'s selection.
+
+    ``reference_goal_source``: what the reference rows' environments give (they read
+    neither goal nor view); None: ``pose`` when every navigator is a probe (nothing is
+    rendered then), else :data:`REFERENCE_GOAL_SOURCE`.
 
     Returns ``{"data", "split", "episodes", "actions", "navigators": {name: {"checkpoint",
     "goal_source", "actions": {action: metrics}}}}``; metrics as :func:`a2train.evaluate.evaluate`
-    gives them plus ``successes``, ``success_low`` and ``success_high`` (95 % Wilson).
+    gives them plus ``successes``, ``success_low`` and ``success_high`` (95 % Wilson), and the same
+    three for region success (``region_successes``, ``region_success_low``, ``region_success_high``).
     """
     if not navigators and not references:
         raise InputError("nothing to evaluate: no navigator and no reference rows")
     rows = list(navigators)
+    if reference_goal_source is None:
+        probes = navigators and all(n.goal_source == "pose" for n in navigators)
+        reference_goal_source = "pose" if probes else REFERENCE_GOAL_SOURCE
     if references:
-        rows += [Navigator(name, None, REFERENCE_GOAL_SOURCE) for name in REFERENCE_ROWS]
+        rows += [Navigator(name, None, reference_goal_source) for name in REFERENCE_ROWS]
     matrix = {"data": str(config.data), "split": config.split, "episodes": config.episodes, "actions": [],
               "navigators": {}}
     for i, row in enumerate(rows):
@@ -121,15 +131,24 @@ def evaluate_matrix(config: EvalConfig, navigators: list[Navigator], references:
         report = evaluate(row_config)
         cells = {}
         for action, metrics in sorted(report["actions"].items(), key=lambda item: action_order(item[0])):
-            successes = int(round(sum(e["success"] for e in metrics["per_episode"])))
-            low, high = wilson_interval(successes, metrics["episodes"])
-            cells[action] = {**metrics, "successes": successes, "success_low": low, "success_high": high}
+            cells[action] = {**metrics, **success_counts(metrics)}
             if action not in matrix["actions"]:
                 matrix["actions"].append(action)
         matrix["navigators"][row.name] = {"checkpoint": str(row.checkpoint) if row.checkpoint else None,
                                           "goal_source": row.goal_source, "actions": cells}
     matrix["actions"].sort(key=action_order)
     return matrix
+
+
+def success_counts(metrics: dict) -> dict:
+    """Counts and 95 % Wilson intervals of point and region success from an action's per-episode metrics."""
+    out = {}
+    for name in ("success", "region_success"):
+        count = int(round(sum(e.get(name, 0.0) for e in metrics["per_episode"])))
+        low, high = wilson_interval(count, metrics["episodes"])
+        prefix = name.removesuffix("success")
+        out.update({f"{prefix}successes": count, f"{name}_low": low, f"{name}_high": high})
+    return out
 
 
 def matrix_rows(matrix: dict) -> list[dict]:
@@ -144,13 +163,14 @@ def matrix_rows(matrix: dict) -> list[dict]:
 
 def format_matrix(matrix: dict) -> str:
     """Plain-text table: a row per navigator, a column per action; cells
-    ``SR [95 % interval] SPL angleSR``."""
+    ``SR [95 % interval] regionSR [95 % interval] SPL angleSR``."""
     actions = matrix["actions"]
-    width = 27
+    width = 43
     names = list(matrix["navigators"])
     first = max([len("navigator"), *map(len, names)])
     header = f"{'navigator':<{first}} " + " ".join(f"{a:^{width}}" for a in actions)
-    sub = f"{'':<{first}} " + " ".join(f"{'SR [95% CI]':<15} {'SPL':>5} {'aSR':>5}".ljust(width) for _ in actions)
+    sub = f"{'':<{first}} " + " ".join(f"{'SR [95% CI]':<15} {'regionSR [CI]':<15} {'SPL':>5} {'aSR':>5}".ljust(width)
+                                        for _ in actions)
     lines = [header, sub]
     for name in names:
         cells = []
@@ -160,10 +180,12 @@ def format_matrix(matrix: dict) -> str:
                 cells.append(f"{'-':^{width}}")
                 continue
             sr = f"{m['success']:.2f} [{m['success_low']:.2f},{m['success_high']:.2f}]"
-            cells.append(f"{sr:<15} {m['spl']:>5.2f} {m['angle_success']:>5.2f}".ljust(width))
+            region = (f"{m['region_success']:.2f} [{m['region_success_low']:.2f},{m['region_success_high']:.2f}]"
+                      if "region_success_low" in m else "-")
+            cells.append(f"{sr:<15} {region:<15} {m['spl']:>5.2f} {m['angle_success']:>5.2f}".ljust(width))
         lines.append(f"{name:<{first}} " + " ".join(cells))
     counts = sorted({m["episodes"] for row in matrix["navigators"].values() for m in row["actions"].values()})
     split = f", split {matrix['split']}" if matrix["split"] else ""
-    lines.append(f"({'/'.join(map(str, counts))} episodes per action{split}; SR with its 95 % Wilson interval, "
-                 f"SPL, angle SR)")
+    lines.append(f"({'/'.join(map(str, counts))} episodes per action{split}; SR and region SR with their 95 % Wilson "
+                 f"intervals, SPL, angle SR)")
     return "\n".join(lines)

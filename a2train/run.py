@@ -34,15 +34,19 @@ from torch import distributed as distrib
 from a2data.errors import InputError
 from a2data.humanize import format_duration
 from a2train.augment import ImageAugment
-from a2train.checkpoint import CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, save_checkpoint
-from a2train.env import EnvConfig, dataset_selection, goal_dim
+from a2train.checkpoint import (CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, make_policy,
+                                save_checkpoint)
+from a2train.env import EnvConfig, dataset_selection, goal_dim, goal_kind
 from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
+from a2train.probe import ProbeConfig
 from a2train.ppo import is_distributed
 
 if TYPE_CHECKING:
     from a2train.finetune import FinetuneConfig
 
 SCRATCH = "scratch"
+#: ``--preset`` of a probe navigator (:mod:`a2train.probe`; goal source ``pose``).
+PROBE_PRESET = "probe"
 #: Episode metrics averaged into the logs (keys of RewardTracker metrics).
 EPISODE_METRICS = ("success", "angle_success", "spl", "soft_spl", "distance_to_goal", "num_steps", "return")
 
@@ -144,21 +148,26 @@ def check_run_folder(config: "FinetuneConfig", columns: list[str]) -> None:
                              f"give another --out")
 
 
-def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: torch.device
-                 ) -> tuple[ZSONPolicy, Checkpoint | None, int, int]:
+def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: torch.device,
+                 goals: int | str | None = None) -> tuple[ZSONPolicy, Checkpoint | None, int, int]:
     """Policy from scratch, from ``init``, or from the newest checkpoint when resuming.
 
-    ``env_goal_dim``: width of the environments' goal embeddings, None for goal images.
+    ``env_goal_dim``: width of the environments' goal embeddings, None for goal images;
+    ``goals``: what the environments give (:func:`a2train.env.goal_kind`; None: from ``env_goal_dim``).
     Returns (policy, the resumed checkpoint or None, step, update)."""
     resume_from = latest_checkpoint(config.out) if config.resume else None
     source = resume_from or (None if config.init == SCRATCH else Path(config.init))
     torch.manual_seed(config.seed)
+    goals = goals if goals is not None else ("image" if env_goal_dim is None else env_goal_dim)
     pose_head = config.algo == "bc" and config.bc.goal_pose_weight > 0
-    default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder), goal_pose_head=pose_head)
+    if config.preset == PROBE_PRESET:
+        default_cfg = ProbeConfig()
+    else:
+        default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder), goal_pose_head=pose_head)
     if source is None:
-        return ZSONPolicy(default_cfg).to(device), None, 0, 0
+        return make_policy(default_cfg).to(device), None, 0, 0
     # strict: actor, critic and normaliser all come from the checkpoint
-    policy, ckpt = load_policy(source, default_cfg=default_cfg, goals="image" if env_goal_dim is None else env_goal_dim)
+    policy, ckpt = load_policy(source, default_cfg=default_cfg, goals=goals)
     if pose_head and not policy.cfg.goal_pose_head:  # --init from a navigator trained without one: a fresh head
         with_head = ZSONPolicy(replace(policy.cfg, goal_pose_head=True))
         missing, unexpected = with_head.load_state_dict(policy.state_dict(), strict=False)
@@ -254,11 +263,13 @@ class Run:
         check_run_folder(config, columns)
         probe = config.env_config()
         dataset_selection(probe)  # an action or split the dataset lacks fails here: no run folder, no progress bar
-        self.policy, self.resumed, self.step, self.update = build_policy(config, goal_dim(probe), device)
+        self.policy, self.resumed, self.step, self.update = build_policy(config, goal_dim(probe), device,
+                                                                         goal_kind(probe))
         # a resumed run draws new episode streams and samples: seeds derive from (seed, rank, update)
         seeds = np.random.SeedSequence([config.seed, ranks.rank, self.update]).generate_state(3)
+        probe_view = {"probe_view": self.policy.cfg.view} if hasattr(self.policy.cfg, "view") else {}
         self.env_config: EnvConfig = config.env_config(
-            image_size=self.policy.cfg.image_size,
+            image_size=self.policy.cfg.image_size, **probe_view,
             seed=int(np.random.SeedSequence([config.seed, self.update]).generate_state(1)[0]))
         self.generator = torch.Generator(device=device).manual_seed(int(seeds[0]))  # action sampling
         self.shuffle = torch.Generator().manual_seed(int(seeds[2]))  # minibatch split (randperm runs on the CPU)

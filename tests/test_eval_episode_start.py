@@ -29,7 +29,7 @@ def test_first_step_of_every_episode_is_flagged_as_a_start(dataset, monkeypatch)
             calls.append((dones.copy(), t.copy(), np.array([s is None for s in specs])))
             return np.array([s.expert_actions[min(ti, len(s.expert_actions) - 1)] if s is not None else 0
                              for s, ti in zip(specs, t)])
-        return 32, act
+        return {"image_size": 32}, act
 
     monkeypatch.setattr(evaluate_module, "_policy_actor", recording_actor)
     result = evaluate_action(EvalConfig(dataset, policy="random", episodes=3, num_envs=2, goal=GoalConfig("pixels")), "goTo")

@@ -10,7 +10,13 @@ landmark's head noun, :func:`a2train.vln.scoring._lcs_pairs`; an unaligned one t
 gold sub-task at its relative position), encoded as the navigator was trained
 (``clip`` with local CLIP weights, or ``pixels``); ``text`` gives the CLIP text
 embedding of the landmark (the paper's zero-shot mode; needs real CLIP weights for
-meaningful figures).
+meaningful figures). A probe navigator (:mod:`a2train.probe`, trained with
+``--goal-source pose``) is given the pose of its gold sub-task's goal image camera
+instead: the oracle-perception rows, which tell what the sub-task split and the
+navigators' actions are worth when seeing is perfect.
+
+Besides sub-task (point) success, each sub-task is scored by its action's region rule
+(:mod:`a2train.regions`, with the sub-task's own STOP): ``subtask_region_success``.
 """
 
 from __future__ import annotations
@@ -29,7 +35,9 @@ GOALS = ("image", "text")
 SUBTASK_SOURCES = ("gold", "rules", "llm")
 ROWS = ("random", "goto", "a2nav", "expert")
 REPORTED = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success", "path_length",
-            "steps")
+            "steps", "subtask_region_success")
+#: Per-sub-task metrics (lists per episode), averaged over all sub-tasks.
+PER_SUBTASK = ("subtask_success", "subtask_region_success")
 
 
 @dataclass(frozen=True)
@@ -68,6 +76,8 @@ class VLNEvalConfig:
     """Success radius (m) of the final goal (VLN-CE: 3 m)."""
     subtask_success_distance: float = 1.0
     """Radius (m) of per-sub-task success (the navigators' own success distance)."""
+    region_entrance_radius: float = 1.5
+    """exit / goThrough sub-tasks' region success: the stop lies within this distance (m) of an entrance."""
     llm_url: str | None = None
     """Chat-completions endpoint for ``--subtasks llm``."""
     llm_model: str | None = None
@@ -153,8 +163,8 @@ def summarise(per_episode: list[dict]) -> dict:
     """Means and 95 % half-widths of the reported metrics over episodes."""
     out: dict = {"episodes": len(per_episode)}
     for name in REPORTED:
-        if name == "subtask_success":
-            values = [v for e in per_episode for v in e["subtask_success"]]
+        if name in PER_SUBTASK:
+            values = [v for e in per_episode for v in e.get(name, ())]
         else:
             values = [e[name] for e in per_episode]
         mean, half = mean_interval(values)
@@ -164,8 +174,9 @@ def summarise(per_episode: list[dict]) -> dict:
 
 def format_table(report: dict) -> str:
     """The rows as an aligned text table (mean ± 95 % half-width)."""
-    columns = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success")
-    heads = ("SR", "SPL", "NE (m)", "OSR", "nDTW", "SDTW", "sub-task SR")
+    columns = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success",
+               "subtask_region_success")
+    heads = ("SR", "SPL", "NE (m)", "OSR", "nDTW", "SDTW", "sub-task SR", "sub-task regSR")
     lines = [f"{'row':<8} {'n':>4} " + " ".join(f"{h:>14}" for h in heads)]
     for row, summary in report["rows"].items():
         cells = [f"{summary[c]:.3f}±{summary[c + '_ci95']:.3f}" for c in columns]
@@ -199,7 +210,7 @@ class VLNEvaluator:
         selection = self.dataset.filter(action="vln", split=self.config.split)
         self.records = select(vln_records(selection), self.config.limit)
         self.policies = self._load_navigators()
-        sizes = {p.cfg.image_size for p, _ in self.policies.values()}
+        sizes = {p.cfg.image_size for p, _ in self.policies.values() if p.cfg.image_size is not None}  # probes see none
         if len(sizes) > 1:
             raise InputError(f"--navigator: the checkpoints see images of different sizes {sorted(sizes)}")
         self.image_size = sizes.pop() if sizes else 32
@@ -216,9 +227,15 @@ class VLNEvaluator:
             policy.to(self.config.device).eval()
             goal = ckpt.goal
             source = self.config.goal_source or goal.get("source", "clip")
-            if source not in ("clip", "pixels", "learned"):
+            if source not in ("clip", "pixels", "learned", "pose"):
                 raise InputError(f"--navigator {action}={path}: unknown goal source {source!r} "
-                                 f"(clip, pixels or learned)")
+                                 f"(clip, pixels, learned or pose)")
+            if (source == "pose") != hasattr(policy.cfg, "view"):
+                raise InputError(f"--navigator {action}={path}: goal source 'pose' is for probe navigators, and a "
+                                 f"probe navigator takes only that (got {source!r})")
+            if source == "pose" and self.config.goal == "text":
+                raise InputError(f"--navigator {action}={path}: a probe navigator takes its sub-task's goal pose "
+                                 f"(oracle perception), not CLIP text goals: use --goal image")
             if source == "learned" and self.config.goal == "text":
                 raise InputError(f"--navigator {action}={path}: the navigator encodes goal images itself "
                                  f"(--goal-source learned), so it cannot take CLIP text goals: use --goal image")
@@ -244,6 +261,11 @@ class VLNEvaluator:
                 self._text = ClipTextEmbedder(self.config.clip_model, self.config.clip_weights,
                                               self.config.clip_pretrained)
             vector = self._text.embed([subtask.landmark])[0]
+        elif action_source["source"] == "pose":  # oracle perception: where the goal image was taken
+            from a2data.agent import quaternion_to_yaw
+
+            position = gold_subtask.goal_image_position
+            return np.array([position[0], position[2], quaternion_to_yaw(gold_subtask.goal_image_rotation)], np.float32)
         elif action_source["source"] == "learned":  # the goal image itself, at the view's size
             from a2data.images import decode_png
             from a2train.env import goal_image_observation
@@ -308,7 +330,7 @@ class VLNEvaluator:
         from a2data.agent import quaternion_to_yaw
         from a2data.sim import Simulator, replay_actions
 
-        from .executor import END_STOP, ActionAwareAgent, PolicyNavigator, RandomNavigator, Trajectory
+        from .executor import END_STOP, ActionAwareAgent, PolicyNavigator, ProbeNavigator, RandomNavigator, Trajectory
 
         episode = record.episode
         scene = self.scene(episode.scene_id)
@@ -326,19 +348,21 @@ class VLNEvaluator:
                                     [int(k) for k in steps], [(int(e), END_STOP) for e in ends], True)
             return trajectory, list(record.subtasks), list(range(len(record.subtasks)))
         subtasks, gold_index = self.subtasks_of(record)
+        chosen = {} if row == "random" else self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
+        seeing = any(s["source"] != "pose" for _, s in chosen.values())  # else nothing needs rendering
+        sim = Simulator(navmap, self.dataset.agent, scene.renderer if seeing else None, pathfinder)
         if row == "random":
             navigators = {"goTo": RandomNavigator(seed)}
         else:
-            chosen = self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
-            navigators = {a: PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
-                          for a, (p, _) in chosen.items()}
+            navigators = {a: ProbeNavigator(p, sim, self.config.device, self.config.deterministic, seed)
+                          if s["source"] == "pose" else PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
+                          for a, (p, s) in chosen.items()}
         agent = ActionAwareAgent(navigators, "goTo", self.config.m_s, self.config.m_e)
         sources = {a: s for a, (_, s) in self.policies.items()}
         goals = []
         for subtask, g in zip(subtasks, gold_index):
             source = sources.get(subtask.action if row == "a2nav" else "goTo", sources.get("goTo"))
             goals.append(self.goal_vector(source, subtask, record.subtasks[g]) if source else np.zeros(1, np.float32))
-        sim = Simulator(navmap, self.dataset.agent, scene.renderer if row != "random" else None, pathfinder)
         trajectory = agent.run(sim, episode.start_position, start_yaw, [s.action for s in subtasks], goals)
         return trajectory, subtasks, gold_index
 
@@ -356,7 +380,39 @@ class VLNEvaluator:
         metrics = episode_metrics(xz, along, trajectory.stopped, shortest, episode.path[:, [0, 2]], end_distances,
                                   len(subtasks), self.config.success_distance, self.config.subtask_success_distance,
                                   self.dataset.agent.forward_step)
-        return {"key": [episode.scene_id, int(episode.episode_id)], **metrics.as_dict()}
+        regions = self.subtask_region_success(record, trajectory, subtasks, gold_index)
+        return {"key": [episode.scene_id, int(episode.episode_id)], **metrics.as_dict(),
+                "subtask_region_success": regions}
+
+    def subtask_region_success(self, record, trajectory, subtasks, gold_index) -> list[float]:
+        """Per sub-task (of the gold sub-tasks' count), whether the agent met its action's region rule
+        (:mod:`a2train.regions`) over the steps the sub-task ran, ending with its own STOP; goTo and
+        sub-tasks never started count their point success and failure. The rule's region and landmark
+        are those of the gold sub-task it took its goal from."""
+        from a2train.regions import RegionConfig, region_success, region_task
+
+        from .executor import END_STOP
+
+        episode = record.episode
+        maps = self.dataset.scene_maps(episode.scene_id)
+        navmap = next(m for m in maps.navmaps if m.level == episode.level)
+        xz = np.asarray(trajectory.positions)[:, [0, 2]]
+        out, start = [], 0
+        for k, (end, why) in enumerate(trajectory.ends[:len(record.subtasks)]):
+            gold = record.subtasks[gold_index[k]] if k < len(gold_index) else record.subtasks[-1]
+            action = subtasks[k].action if k < len(subtasks) else gold.action
+            regionless = action in ("goInto", "goThrough", "exit") and gold.region_id < 0  # a parsed action on an object
+            task = None if regionless else region_task(
+                action, gold.region_id, episode.level, gold.goal_image_position[[0, 2]],
+                episode.path[gold.path_start:gold.path_end + 1, [0, 2]], maps.scene, navmap, lambda: maps.entrances,
+                RegionConfig(entrance_radius=self.config.region_entrance_radius))
+            if task is None:
+                point = float(np.linalg.norm(xz[end] - gold.goal_position[[0, 2]])) <= self.config.subtask_success_distance
+                out.append(float(point))
+            else:
+                out.append(float(region_success(task, xz[start:end + 1], why == END_STOP)))
+            start = end
+        return out + [0.0] * (len(record.subtasks) - len(out))
 
     def evaluate(self) -> dict:
         from tqdm import tqdm

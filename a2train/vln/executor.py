@@ -9,7 +9,9 @@ navigator.
 
 A navigator is anything with ``reset()`` (a new sub-task: fresh memory) and
 ``act(rgb, goal) -> action id``: :class:`PolicyNavigator` wraps a trained
-:class:`~a2train.policy.ZSONPolicy`; tests script their own.
+:class:`~a2train.policy.ZSONPolicy`, :class:`ProbeNavigator` a probe navigator
+(:mod:`a2train.probe`) that reads the simulator's map and pose instead of the view; tests
+script their own.
 """
 
 from __future__ import annotations
@@ -135,18 +137,41 @@ class PolicyNavigator:
         self.first = True
 
     def act(self, rgb: np.ndarray | None, goal: np.ndarray) -> int:
+        goal = np.asarray(goal)
+        goal = goal if goal.dtype == np.uint8 else goal.astype(np.float32)  # goal images stay uint8
+        return self._act({"rgb": rgb[None], "goal": goal[None]})
+
+    def _act(self, observations: dict[str, np.ndarray]) -> int:
+        """One step on a batch of one observation."""
         import torch
 
         from a2train.policy import to_torch
 
-        goal = np.asarray(goal)
-        goal = goal if goal.dtype == np.uint8 else goal.astype(np.float32)  # goal images stay uint8
-        observations = to_torch({"rgb": rgb[None], "goal": goal[None]}, self.device)
+        observations = to_torch(observations, self.device)
         masks = torch.tensor([not self.first], device=self.device)
         with torch.no_grad():
             result = self.policy.act(observations, self.hidden, self.prev, masks, self.deterministic, self.generator)
         self.hidden, self.prev, self.first = result.hidden, result.actions, False
         return int(result.actions[0])
+
+
+class ProbeNavigator(PolicyNavigator):
+    """A probe navigator (:class:`~a2train.probe.ProbePolicy`) as a :class:`Navigator`: it ignores
+    the view and packs its observation from ``sim``'s map and agent pose; the sub-task's goal
+    is the goal image camera's pose ``(3,)`` ``[x, z, yaw]`` (oracle perception)."""
+
+    def __init__(self, policy, sim, device: str = "cpu", deterministic: bool = False, seed: int = 0):
+        self.sim = sim
+        super().__init__(policy, device, deterministic, seed)
+
+    def act(self, rgb: np.ndarray | None, goal: np.ndarray) -> int:
+        from a2train.egocentric import probe_observation
+
+        goal = np.asarray(goal, np.float64).reshape(3)
+        state = self.sim.state
+        packed = probe_observation(self.sim.navmap, state.position_xz, state.yaw, goal[:2], float(goal[2]),
+                                   self.policy.cfg.view)
+        return self._act({"probe": packed[None], "goal": goal.astype(np.float32)[None]})
 
 
 class RandomNavigator:
