@@ -52,6 +52,8 @@ class StatsConfig:
     """Resolution of the PNGs."""
     progress: bool = True
     """Show a progress bar over the top-down maps (each loads its scene)."""
+    well_posedness: bool = True
+    """Add the well-posedness figures per action (:mod:`a2data.wellposed`; loads every scene's maps)."""
 
 
 @dataclass(frozen=True)
@@ -272,7 +274,12 @@ def write_report(dataset: Dataset, out: Path | str, config: StatsConfig = StatsC
                 raise
             problems.append(str(error))
     readme = out / "README.md"
-    readme.write_text(_markdown(dataset, figures, written), encoding="utf-8")
+    text = _markdown(dataset, figures, written)
+    if config.well_posedness:
+        from . import wellposed
+
+        text += "\n" + wellposed.markdown(wellposed.well_posedness(dataset, progress=config.progress, problems=problems))
+    readme.write_text(text, encoding="utf-8")
     written["README"] = readme
     return written
 

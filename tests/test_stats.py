@@ -131,3 +131,16 @@ def test_bad_arguments_are_user_errors(root, tmp_path):
     assert run_command("stats", [str(root), "--out", str(tmp_path), "--bins", "0"]) == 2
     assert run_command("stats", [str(root), "--out", str(tmp_path), "--action", "exit"]) == 2
     assert run_command("stats", [str(tmp_path / "none"), "--out", str(tmp_path)]) == 2
+
+
+def test_well_posedness_figures_per_action(root, report):
+    from a2data.wellposed import WellPosedConfig, markdown, well_posedness
+
+    figures = well_posedness(open_dataset(root))
+    through = figures["goThrough"]
+    assert through.episodes == len(SCENES) * EPISODES and len(through.entrances) == through.episodes
+    assert (through.entrances >= 2).all()  # the sampler needs two entrances
+    assert len(figures["goTo"].entrances) == 0 and len(figures["goTo"].view_free_m) == figures["goTo"].episodes
+    assert (figures["goTo"].view_free_m >= 0).all() and (figures["goTo"].view_free_m <= WellPosedConfig().max_ray).all()
+    text = markdown(figures)
+    assert "| goThrough | 8 |" in text and "## Well-posedness" in (report / "README.md").read_text()

@@ -28,6 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-topdown", type=int, default=d.max_topdown_scenes, metavar="N",
                         help="top-down maps of at most N scenes, the first in natural order (default %(default)s)")
     parser.add_argument("--seed", type=int, default=d.seed, help="seed of the image and path samples (default %(default)s)")
+    parser.add_argument("--no-well-posedness", action="store_true",
+                        help="leave out the well-posedness figures per action (shares of exit/goThrough episodes whose "
+                             "end entrance the region determines, goPast distances beyond the landmark, goal views "
+                             "that show mostly wall); they load every scene's maps")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -46,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     dataset = dataset.without(damaged)
     if len(dataset):
         config = StatsConfig(bins=args.bins, paths_per_scene=args.paths_per_scene, max_topdown_scenes=args.max_topdown,
-                             seed=args.seed, progress=not args.no_progress)
+                             seed=args.seed, progress=not args.no_progress, well_posedness=not args.no_well_posedness)
         written = write_report(dataset, args.out, config, problems)
         print(f"a2data stats: {len(dataset)} episodes → {len(written) - 1} figures and {written['README']}")
     return report_problems("stats", problems)
