@@ -68,6 +68,9 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bc-cache-frames", type=int, default=d.bc.cache_frames, metavar="N",
                         help="bc: rendered expert frames kept in memory between epochs (default %(default)s)")
     parser.add_argument("--no-inflection-weighting", action="store_true", help="plain cross-entropy in bc / dagger")
+    parser.add_argument("--max-grad-norm", type=float, default=None, metavar="G",
+                        help=f"bc / dagger: global gradient-norm clip (default: bc {d.bc.max_grad_norm:g}, dagger "
+                             f"{d.dagger.max_grad_norm:g}; a probe navigator from scratch learns faster with ~5)")
     parser.add_argument("--demonstration", choices=DEMONSTRATIONS, default=d.bc.demonstration,
                         help="bc: the expert actions to imitate, the episodes' recorded shortest paths or 'scan' "
                              "(turn on the spot until the goal is in view, then the expert) (default %(default)s)")
@@ -110,6 +113,8 @@ def _run_finetune(args: argparse.Namespace) -> int:
 
     lr = {"lr": args.lr} if args.lr is not None else {}
     batch = {"batch_episodes": args.bc_batch_episodes} if args.bc_batch_episodes is not None else {}
+    if args.max_grad_norm is not None:
+        batch["max_grad_norm"] = args.max_grad_norm
     config = FinetuneConfig(
         data=args.data, action=args.action, out=args.out, algo=args.algo, init=args.init, preset=args.preset,
         total_steps=args.total_steps, num_envs=args.num_envs, env_processes=not args.in_process_envs,

@@ -7,7 +7,7 @@ environments compute it (:mod:`a2train.env`), the probe policy unpacks it
 (:mod:`a2train.probe`).
 
 Layout of one observation, a flat ``(PROBE_BYTES,)`` uint8 vector so that it travels
-through the same buffers as images do (64 cells: 1 KiB a frame)::
+through the same buffers as images do (32 cells: 276 bytes a frame)::
 
     [0 : size²/8)            navigable plane, bits (np.packbits, row-major, row 0 = ahead)
     [size²/8 : size²/4)      goal plane, bits: cells within goal_marker_m of the goal camera
@@ -40,10 +40,11 @@ POSE_BYTES = 4 * POSE_FEATURES
 class ProbeViewConfig:
     """Crop and goal encoding of the probe observation."""
 
-    size: int = 64
+    size: int = 32
     """Side of the crop in cells (a multiple of 8)."""
-    cell_m: float = 0.1
-    """Side of one crop cell (m): 64 cells at 0.1 m see 3.2 m each way."""
+    cell_m: float = 0.2
+    """Side of one crop cell (m): 32 cells at 0.2 m see 3.2 m each way, as 64 at 0.1 m would
+    for a quarter of the convolution cost (a doorway is still 3–5 cells wide)."""
     goal_marker_m: float = 0.3
     """Radius (m) of the disc that marks the goal camera's position in the goal plane."""
     distance_scale_m: float = 4.0

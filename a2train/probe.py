@@ -34,7 +34,7 @@ class ProbeConfig:
 
     view: ProbeViewConfig = field(default_factory=ProbeViewConfig)
     """The observation it reads (crop size, cell size, goal encoding)."""
-    channels: tuple[int, ...] = (16, 32, 32, 32)
+    channels: tuple[int, ...] = (16, 32, 32)
     """Conv widths; each conv halves the crop (5×5 first, then 3×3)."""
     map_features: int = 128
     """Width of the map feature after the convs."""

@@ -148,3 +148,47 @@ def test_vln_eval_gives_probe_navigators_the_goal_pose(tmp_path, capsys):
     assert report["rows"]["expert"]["subtask_region_success"] > 0.5
     assert all(0 <= r["subtask_region_success"] <= 1 for r in report["rows"].values())
     assert main(argv[:-1] + ["--goal", "text", "--clip-pretrained", "none"]) == 2
+
+
+def skipping_go_through(context, config, rng):
+    """A broken goThrough sampler: start and end both beside entrance A, outside R, the path never
+    inside R (as a sampler that lost its crossing check and its second entrance would make them)."""
+    from a2data.sampling import actions as sampling
+
+    region_ctx = sampling._pick_region(context, rng, 2)
+    level = context.level(region_ctx.level)
+    a, b = rng.choice(len(region_ctx.entrances), size=2, replace=False)
+    start = sampling.random_point(level.navmap, region_ctx.outside_near[a], rng)
+    end = sampling.random_point(level.navmap, region_ctx.outside_near[a], rng)
+    path = sampling.plan(level, start, end, config, config.min_geodesic)
+    if sampling.inside_region(region_ctx, level, path.points).any():
+        raise sampling.Rejected("path_misses_region")
+    middle, travel_yaw = sampling.point_at_arc_length(path, 0.5)
+    yaws = sampling.jittered_yaws(rng, travel_yaw, config.gothrough_yaw_jitter_deg, config.view_attempts)
+    return sampling.Proposal(level, path, float(rng.uniform(-np.pi, np.pi)), sampling.final_heading(path), middle,
+                             yaws, False, region_ctx.region, (region_ctx.entrances[a].id, region_ctx.entrances[b].id))
+
+
+def test_probe_catches_go_through_episodes_that_skip_the_region(tmp_path, monkeypatch, capsys):
+    """The same probe recipe on correct goThrough episodes and on ones whose paths skip the
+    region: the probe's goThrough region success on the broken dataset is far lower."""
+    from dataset_fixtures import build_dataset
+
+    from a2data.sampling import actions as sampling
+
+    (tmp_path / "correct").mkdir()
+    (tmp_path / "broken").mkdir()
+    correct = build_dataset(tmp_path / "correct", SCENES, ["goThrough"], 12, shard_size=12)
+    monkeypatch.setitem(sampling.PROPOSERS, "goThrough", skipping_go_through)
+    broken = build_dataset(tmp_path / "broken", SCENES, ["goThrough"], 12, shard_size=12)
+    monkeypatch.undo()
+    region = {}
+    for name, data in (("correct", correct), ("broken", broken)):
+        ckpt = train(data, tmp_path / f"run-{name}", "goThrough", "--algo", "bc", "--lr", "0.003",
+                     "--max-grad-norm", "5", "--total-steps", "8000", "--bc-batch-episodes", "4")
+        out = tmp_path / f"{name}.json"
+        assert main(["eval", "--data", str(data), "--checkpoint", str(ckpt), "--episodes", "12", "--deterministic",
+                     "--json", str(out)]) == 0
+        region[name] = json.loads(out.read_text())["actions"]["goThrough"]["region_success"]
+    capsys.readouterr()
+    assert region["broken"] <= 0.1 and region["correct"] >= region["broken"] + 0.3, region
