@@ -182,6 +182,25 @@ def polyline_length(points: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
 
+def arc_length_at(points: np.ndarray, xz: np.ndarray) -> float:
+    """Arc length (m) along the polyline (k, 2) of its point nearest ``xz`` (2,), projected onto
+    the segments, not only the vertices.
+
+    >>> arc_length_at(np.array([[0.0, 0.0], [4.0, 0.0]]), np.array([1.0, 0.5]))
+    1.0
+    >>> arc_length_at(np.array([[0.0, 0.0]]), np.array([1.0, 1.0]))
+    0.0
+    """
+    points = np.asarray(points, np.float64)
+    if len(points) < 2:
+        return 0.0
+    a, d = points[:-1], np.diff(points, axis=0)
+    lengths = np.linalg.norm(d, axis=1)
+    t = np.clip(np.einsum("ij,ij->i", np.asarray(xz, np.float64) - a, d) / np.maximum(lengths ** 2, 1e-18), 0.0, 1.0)
+    nearest = int(np.argmin(np.linalg.norm(a + t[:, None] * d - xz, axis=1)))
+    return float(lengths[:nearest].sum() + t[nearest] * lengths[nearest])
+
+
 # ---------------------------------------------------------------------------------------
 # Line of sight on a grid (compiled: a2data.lineofsight).
 

@@ -32,6 +32,7 @@ import numpy as np
 from .agent import quaternion_to_yaw
 from .errors import DatasetError
 from .navmap import NavMap
+from .paths import arc_length_at, polyline_length
 
 
 @dataclass(frozen=True)
@@ -66,15 +67,13 @@ class ActionPosedness:
 def beyond_landmark(path_xz: np.ndarray, landmark_xz: np.ndarray) -> float:
     """Arc length (m) of ``path_xz`` (n, 2) after its point nearest ``landmark_xz``.
 
-    >>> beyond_landmark(np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]), np.array([1.0, 0.1]))
-    2.0
+    >>> beyond_landmark(np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]), np.array([1.5, 0.1]))
+    1.5
     >>> beyond_landmark(np.zeros((1, 2)), np.zeros(2))
     0.0
     """
     path_xz = np.asarray(path_xz, np.float64)
-    steps = np.linalg.norm(np.diff(path_xz, axis=0), axis=1)
-    nearest = int(np.argmin(np.linalg.norm(path_xz - np.asarray(landmark_xz, np.float64), axis=1)))
-    return float(steps[nearest:].sum())
+    return polyline_length(path_xz) - arc_length_at(path_xz, np.asarray(landmark_xz, np.float64))
 
 
 def free_distance(navmap: NavMap, origin_xz: np.ndarray, yaws: np.ndarray, max_distance: float,

@@ -3,7 +3,10 @@
 A policy plays a fixed set of a dataset's episodes (the first ``episodes`` of
 each action, taken round-robin over scenes in episode-id order, so every scene
 is represented) in the simulator environments of :mod:`a2train.env`, and the
-metrics of :class:`a2train.reward.RewardTracker` are averaged per action.
+metrics of :class:`a2train.reward.RewardTracker` are averaged per action, with
+region success (:mod:`a2train.regions`: what the action means, beside point success's
+one end point). A probe navigator (:mod:`a2train.probe`) plays with the ``pose`` goal
+source: nothing is rendered.
 
 Policies: ``checkpoint`` (a trained navigator, sampling its actions with a seeded
 generator or taking the arg-max with ``deterministic``), and two references —

@@ -32,6 +32,7 @@ from typing import Callable
 import numpy as np
 
 from a2data.entrances import region_mask
+from a2data.paths import arc_length_at
 from a2data.errors import InputError
 
 #: Actions with a region rule (goTo has none).
@@ -89,7 +90,7 @@ class RegionTask:
 
 
 def travel_direction(path_xz: np.ndarray, landmark_xz: np.ndarray, arc: float) -> np.ndarray:
-    """(2,) unit direction of travel of a path (n, 2) at its point nearest ``landmark_xz``:
+    """(2,) unit direction of travel of a path (n, 2) at its point nearest ``landmark_xz`` (on its segments):
     the chord from ``arc`` metres of arc length before it to ``arc`` after (clipped at the ends).
 
     >>> travel_direction(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), np.array([1.0, 0.2]), 0.5).tolist()
@@ -99,7 +100,7 @@ def travel_direction(path_xz: np.ndarray, landmark_xz: np.ndarray, arc: float) -
     if len(path_xz) < 2:
         return np.zeros(2)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path_xz, axis=0), axis=1))])
-    here = s[int(np.argmin(np.linalg.norm(path_xz - landmark_xz, axis=1)))]
+    here = arc_length_at(path_xz, np.asarray(landmark_xz, np.float64))
     a = np.array([np.interp(here - arc, s, path_xz[:, k]) for k in range(2)])
     b = np.array([np.interp(here + arc, s, path_xz[:, k]) for k in range(2)])
     d = b - a

@@ -70,7 +70,7 @@ def heat_maps(matrix: dict, path: Path, title: str) -> None:
     import numpy as np
 
     names, actions = list(matrix["navigators"]), matrix["actions"]
-    fig, axes = plt.subplots(1, 2, figsize=(2.6 * len(actions) + 3, 0.7 * len(names) + 2.0))
+    fig, axes = plt.subplots(1, 2, figsize=(2.0 * len(actions) + 3, 0.6 * len(names) + 1.8))
     for ax, (key, label) in zip(axes, (("region_success", "region success"), ("success", "point success (1 m)"))):
         values = np.array([[matrix["navigators"][n]["actions"][a][key] for a in actions] for n in names])
         image = ax.imshow(values, cmap="viridis", vmin=0, vmax=1)
@@ -143,13 +143,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "action_probe")
     parser.add_argument("--tune", action="store_true", help="evaluate on dev houses (seeds 200-219), not manifests/val.txt")
-    parser.add_argument("--train-episodes", type=int, default=40, help="episodes per training house and action")
+    parser.add_argument("--train-episodes", type=int, default=30, help="episodes per training house and action")
     parser.add_argument("--val-episodes", type=int, default=20, help="episodes per evaluation house and action")
-    parser.add_argument("--vln-episodes", type=int, default=10, help="VLN episodes per evaluation house")
+    parser.add_argument("--vln-episodes", type=int, default=8, help="VLN episodes per evaluation house")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
-    parser.add_argument("--goto-bc-frames", type=int, default=60_000, help="expert frames of the goTo probe's BC")
-    parser.add_argument("--goto-dagger-frames", type=int, default=20_000, help="DAgger steps after the goTo BC")
-    parser.add_argument("--finetune-frames", type=int, default=20_000, help="DAgger steps of each probe from goTo")
+    parser.add_argument("--goto-bc-frames", type=int, default=100_000, help="expert frames of the goTo probe's BC")
+    parser.add_argument("--goto-dagger-frames", type=int, default=30_000, help="DAgger steps after the goTo BC")
+    parser.add_argument("--finetune-frames", type=int, default=15_000, help="DAgger steps of each probe from goTo")
     parser.add_argument("--lr", type=float, default=3e-3, help="BC learning rate of the goTo probe")
     parser.add_argument("--dagger-lr", type=float, default=1e-3, help="DAgger learning rate")
     parser.add_argument("--max-grad-norm", type=float, default=5.0, help="gradient-norm clip of BC and DAgger")
@@ -159,7 +159,7 @@ def main() -> None:
     parser.add_argument("--dagger-batch-episodes", type=int, default=8, help="DAgger episodes per gradient step")
     parser.add_argument("--dagger-updates", type=int, default=2, help="DAgger gradient steps per iteration")
     parser.add_argument("--num-envs", type=int, default=8, help="DAgger environments (in process: nothing is rendered)")
-    parser.add_argument("--eval-episodes", type=int, default=200, help="evaluation episodes per action")
+    parser.add_argument("--eval-episodes", type=int, default=150, help="evaluation episodes per action")
     parser.add_argument("--eval-envs", type=int, default=4)
     parser.add_argument("--m-s", type=int, default=100, help="VLN steps per sub-task")
     parser.add_argument("--m-e", type=int, default=500, help="VLN steps per episode")
