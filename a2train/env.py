@@ -544,7 +544,8 @@ class NavEnv:
         ``info``: ``key`` of the episode the action was taken in, ``collided``,
         ``dtg``/``atg`` after the action and, when ``done``, ``metrics`` (success,
         angle_success, spl, soft_spl, distance_to_goal, path_length, num_steps,
-        return). With ``auto_reset`` the observation of a done step is the next
+        return, and region_success: :mod:`a2train.regions`' rule of the action over the
+        episode's poses). With ``auto_reset`` the observation of a done step is the next
         episode's first. An exhausted environment returns zeros, done and
         ``exhausted: True``.
         """
