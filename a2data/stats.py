@@ -61,6 +61,8 @@ class StatsConfig:
     """Resolution of the PNGs."""
     progress: bool = True
     """Show a progress bar over the top-down maps (each loads its scene)."""
+    well_posedness: bool = True
+    """Add the well-posedness figures per action (:mod:`a2data.wellposed`; loads every scene's maps)."""
 
 
 @dataclass(frozen=True)
@@ -325,7 +327,12 @@ def _draw(dataset: Dataset, out: Path, config: StatsConfig, problems: list[str] 
                 raise
             problems.append(str(error))
     readme = out / README_NAME
-    readme.write_text(_markdown(dataset, figures, written), encoding="utf-8")
+    text = _markdown(dataset, figures, written)
+    if config.well_posedness:
+        from . import wellposed
+
+        text += "\n" + wellposed.markdown(wellposed.well_posedness(dataset, progress=config.progress, problems=problems))
+    readme.write_text(text, encoding="utf-8")
     written["README"] = readme
     return written
 

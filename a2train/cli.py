@@ -21,7 +21,8 @@ def _add_goal_arguments(parser: argparse.ArgumentParser, d: GoalConfig, from_che
     default = "default: what the checkpoint was trained with" if from_checkpoint else "default %(default)s"
     parser.add_argument("--goal-source", choices=GOAL_SOURCES, default=None if from_checkpoint else d.source,
                         help="clip: embeddings from `a2data embed`; learned: the goal image, encoded by the policy and "
-                             f"trained with it; pixels: random projection of the goal image (tests/dev) ({default})")
+                             "trained with it; pixels: random projection of the goal image (tests/dev); pose: the goal "
+                             f"image camera's pose, for probe navigators (nothing rendered) ({default})")
     parser.add_argument("--clip-model", default=d.clip_model, help="CLIP model of the stored embeddings (default: the only one)")
     parser.add_argument("--pixel-goal-dim", type=int, default=d.pixel_dim, metavar="D",
                         help="goal width with --goal-source pixels (default %(default)s)")
@@ -32,8 +33,8 @@ def _goal_config(args: argparse.Namespace, source: str | None = None) -> GoalCon
 
 
 def _finetune_parser(parser: argparse.ArgumentParser) -> None:
-    from a2train.finetune import ALGOS, FinetuneConfig
-    from a2train.policy import LEARNED_GOAL_ENCODERS, PRESETS
+    from a2train.finetune import ALGOS, PRESET_NAMES, FinetuneConfig
+    from a2train.policy import LEARNED_GOAL_ENCODERS
 
     d = FinetuneConfig(data=Path("."), action="goTo")
     parser.add_argument("--data", required=True, type=Path, metavar="PATH", help="dataset directory")
@@ -48,7 +49,9 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="environments per process (default %(default)s)")
     parser.add_argument("--in-process-envs", action="store_true", help="step the environments in this process (no workers)")
     parser.add_argument("--out", type=Path, default=d.out, metavar="runs/NAME", help="run directory (default %(default)s)")
-    parser.add_argument("--preset", choices=tuple(PRESETS), default=d.preset, help="architecture (default %(default)s)")
+    parser.add_argument("--preset", choices=PRESET_NAMES, default=d.preset,
+                        help="architecture: small, zson, or probe (a perception-free navigator on the known map and "
+                             "the goal's pose; needs --goal-source pose and --algo bc or dagger) (default %(default)s)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its newest checkpoint (same settings; without it a "
                              "folder holding a run is refused)")
@@ -65,6 +68,9 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bc-cache-frames", type=int, default=d.bc.cache_frames, metavar="N",
                         help="bc: rendered expert frames kept in memory between epochs (default %(default)s)")
     parser.add_argument("--no-inflection-weighting", action="store_true", help="plain cross-entropy in bc / dagger")
+    parser.add_argument("--max-grad-norm", type=float, default=None, metavar="G",
+                        help=f"bc / dagger: global gradient-norm clip (default: bc {d.bc.max_grad_norm:g}, dagger "
+                             f"{d.dagger.max_grad_norm:g}; a probe navigator from scratch learns faster with ~5)")
     parser.add_argument("--demonstration", choices=DEMONSTRATIONS, default=d.bc.demonstration,
                         help="bc: the expert actions to imitate, the episodes' recorded shortest paths or 'scan' "
                              "(turn on the spot until the goal is in view, then the expert) (default %(default)s)")
@@ -107,6 +113,8 @@ def _run_finetune(args: argparse.Namespace) -> int:
 
     lr = {"lr": args.lr} if args.lr is not None else {}
     batch = {"batch_episodes": args.bc_batch_episodes} if args.bc_batch_episodes is not None else {}
+    if args.max_grad_norm is not None:
+        batch["max_grad_norm"] = args.max_grad_norm
     config = FinetuneConfig(
         data=args.data, action=args.action, out=args.out, algo=args.algo, init=args.init, preset=args.preset,
         total_steps=args.total_steps, num_envs=args.num_envs, env_processes=not args.in_process_envs,

@@ -22,6 +22,14 @@ actions; each of its sub-tasks ends where it first comes within the expert's
 the chain sub-path by sub-path, :func:`a2data.expert.follow_paths`), so it succeeds on
 every sub-task; its SPL is below 1 because the reference path is longer than the
 shortest start–goal path.
+
+A probe navigator (:mod:`a2train.probe`, trained with
+``--goal-source pose``) is given the pose of its gold sub-task's goal image camera
+instead: the oracle-perception rows, which tell what the sub-task split and the
+navigators' actions are worth when seeing is perfect.
+
+Besides sub-task (point) success, each sub-task is scored by its action's region rule
+(:mod:`a2train.regions`, with the sub-task's own STOP): ``subtask_region_success``.
 """
 
 from __future__ import annotations
@@ -43,7 +51,9 @@ ROWS = ("random", "goto", "a2nav", "expert")
 DEFAULT_MAX_SUBTASK_STEPS = 100
 """m_s of our datasets and R2R (the paper's)."""
 REPORTED = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success", "path_length",
-            "steps")
+            "steps", "subtask_region_success")
+#: Per-sub-task metrics (lists per episode), averaged over all sub-tasks.
+PER_SUBTASK = ("subtask_success", "subtask_region_success")
 
 
 @dataclass(frozen=True)
@@ -93,6 +103,8 @@ class VLNEvalConfig:
     """Success radius (m) of the final goal (VLN-CE: 3 m)."""
     subtask_success_distance: float = 1.0
     """Radius (m) of per-sub-task success (the navigators' own success distance)."""
+    region_entrance_radius: float = 1.5
+    """exit / goThrough sub-tasks' region success: the stop lies within this distance (m) of an entrance."""
     llm_url: str | None = None
     """Chat-completions endpoint for ``--subtasks llm``."""
     llm_model: str | None = None
@@ -198,8 +210,8 @@ def summarise(per_episode: list[dict]) -> dict:
     mean ratio of path length to shortest path."""
     out: dict = {"episodes": len(per_episode)}
     for name in REPORTED:
-        if name == "subtask_success":
-            values = [v for e in per_episode for v in e["subtask_success"]]
+        if name in PER_SUBTASK:
+            values = [v for e in per_episode for v in e.get(name, ())]
         else:
             values = [e[name] for e in per_episode]
         mean, half = mean_interval(values)
@@ -226,8 +238,9 @@ def csr_line(name: str, value: float) -> str:
 
 def format_table(report: dict) -> str:
     """The rows as an aligned text table (mean ± 95 % half-width), with its legend."""
-    columns = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success")
-    heads = ("SR", "SPL", "NE (m)", "OSR", "nDTW", "SDTW", "sub-task SR")
+    columns = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success",
+               "subtask_region_success")
+    heads = ("SR", "SPL", "NE (m)", "OSR", "nDTW", "SDTW", "sub-task SR", "sub-task regSR")
     lines = [f"{'row':<8} {'n':>4} " + " ".join(f"{h:>14}" for h in heads)]
     for row, summary in report["rows"].items():
         cells = [f"{summary[c]:.3f}±{summary[c + '_ci95']:.3f}" for c in columns]
@@ -339,7 +352,7 @@ class VLNEvaluator:
         if self.benchmark is not None and self.config.goal == "image" and ({"goto", "a2nav"} & set(self.config.rows)):
             raise InputError(f"{self.config.vlnce}: VLN-CE episodes carry no goal images; use --goal text "
                              f"(CLIP text of each landmark, the paper's zero-shot setting)")
-        sizes = {p.cfg.image_size for p, _ in self.policies.values()}
+        sizes = {p.cfg.image_size for p, _ in self.policies.values() if p.cfg.image_size is not None}  # probes see none
         if len(sizes) > 1:
             raise InputError(f"--navigator: the checkpoints see images of different sizes {sorted(sizes)}")
         self.image_size = sizes.pop() if sizes else 32
@@ -357,9 +370,15 @@ class VLNEvaluator:
             policy.to(self.config.device).eval()
             goal = ckpt.goal
             source = self.config.goal_source or goal.get("source", "clip")
-            if source not in ("clip", "pixels", "learned"):
+            if source not in ("clip", "pixels", "learned", "pose"):
                 raise InputError(f"--navigator {action}={path}: unknown goal source {source!r} "
-                                 f"(clip, pixels or learned)")
+                                 f"(clip, pixels, learned or pose)")
+            if (source == "pose") != hasattr(policy.cfg, "view"):
+                raise InputError(f"--navigator {action}={path}: goal source 'pose' is for probe navigators, and a "
+                                 f"probe navigator takes only that (got {source!r})")
+            if source == "pose" and self.config.goal == "text":
+                raise InputError(f"--navigator {action}={path}: a probe navigator takes its sub-task's goal pose "
+                                 f"(oracle perception), not CLIP text goals: use --goal image")
             if source == "learned" and self.config.goal == "text":
                 raise InputError(f"--navigator {action}={path}: the navigator encodes goal images itself "
                                  f"(--goal-source learned), so it cannot take CLIP text goals: use --goal image")
@@ -387,6 +406,14 @@ class VLNEvaluator:
             if subtask.landmark not in self._text_vectors:  # landmarks repeat across episodes and rows
                 self._text_vectors[subtask.landmark] = self._text.embed([subtask.landmark])[0]
             vector = self._text_vectors[subtask.landmark]
+        elif action_source["source"] == "pose":  # oracle perception: where the goal image was taken
+            from a2data.agent import quaternion_to_yaw
+
+            if gold_subtask is None:  # a parsed sub-task beyond the gold ones: no pose to give
+                return np.zeros(3, np.float32)
+
+            position = gold_subtask.goal_image_position
+            return np.array([position[0], position[2], quaternion_to_yaw(gold_subtask.goal_image_rotation)], np.float32)
         elif action_source["source"] == "learned":  # the goal image itself, at the view's size
             from a2data.images import decode_png
             from a2train.env import goal_image_observation
@@ -474,7 +501,7 @@ class VLNEvaluator:
         from a2data.agent import quaternion_to_yaw
         from a2data.sim import Simulator
 
-        from .executor import END_STOP, ActionAwareAgent, PolicyNavigator, RandomNavigator, Trajectory
+        from .executor import END_STOP, ActionAwareAgent, PolicyNavigator, ProbeNavigator, RandomNavigator, Trajectory
 
         episode = record.episode
         scene = self.scene(episode.scene_id)
@@ -498,12 +525,15 @@ class VLNEvaluator:
                                     [int(k) for k in steps], [(int(e), END_STOP) for e in ends], True)
             return trajectory, list(record.subtasks), list(range(len(record.subtasks)))
         subtasks, gold_index = self.subtasks_of(record)
+        chosen = {} if row == "random" else self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
+        seeing = any(s["source"] != "pose" for _, s in chosen.values())  # else nothing needs rendering
+        sim = Simulator(navmap, self.agent, scene.renderer if seeing else None, pathfinder)
         if row == "random":
             navigators = {"goTo": RandomNavigator(seed)}
         else:
-            chosen = self.policies if row == "a2nav" else {"goTo": self.policies["goTo"]}
-            navigators = {a: PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
-                          for a, (p, _) in chosen.items()}
+            navigators = {a: ProbeNavigator(p, sim, self.config.device, self.config.deterministic, seed)
+                          if s["source"] == "pose" else PolicyNavigator(p, self.config.device, self.config.deterministic, seed)
+                          for a, (p, s) in chosen.items()}
         agent = ActionAwareAgent(navigators, "goTo", self.m_s, self.config.m_e)
         sources = {a: s for a, (_, s) in self.policies.items()}
         goals = []
@@ -511,7 +541,6 @@ class VLNEvaluator:
             gold = record.subtasks[gold_index[k]] if k < len(gold_index) else None
             source = sources.get(subtask.action if row == "a2nav" else "goTo", sources.get("goTo"))
             goals.append(self.goal_vector(source, subtask, gold) if source else np.zeros(1, np.float32))
-        sim = Simulator(navmap, self.agent, scene.renderer if row != "random" else None, pathfinder)
         trajectory = agent.run(sim, episode.start_position, start_yaw, [s.action for s in subtasks], goals)
         return trajectory, subtasks, gold_index
 
@@ -538,7 +567,40 @@ class VLNEvaluator:
         except ValueError as e:
             raise DatasetError(f"{self.config.vlnce or self.config.episodes}: episode {key[0]}/{key[1]}: {e}") from None
         types = [subtask_type(record.subtasks[g].action, record.subtasks[g].kind) for g in gold_index]
-        return {"key": key, **metrics.as_dict(), "shortest": shortest, "subtask_types": types}
+        regions = self.subtask_region_success(record, trajectory, subtasks, gold_index) if self.dataset is not None else []
+        return {"key": key, **metrics.as_dict(), "shortest": shortest, "subtask_types": types,
+                "subtask_region_success": regions}
+
+    def subtask_region_success(self, record, trajectory, subtasks, gold_index) -> list[float]:
+        """Per sub-task (of the gold sub-tasks' count), whether the agent met its action's region rule
+        (:mod:`a2train.regions`) over the steps the sub-task ran, ending with its own STOP; goTo and
+        sub-tasks never started count their point success and failure. The rule's region and landmark
+        are those of the gold sub-task it took its goal from. Episodes of a dataset only: a VLN-CE
+        file holds no sub-task paths or regions to judge them by (its rows report nan)."""
+        from a2train.regions import RegionConfig, region_success, region_task
+
+        from .executor import END_STOP
+
+        episode = record.episode
+        maps = self.dataset.scene_maps(episode.scene_id)
+        navmap = next(m for m in maps.navmaps if m.level == episode.level)
+        xz = np.asarray(trajectory.positions)[:, [0, 2]]
+        out, start = [], 0
+        for k, (end, why) in enumerate(trajectory.ends[:len(record.subtasks)]):
+            gold = record.subtasks[gold_index[k]] if k < len(gold_index) else record.subtasks[-1]
+            action = subtasks[k].action if k < len(subtasks) else gold.action
+            regionless = action in ("goInto", "goThrough", "exit") and gold.region_id < 0  # a parsed action on an object
+            task = None if regionless else region_task(
+                action, gold.region_id, episode.level, gold.goal_image_position[[0, 2]],
+                episode.path[gold.path_start:gold.path_end + 1, [0, 2]], maps.scene, navmap, lambda: maps.entrances,
+                RegionConfig(entrance_radius=self.config.region_entrance_radius))
+            if task is None:
+                point = float(np.linalg.norm(xz[end] - gold.goal_position[[0, 2]])) <= self.config.subtask_success_distance
+                out.append(float(point))
+            else:
+                out.append(float(region_success(task, xz[start:end + 1], why == END_STOP)))
+            start = end
+        return out + [0.0] * (len(record.subtasks) - len(out))
 
     def evaluate(self) -> dict:
         from tqdm import tqdm
