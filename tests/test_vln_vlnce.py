@@ -68,7 +68,10 @@ def test_the_round_trip_gives_the_same_per_episode_results(dataset, exported, tm
     for row in common["rows"]:
         a, b = ours["per_episode"][row], theirs["per_episode"][row]
         assert len(a) == len(b) == 2
-        assert a == b, row
+        # region success needs the dataset's sub-task paths and regions, which a VLN-CE file lacks
+        assert all(e["subtask_region_success"] == [] for e in b)
+        strip = lambda episodes: [{k: v for k, v in e.items() if k != "subtask_region_success"} for e in episodes]
+        assert strip(a) == strip(b), row
     assert theirs["rows"]["expert"]["ndtw"] == 1.0 and theirs["rows"]["expert"]["subtask_success"] == 1.0
     # and through the CLI, with the paper's R2R m_s by default
     capsys.readouterr()

@@ -243,7 +243,8 @@ def format_table(report: dict) -> str:
     heads = ("SR", "SPL", "NE (m)", "OSR", "nDTW", "SDTW", "sub-task SR", "sub-task regSR")
     lines = [f"{'row':<8} {'n':>4} " + " ".join(f"{h:>14}" for h in heads)]
     for row, summary in report["rows"].items():
-        cells = [f"{summary[c]:.3f}±{summary[c + '_ci95']:.3f}" for c in columns]
+        # a report saved before a metric existed shows '–' there
+        cells = [f"{summary[c]:.3f}±{summary[c + '_ci95']:.3f}" if c in summary else "–" for c in columns]
         lines.append(f"{row:<8} {summary['episodes']:>4} " + " ".join(f"{c:>14}" for c in cells))
     lines.append(CI_LEGEND)
     expert = report["rows"].get("expert")
