@@ -20,8 +20,9 @@ GOOD = {"subtasks": [["exit", "bedroom"], ["goPast", "couch"], ["goTo", "fridge"
 class ChatServer:
     """Answers POST /v1/chat/completions from a script: one step per request, the last one repeats.
 
-    A step is ``("answer", content)``, ``("status", code)``, ``("sleep", seconds)`` or ``("drip",
-    seconds)``: a good answer sent one byte every ``seconds``.
+    A step is ``("answer", content)``, ``("status", code)``, ``("sleep", seconds)``, ``("drip",
+    seconds)``: a good answer sent one byte every ``seconds``, or ``("drip_headers", seconds)``:
+    its status line and headers sent so.
     """
 
     def __init__(self, steps):
@@ -45,7 +46,8 @@ class ChatServer:
                     time.sleep(value)
                     kind, value = "answer", json.dumps(GOOD)
                 drip = value if kind == "drip" else None
-                if kind == "drip":
+                drip_headers = value if kind == "drip_headers" else None
+                if kind in ("drip", "drip_headers"):
                     value = json.dumps(GOOD)
                 if kind == "status":
                     self.send_response(value)
@@ -57,6 +59,15 @@ class ChatServer:
                                       "message": {"role": "assistant", "content": value}}]}
                 data = json.dumps(reply).encode()
                 try:
+                    if drip_headers is not None:
+                        head = (f"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n"
+                                f"Content-Length: {len(data)}\r\n\r\n").encode()
+                        for i in range(len(head)):
+                            self.wfile.write(head[i:i + 1])
+                            self.wfile.flush()
+                            time.sleep(drip_headers)
+                        self.wfile.write(data)
+                        return
                     self.send_response(200)
                     self.send_header("Content-Type", "application/json")
                     self.send_header("Content-Length", str(len(data)))
@@ -218,6 +229,14 @@ def test_invented_actions_mapped_with_a_clip_text_tower(tmp_path):
 
 def test_a_server_that_drips_is_bounded_by_the_whole_request_timeout(tmp_path):
     with ChatServer([("drip", 0.05)]) as server:      # each byte well inside the timeout, the reply not
+        started = time.monotonic()
+        with pytest.raises(LLMError, match=r"no answer within 0.5 s, after 1 attempts"):
+            _parser(server, tmp_path, timeout_s=0.5, retries=0, cache_dir=None).parse(INSTRUCTION)
+        assert time.monotonic() - started < 3
+
+
+def test_a_server_that_drips_its_headers_is_bounded_by_the_whole_request_timeout(tmp_path):
+    with ChatServer([("drip_headers", 0.05)]) as server:  # the status line alone takes ~0.8 s
         started = time.monotonic()
         with pytest.raises(LLMError, match=r"no answer within 0.5 s, after 1 attempts"):
             _parser(server, tmp_path, timeout_s=0.5, retries=0, cache_dir=None).parse(INSTRUCTION)

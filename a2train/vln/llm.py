@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import socket
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -174,6 +175,24 @@ def _locate(instruction: str, landmark: str, start: int) -> tuple[int, int] | No
     return None
 
 
+def _read_reply(request, timeout_s: float, deadline: float) -> bytes:
+    """The whole reply body of ``request``: each read within ``timeout_s``, all of it by
+    ``deadline`` (:func:`time.monotonic`) and at most :data:`MAX_REPLY_BYTES`."""
+    chunks, size = [], 0
+    with urllib.request.urlopen(request, timeout=timeout_s) as response:
+        while True:
+            if time.monotonic() > deadline:
+                raise TimeoutError("request took longer than timeout_s")
+            chunk = response.read1(1 << 16)
+            if not chunk:
+                break
+            size += len(chunk)
+            if size > MAX_REPLY_BYTES:
+                raise ValueError(f"reply longer than {MAX_REPLY_BYTES} bytes")
+            chunks.append(chunk)
+    return b"".join(chunks)
+
+
 class LLMParser:
     """Parses instructions with a chat-completions endpoint (see the module doc)."""
 
@@ -232,22 +251,28 @@ class LLMParser:
         request = urllib.request.Request(_endpoint(self.config.url), data=body, headers=headers, method="POST")
         self.requests_sent += 1
         # timeout_s bounds the whole request, not each read: a server that drips one byte a
-        # second would otherwise keep every read inside a per-read timeout for ever
+        # second, in its headers or its body, would otherwise keep every read inside a
+        # per-read timeout for ever. urllib offers no socket to close while it reads the
+        # headers, so the request runs in a thread that is given up at the deadline (it ends
+        # at its own next read timeout, or when the server closes).
         deadline = time.monotonic() + self.config.timeout_s
-        chunks, size = [], 0
-        with urllib.request.urlopen(request, timeout=self.config.timeout_s) as response:
-            while True:
-                if time.monotonic() > deadline:
-                    raise TimeoutError("request took longer than timeout_s")
-                chunk = response.read1(1 << 16)
-                if not chunk:
-                    break
-                size += len(chunk)
-                if size > MAX_REPLY_BYTES:
-                    raise ValueError(f"reply longer than {MAX_REPLY_BYTES} bytes")
-                chunks.append(chunk)
+        outcome: dict = {}
+
+        def fetch() -> None:
+            try:
+                outcome["body"] = _read_reply(request, self.config.timeout_s, deadline)
+            except BaseException as error:  # handed to the caller's thread below
+                outcome["error"] = error
+
+        worker = threading.Thread(target=fetch, name="llm-request", daemon=True)
+        worker.start()
+        worker.join(self.config.timeout_s)
+        if worker.is_alive():
+            raise TimeoutError("request took longer than timeout_s")
+        if "error" in outcome:
+            raise outcome["error"]
         try:
-            reply = json.loads(b"".join(chunks).decode("utf-8"))
+            reply = json.loads(outcome["body"].decode("utf-8"))
         except RecursionError:
             raise ValueError("reply JSON nested too deep") from None
         try:
