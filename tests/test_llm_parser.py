@@ -204,3 +204,29 @@ def test_invented_actions_mapped_with_a_clip_text_tower(tmp_path):
     with ChatServer([("answer", json.dumps({"subtasks": [["go_upstairs", "stairs"]]}))]) as server:
         parser = LLMParser(LLMConfig(url=server.url, cache_dir=None), mapper=mapper)
         assert parser.parse_detailed("Go up the stairs.").mappings == [m]
+
+
+def test_no_server_fails_at_once_and_keeps_the_earlier_output(tmp_path, capsys):
+    """Connection refused is not retried (nothing listens: waiting will not help), and a
+    file parse stops with one error (exit 2) instead of replacing a good output with error lines."""
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        url = f"http://127.0.0.1:{s.getsockname()[1]}/v1"
+    waits = []
+    parser = LLMParser(LLMConfig(url=url, retries=3, cache_dir=None), sleep=waits.append)
+    with pytest.raises(LLMError, match="cannot connect .*is the server running"):
+        parser.parse(INSTRUCTION)
+    assert waits == [] and parser.requests_sent == 1
+    src = tmp_path / "r2r.json"
+    src.write_text(json.dumps([{"path_id": 4, "instructions": [INSTRUCTION, "Walk past the couch."]}]))
+    out = tmp_path / "parsed.jsonl"
+    assert main(["parse", "--r2r", str(src), "--out", str(out), "--no-progress"]) == 0  # rules: a good file
+    good = out.read_text()
+    capsys.readouterr()
+    code = main(["parse", "--r2r", str(src), "--out", str(out), "--no-progress", "--parser", "llm", "--llm-url", url,
+                 "--no-llm-cache"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("error:") == 1 and "Traceback" not in err and "cannot connect" in err
+    assert out.read_text() == good and sorted(p.name for p in tmp_path.iterdir()) == ["parsed.jsonl", "r2r.json"]

@@ -61,6 +61,11 @@ class LLMError(InputError):
     """The endpoint gave no valid answer (after the retries): names the URL and what went wrong."""
 
 
+class LLMUnreachable(LLMError):
+    """Nothing answers at the URL (connection refused, unknown host): not retried, and a file
+    parse stops at once rather than writing an error line per instruction."""
+
+
 @dataclass(frozen=True)
 class LLMConfig:
     """How to reach the chat-completions endpoint and how patient to be."""
@@ -231,6 +236,9 @@ class LLMParser:
                 continue
             except (urllib.error.URLError, socket.timeout, TimeoutError, ConnectionError) as e:
                 reason = getattr(e, "reason", e)
+                if isinstance(reason, (ConnectionRefusedError, socket.gaierror)):  # no server: waiting will not help
+                    raise LLMUnreachable(f"{url}: cannot connect ({reason}); is the server running? "
+                                         f"(--llm-url; --parser rules needs none)") from None
                 problem = f"no answer within {self.config.timeout_s:g} s" if isinstance(
                     reason, (socket.timeout, TimeoutError)) else f"cannot connect ({reason})"
                 continue

@@ -18,6 +18,7 @@ from typing import Callable, Iterator
 
 from a2data.errors import InputError
 
+from .llm import LLMUnreachable
 from .parsing import Parser, check_instruction
 
 MAX_REPORTED_PROBLEMS = 10
@@ -102,6 +103,8 @@ def _lines(instructions: list[R2RInstruction], parser: Parser, max_words: int,
                 subtasks = parser.parse(item.instruction)
             record["subtasks"] = [s.to_dict() for s in subtasks]
             ok = True
+        except LLMUnreachable:
+            raise  # the whole file would fail: stop, and leave --out as it was
         except InputError as e:
             record["subtasks"] = []
             record["error"] = str(e)
