@@ -21,6 +21,7 @@ import numpy as np
 from a2data.errors import InputError
 from a2data.jsontypes import to_json
 from a2data.reader import open_dataset
+from a2train.checkpoint import CHECKPOINT_DIR
 from a2train.env import EnvConfig, GoalConfig, goal_dim, make_vec_env
 
 POLICIES = ("checkpoint", "random", "expert")
@@ -169,11 +170,24 @@ def evaluate(config: EvalConfig) -> dict:
     return report
 
 
+def run_name(checkpoint: str | Path) -> str:
+    """What a checkpoint is called in a table: its run folder (``runs/goTo/checkpoints/ckpt-000010.pt``
+    → ``goTo``), or the file name of a checkpoint outside a run.
+
+    >>> run_name("runs/goTo/checkpoints/ckpt-000010.pt"), run_name("zson.pth")
+    ('goTo', 'zson.pth')
+    """
+    path = Path(checkpoint)
+    return path.parent.parent.name if path.parent.name == CHECKPOINT_DIR and path.parent.parent.name else path.name
+
+
 def format_table(report: dict) -> str:
-    """Plain-text table: one row per action."""
-    name = report["policy"] if report["policy"] != "checkpoint" else Path(report["checkpoint"]).name
-    lines = [f"{'policy':<22} {'action':<10} {'episodes':>8} {'SR':>6} {'SPL':>6} {'angleSR':>8} {'DTG(m)':>7}"]
+    """Plain-text table: one row per action (soft SPL: SPL with success replaced by progress
+    towards the goal, so a near miss counts)."""
+    name = report["policy"] if report["policy"] != "checkpoint" else run_name(report["checkpoint"])
+    lines = [f"{'policy':<22} {'action':<10} {'episodes':>8} {'SR':>6} {'SPL':>6} {'softSPL':>8} {'angleSR':>8} "
+             f"{'DTG(m)':>7}"]
     for action, m in report["actions"].items():
         lines.append(f"{name:<22} {action:<10} {m['episodes']:>8d} {m['success']:>6.3f} {m['spl']:>6.3f} "
-                     f"{m['angle_success']:>8.3f} {m['distance_to_goal']:>7.2f}")
+                     f"{m['soft_spl']:>8.3f} {m['angle_success']:>8.3f} {m['distance_to_goal']:>7.2f}")
     return "\n".join(lines)

@@ -144,13 +144,13 @@ def matrix_rows(matrix: dict) -> list[dict]:
 
 def format_matrix(matrix: dict) -> str:
     """Plain-text table: a row per navigator, a column per action; cells
-    ``SR [95 % interval] SPL angleSR``."""
+    ``SR [95 % interval] SPL softSPL angleSR``."""
     actions = matrix["actions"]
-    width = 27
+    width = 33
     names = list(matrix["navigators"])
     first = max([len("navigator"), *map(len, names)])
     header = f"{'navigator':<{first}} " + " ".join(f"{a:^{width}}" for a in actions)
-    sub = f"{'':<{first}} " + " ".join(f"{'SR [95% CI]':<15} {'SPL':>5} {'aSR':>5}".ljust(width) for _ in actions)
+    sub = f"{'':<{first}} " + " ".join(f"{'SR [95% CI]':<15} {'SPL':>5} {'sSPL':>5} {'aSR':>5}".ljust(width) for _ in actions)
     lines = [header, sub]
     for name in names:
         cells = []
@@ -160,10 +160,10 @@ def format_matrix(matrix: dict) -> str:
                 cells.append(f"{'-':^{width}}")
                 continue
             sr = f"{m['success']:.2f} [{m['success_low']:.2f},{m['success_high']:.2f}]"
-            cells.append(f"{sr:<15} {m['spl']:>5.2f} {m['angle_success']:>5.2f}".ljust(width))
+            cells.append(f"{sr:<15} {m['spl']:>5.2f} {m['soft_spl']:>5.2f} {m['angle_success']:>5.2f}".ljust(width))
         lines.append(f"{name:<{first}} " + " ".join(cells))
     counts = sorted({m["episodes"] for row in matrix["navigators"].values() for m in row["actions"].values()})
     split = f", split {matrix['split']}" if matrix["split"] else ""
     lines.append(f"({'/'.join(map(str, counts))} episodes per action{split}; SR with its 95 % Wilson interval, "
-                 f"SPL, angle SR)")
+                 f"SPL, soft SPL, angle SR)")
     return "\n".join(lines)
