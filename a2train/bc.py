@@ -205,7 +205,10 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
     # render the first epoch's episodes scene by scene into the cache: in shuffled order
     # nearly every episode would load its scene anew (an environment keeps two)
     first = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
+    needed = -(-(config.total_steps - run.step) // run.ranks.world)  # frames this rank still trains on
     for key in sorted(keys[i] for i in first[mine_slice]):
+        if cached_frames >= needed:  # a short run renders no more than it trains on; later batches render as they go
+            break
         item = simulator.expert_frames(key, cfg.demonstration)
         if cached_frames + len(item.actions) > cfg.cache_frames:
             break

@@ -125,10 +125,30 @@ def _run_finetune(args: argparse.Namespace) -> int:
     )
     if args.no_augment:
         config = replace(config, augment=None)
-    path = finetune(config)
+    summaries: list[dict] = []
+    path = finetune(config, summaries.append)
     if path is not None:
         print(f"a2train finetune: checkpoint {path}")
+    for summary in summaries:
+        print(finetune_summary(config, summary))
     return 0
+
+
+def finetune_summary(config, summary: dict) -> str:
+    """The lines ``finetune`` ends with: time, steps and speed, the last logged numbers, and
+    the command that evaluates the run."""
+    from a2data.humanize import format_duration
+
+    unit = "expert frames" if config.algo == "bc" else "steps"
+    last = [f"{name} {summary[key]:.3f}" for key, name in (("loss", "loss"), ("accuracy", "accuracy"),
+                                                           ("success", "success"), ("spl", "SPL"))
+            if key in summary and summary[key] == summary[key]]  # NaN: no episode finished
+    split = f" --split {config.split}" if config.split else ""
+    return (f"done in {format_duration(summary['seconds'])}: {summary['steps']:,} {unit} in {summary['update']} updates, "
+            f"{summary['steps_per_s']:,.1f} {unit}/s after set-up"
+            + (f"; last logged update: {', '.join(last)}" if last else "") + "\n"
+            f"  next: a2train eval --checkpoint {config.out} --data {config.data} --action {config.action}{split} "
+            f"--episodes 50   # or --data a build of held-out houses (manifests/val.txt)")
 
 
 def _eval_parser(parser: argparse.ArgumentParser) -> None:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import torch
 from torch import distributed as distrib
@@ -146,8 +147,9 @@ class FinetuneConfig:
 # --------------------------------------------------------------------------- the run
 
 
-def finetune(config: FinetuneConfig) -> Path | None:
-    """Train; returns the last checkpoint written (rank 0; None elsewhere)."""
+def finetune(config: FinetuneConfig, report: Callable[[dict], None] | None = None) -> Path | None:
+    """Train; returns the last checkpoint written (rank 0; None elsewhere). ``report`` (rank 0)
+    gets :meth:`Run.summary` at the end: time, steps, speed and the last loss / accuracy."""
     ranks, device = init_distributed(config.device)
     try:
         train, stats = TRAINERS[config.algo]
@@ -155,7 +157,10 @@ def finetune(config: FinetuneConfig) -> Path | None:
             stats = (*stats, GOAL_POSE_STAT)
         run = Run(config, ranks, device, stats)
         try:
-            return run.finish(train(run))
+            path = run.finish(train(run))
+            if report is not None and ranks.main:
+                report(run.summary())
+            return path
         finally:
             run.close()
     finally:

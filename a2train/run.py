@@ -81,8 +81,12 @@ RESUMABLE_CHANGES = ("total_steps", "resume", "progress", "checkpoint_interval",
                      "env_processes", "debug_rank_hashes", "out")
 METRICS_FILE = "metrics.csv"
 CONFIG_FILE = "config.json"
-#: Seconds of training after which the time the whole run needs is estimated (once).
+#: Seconds of training after which the time the whole run needs is estimated (once). The clock
+#: starts at the first update, so set-up (BC renders its first epoch's frames before it) is not
+#: taken for training speed.
 ESTIMATE_AFTER_S = 10.0
+#: Updates after the first one the estimate waits for at least.
+ESTIMATE_AFTER_UPDATES = 2
 
 
 def _flat(d: dict, prefix: str = "") -> dict:
@@ -276,6 +280,8 @@ class Run:
                         desc=f"{config.algo} {config.action}")
         self.last_path: Path | None = None
         self.started, self.start_step = time.perf_counter(), self.step
+        self._first_update: tuple[float, int, int] | None = None  # (time, step, update) at the first update
+        self.last_row: dict = {}
 
     @property
     def done(self) -> bool:
@@ -286,13 +292,19 @@ class Run:
         self.step += steps
         self.update += 1
         self.bar.update(steps)
-        elapsed = time.perf_counter() - self.started
-        if not self._estimated and elapsed >= ESTIMATE_AFTER_S and self.ranks.main and not self.done:
+        now = time.perf_counter()
+        if self._first_update is None:
+            self._first_update = (now, self.step, self.update)
+            return
+        since, first_step, first_update = self._first_update
+        if (not self._estimated and now - since >= ESTIMATE_AFTER_S and self.update - first_update >= ESTIMATE_AFTER_UPDATES
+                and self.ranks.main and not self.done):
             self._estimated = True
-            rate = (self.step - self.start_step) / elapsed
+            rate = (self.step - first_step) / (now - since)
             left = (self.config.total_steps - self.step) / max(rate, 1e-9)
-            self.bar.write(f"a2train finetune: {rate:,.0f} steps/s so far; the {self.config.total_steps:,} of "
-                           f"--total-steps need ≈ {format_duration(left)} more at this speed", file=sys.stderr)
+            self.bar.write(f"a2train finetune: {rate:,.0f} steps/s since the first update "
+                           f"(set-up took {format_duration(since - self.started)}); the {self.config.total_steps:,} "
+                           f"of --total-steps need ≈ {format_duration(left)} more at this speed", file=sys.stderr)
 
     def log_due(self) -> bool:
         return self.update % self.config.log_interval == 0
@@ -300,6 +312,7 @@ class Run:
     def log(self, row: dict, **postfix: str) -> None:
         """Write a metrics row (update, step, time and speed added) and show ``postfix`` on the bar."""
         elapsed = time.perf_counter() - self.started
+        self.last_row = {**row, "update": self.update, "step": self.step}
         self._log.write({**row, "update": self.update, "step": self.step, "time_s": round(elapsed, 2),
                          "steps_per_s": (self.step - self.start_step) / elapsed})
         if postfix:
@@ -323,6 +336,17 @@ class Run:
             self.config.out.mkdir(parents=True, exist_ok=True)
             (self.config.out / f"rank-{self.ranks.rank}.sha256").write_text(weights_sha256(self.policy) + "\n")
         return self.last_path
+
+    def summary(self) -> dict:
+        """What the run did: ``seconds`` (set-up included), ``steps`` and ``updates`` trained now,
+        ``steps_per_s`` (since the first update) and the last logged row's numbers (``loss``,
+        ``accuracy`` for imitation; ``success``, ``spl`` for PPO)."""
+        now = time.perf_counter()
+        since, first_step, _ = self._first_update or (now, self.step, self.update)
+        rate = (self.step - first_step) / (now - since) if now > since else float("nan")
+        kept = {k: v for k, v in self.last_row.items() if isinstance(v, (int, float))}
+        return {**kept, "seconds": now - self.started, "steps": self.step - self.start_step, "update": self.update,
+                "steps_per_s": rate}
 
     def close(self) -> None:
         self.bar.close()

@@ -201,3 +201,33 @@ def test_every_flag_says_what_it_does_and_its_default(capsys):
     with pytest.raises(SystemExit) as done:
         main(["--version"])
     assert done.value.code == 0 and capsys.readouterr().out.startswith("a2train ")
+
+
+def test_bc_ends_with_a_summary_and_the_eval_command(dataset, tmp_path, capsys):
+    run = tmp_path / "bc-summary"
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--bc-batch-episodes", "4",
+                 "--total-steps", "60", "--out", str(run), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert f"a2train finetune: checkpoint {run}/checkpoints/" in out
+    assert "done in " in out and " expert frames in " in out and "expert frames/s after set-up" in out
+    assert "last logged update: loss " in out and ", accuracy " in out
+    assert f"next: a2train eval --checkpoint {run} --data {dataset} --action goTo --episodes 50" in out
+
+
+def test_the_time_estimate_leaves_set_up_out(monkeypatch, capsys):
+    """BC renders its first epoch before the first update: the estimate's clock starts there,
+    so a long set-up does not make the rest look slow."""
+    import a2train.run as run_module
+
+    clock = [0.0]
+    monkeypatch.setattr(run_module.time, "perf_counter", lambda: clock[0])
+    written = []
+    fake = SimpleNamespace(step=0, update=0, started=0.0, _first_update=None, _estimated=False, done=False,
+                           ranks=SimpleNamespace(main=True), config=SimpleNamespace(total_steps=10_000),
+                           bar=SimpleNamespace(update=lambda n: None, write=lambda text, file=None: written.append(text)))
+    clock[0] = 60.0  # a minute of rendering, then 100 frames per update, one update a second
+    for _ in range(12):
+        run_module.Run.advance(fake, 100)
+        clock[0] += 1.0
+    assert len(written) == 1 and "100 steps/s since the first update (set-up took 60 s)" in written[0]
+    assert "need ≈ 89 s more" in written[0]
