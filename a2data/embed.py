@@ -113,7 +113,7 @@ class EmbedConfig:
         if self.weights is not None:
             object.__setattr__(self, "weights", Path(self.weights))
             if not self.weights.is_file():
-                raise InputError(f"--clip-weights {self.weights}: no such file")
+                raise InputError(missing_weights_file(self.weights))
 
 
 @dataclass(frozen=True)
@@ -165,6 +165,20 @@ def _cached_weights(clip_model: str, tag: str, cache_dir: Path | None) -> Path |
     return None
 
 
+CLIP_WEIGHTS_FILE = "weights/RN50-openai/open_clip_pytorch_model.bin"
+"""Where the README's Weights section puts ZSON's CLIP (RN50, OpenAI's weights)."""
+CLIP_WEIGHTS_FETCH = ("python -c \"from huggingface_hub import hf_hub_download as get; "
+                      "print(get('timm/resnet50_clip.openai', 'open_clip_pytorch_model.bin', local_dir='weights/RN50-openai'))\"")
+"""One command that downloads it there on a machine with internet access."""
+
+
+def missing_weights_file(path: Path | str, flag: str = "--clip-weights") -> str:
+    """The error for a weights file that is not there: what it is and how to get it."""
+    return (f"{flag} {path}: no such file. ZSON's CLIP (RN50, OpenAI's weights) is fetched on a machine with internet "
+            f"access with `{CLIP_WEIGHTS_FETCH}` (it writes {CLIP_WEIGHTS_FILE}); copy it here and pass its path "
+            f"(README: Weights). --clip-pretrained none gives random weights (tests only)")
+
+
 def _missing_weights_message(clip_model: str, tag: str) -> str:
     import open_clip
 
@@ -194,6 +208,8 @@ def load_clip(clip_model: str, weights: Path | None = None, pretrained: str | No
     kwargs: dict[str, Any] = {}
     if weights is not None:
         path = Path(weights)
+        if not path.is_file():
+            raise InputError(missing_weights_file(path))
         meta = {"source": "file", "path": str(path), "sha256": sha256_file(path)}
         source: str | None = str(path)
     elif (pretrained or DEFAULT_PRETRAINED).lower() == RANDOM_WEIGHTS:

@@ -143,3 +143,25 @@ def test_scene_limits_the_shards_and_the_start_prints_an_estimate(tmp_path, caps
 def test_importing_a2data_embed_does_not_import_torch():
     code = "import sys, a2data, a2data.embed, a2data.cli.embed; assert 'torch' not in sys.modules, 'torch imported'"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_every_command_with_a_missing_weights_file_says_how_to_get_it(dataset, tmp_path, capsys):
+    """No FileNotFoundError traceback: the one error line names the file and the fetch command."""
+    from a2data.cli import main as a2data_main
+    from a2data.embed import CLIP_WEIGHTS_FETCH
+    from a2train.cli import main as a2train_main
+
+    missing = tmp_path / "RN50-openai.pt"
+    with pytest.raises(InputError, match="no such file"):
+        load_clip("RN50", weights=missing)
+    for main, argv in (
+            (a2data_main, ["embed", str(dataset), "--clip-weights", str(missing)]),
+            (a2data_main, ["scene", "procedural:3?regions=infer", "--room-labels", "clip", "--clip-weights", str(missing)]),
+            (a2train_main, ["parse", "Walk past the couch.", "--parser", "llm", "--clip-model", "RN50",
+                            "--clip-weights", str(missing)]),
+            (a2train_main, ["finetune", "--data", str(dataset), "--action", "goInto", "--init", str(missing)])):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and str(missing) in err and len(err.strip().splitlines()) == 1, err
+        if "--clip-weights" in argv:
+            assert "no such file" in err and CLIP_WEIGHTS_FETCH in err and "README: Weights" in err
