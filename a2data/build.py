@@ -519,8 +519,30 @@ def build(config: BuildConfig, log=print) -> int:
         return _build(config, uris, layout, started, log)
 
 
+def manifest_note(config: BuildConfig, info: DatasetInfo) -> str | None:
+    """What a build from another manifest than the dataset's other actions does to the
+    dataset, said before anything is written (None: same manifest, or no other action):
+    a new split beside theirs (``export habitat`` then needs ``--split``), or the same
+    split name from another file."""
+    mine = Path(config.scenes).resolve()
+    others = {a: Path(i.manifest) for a, i in sorted(info.actions.items())
+              if a != config.action and i.manifest and Path(i.manifest) != mine}
+    if not others:
+        return None
+    held = ", ".join(f"{a} from {m}" for a, m in others.items())
+    split, theirs = mine.stem, sorted({m.stem for m in others.values()})
+    effect = (f"the dataset gets split {split!r} beside {', '.join(map(repr, theirs))}: `a2data export habitat` and "
+              f"`a2train eval` then need --split" if split not in theirs else
+              f"its episodes join split {split!r}, which other actions took from another file")
+    return (f"a2data build: note: {config.out} holds {held}; this {config.action} build reads {mine}, so "
+            f"{effect} (to keep them apart, build into another --out)")
+
+
 def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, started: float, log) -> int:
     info, old_shards, old_scenes = _prepare_out(config, layout, uris)
+    note = manifest_note(config, info)
+    if note is not None:
+        log(note)
     try:
         for stale in layout.stale_temp_files():  # safe: the lock says no other build writes here
             stale.unlink()

@@ -387,3 +387,29 @@ def test_a_build_of_generated_houses_imports_neither_trimesh_nor_pandas(tmp_path
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert result.stdout.splitlines()[-1] == "exit 0 imported", result.stderr[-2000:]
     assert list((tmp_path / "out" / "data" / "goTo").rglob("*.parquet"))
+
+
+def test_a_build_from_another_manifest_says_what_it_does_to_the_dataset_before_writing(tmp_path, capsys):
+    """The README's scan example once built into the main dataset and made its export need --split:
+    a build whose manifest differs from the other actions' says so first."""
+    out = tmp_path / "ds"
+    assert build(tmp_path, out, "goTo", uris=SCENES[:1], episodes=2, shard=2) == 0
+    assert "note:" not in capsys.readouterr().out
+    assert build(tmp_path, out, "goInto", uris=SCENES[:1], episodes=2, shard=2) == 0  # the same manifest: no note
+    assert "note:" not in capsys.readouterr().out
+    scans = manifest(tmp_path, ["missing.glb"], name="scans.txt")
+    code = main(["build", "--action", "exit", "--scenes", str(scans), "--out", str(out), "--episodes-per-scene", "2",
+                 "--no-progress"])
+    assert code == 1  # the scan is missing
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith(f"a2data build: note: {out} holds goInto from {tmp_path / 'm.txt'}, goTo from ")
+    assert "gets split 'scans' beside 'm'" in lines[0] and "need --split" in lines[0] and "another --out" in lines[0]
+
+
+def test_build_takes_the_papers_entrance_rule(tmp_path):
+    """--entrance-mode box (the region's bounding box, as the paper) is recorded and used."""
+    out = tmp_path / "box"
+    assert build(tmp_path, out, "goInto", "--entrance-mode", "box", uris=SCENES[:1], episodes=2, shard=2) == 0
+    assert read_info(DatasetLayout(out))["actions"]["goInto"]["settings"]["entrances"]["mode"] == "box"
+    with pytest.raises(SystemExit):
+        main(["build", "--action", "goInto", "--scenes", "m.txt", "--entrance-mode", "door"])

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from ..build import EXECUTORS, BuildConfig, build
+from ..entrances import MODES
 from ..sampling import ACTIONS, REJECTION_REASONS
 from ..vln.chain import VLN_REJECTION_REASONS
 from .scene import add_room_label_arguments, room_label_config
@@ -46,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray-timeout", type=float, default=d.ray_timeout_s, metavar="S",
                         help="seconds Ray gets to start or answer (default %(default)s)")
     parser.add_argument("--data-root", type=Path, default=None, help="resolve relative manifest entries against this folder")
+    parser.add_argument("--entrance-mode", choices=MODES, default=d.entrances.mode,
+                        help="entrance rule: polygon (the region's floor polygon), box (its bounding box, the paper's "
+                             "rule) or auto (polygon where the region has one) (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_room_label_arguments(parser)
 
@@ -67,5 +72,6 @@ def run(args: argparse.Namespace) -> int:
         data_root=args.data_root,
         progress=not args.no_progress,
         room_labels=room_label_config(args),
+        entrances=replace(_DEFAULTS.entrances, mode=args.entrance_mode),
     )
     return build(config)
