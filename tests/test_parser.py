@@ -240,3 +240,16 @@ def test_random_word_salad_never_breaks_the_rules():
             assert s.action in ACTIONS and s.landmark.strip() and 0 <= s.span[0] <= s.span[1] <= len(text)
             found += 1
     assert found > 100
+
+
+def test_the_sample_r2r_file_parses(tmp_path, capsys):
+    """examples/r2r_sample.json is in R2R's format and gives sub-tasks of every kind the README names."""
+    sample = Path(__file__).resolve().parents[1] / "examples" / "r2r_sample.json"
+    out = tmp_path / "parsed.jsonl"
+    assert main(["parse", "--r2r", str(sample), "--out", str(out), "--no-progress"]) == 0
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [(r["path_id"], r["instruction_index"]) for r in rows] == [(p, i) for p in (1, 2, 3) for i in range(3)]
+    assert [(s["action"], s["landmark"]) for s in rows[0]["subtasks"]] == [
+        ("exit", "bedroom"), ("goPast", "couch"), ("goTo", "fridge")]
+    assert rows[-1]["subtasks"] == [] and "error" not in rows[-1]
+    assert {s["action"] for r in rows for s in r["subtasks"]} == set(ACTIONS)
