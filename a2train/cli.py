@@ -32,7 +32,7 @@ def _goal_config(args: argparse.Namespace, source: str | None = None) -> GoalCon
 
 
 def _finetune_parser(parser: argparse.ArgumentParser) -> None:
-    from a2train.finetune import ALGOS, FinetuneConfig
+    from a2train.finetune import ALGOS, RECIPES, FinetuneConfig
     from a2train.policy import LEARNED_GOAL_ENCODERS, PRESETS
 
     d = FinetuneConfig(data=Path("."), action="goTo")
@@ -48,7 +48,11 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="environments per process (default %(default)s)")
     parser.add_argument("--in-process-envs", action="store_true", help="step the environments in this process (no workers)")
     parser.add_argument("--out", type=Path, default=d.out, metavar="runs/NAME", help="run directory (default %(default)s)")
-    parser.add_argument("--preset", choices=tuple(PRESETS), default=d.preset, help="architecture (default %(default)s)")
+    parser.add_argument("--preset", choices=(*PRESETS, *RECIPES), default=d.preset,
+                        help="architecture (small, zson), or paper: A²Nav's recipe (zson architecture, --algo ppo, "
+                             "32 environments, 100M steps, ZSON's DD-PPO learning rate and rollouts, CLIP goals; "
+                             "flags given with other values win; pair it with --init ZSON's checkpoint) "
+                             "(default %(default)s)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its newest checkpoint (same settings; without it a "
                              "folder holding a run is refused)")
@@ -99,11 +103,37 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     _add_goal_arguments(parser, d.goal)
 
 
+def apply_recipe(args: argparse.Namespace, parser_defaults: dict) -> argparse.Namespace:
+    """``--preset paper`` (a :data:`~a2train.finetune.RECIPES` entry) → the flags it sets, where
+    the command line left them at their defaults; other presets pass through."""
+    from a2train.finetune import RECIPES
+
+    recipe = RECIPES.get(args.preset)
+    if recipe is None:
+        return args
+    values = {"preset": recipe["preset"], "algo": recipe["algo"], "num_envs": recipe["num_envs"],
+              "total_steps": recipe["total_steps"], "num_steps": recipe["ppo"]["num_steps"],
+              "lr": recipe["ppo"]["lr"], "goal_source": recipe["goal_source"]}
+    chosen = vars(args).copy()
+    for name, value in values.items():
+        if name == "preset" or chosen[name] == parser_defaults[name]:
+            chosen[name] = value
+    return argparse.Namespace(**chosen)
+
+
+def _finetune_defaults() -> dict:
+    parser = argparse.ArgumentParser()
+    _finetune_parser(parser)
+    return {a.dest: a.default for a in parser._actions}
+
+
 def _run_finetune(args: argparse.Namespace) -> int:
     from a2train.bc import BCConfig
     from a2train.dagger import DAggerConfig
     from a2train.finetune import FinetuneConfig, finetune
     from a2train.ppo import PPOConfig
+
+    args = apply_recipe(args, _finetune_defaults())
 
     lr = {"lr": args.lr} if args.lr is not None else {}
     batch = {"batch_episodes": args.bc_batch_episodes} if args.bc_batch_episodes is not None else {}

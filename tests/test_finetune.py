@@ -231,3 +231,20 @@ def test_the_time_estimate_leaves_set_up_out(monkeypatch, capsys):
         clock[0] += 1.0
     assert len(written) == 1 and "100 steps/s since the first update (set-up took 60 s)" in written[0]
     assert "need ≈ 89 s more" in written[0]
+
+
+def test_preset_paper_sets_the_papers_recipe_and_given_flags_win():
+    from a2train.cli import _finetune_defaults, apply_recipe, build_parser
+    from a2train.ppo import PPOConfig
+
+    def parsed(*flags):
+        args = build_parser("finetune").parse_args(["finetune", "--data", "d", "--action", "exit", *flags])
+        return apply_recipe(args, _finetune_defaults())
+
+    paper = parsed("--preset", "paper", "--init", "zson.pth")
+    assert (paper.preset, paper.algo, paper.num_envs, paper.total_steps, paper.num_steps) == (
+        "zson", "ppo", 32, 100_000_000, 64)
+    assert paper.lr == PPOConfig().lr == 2.25e-4 and paper.goal_source == "clip" and paper.init == "zson.pth"
+    mine = parsed("--preset", "paper", "--num-envs", "8", "--total-steps", "1000")
+    assert (mine.preset, mine.num_envs, mine.total_steps, mine.algo) == ("zson", 8, 1000, "ppo")
+    assert parsed("--preset", "small").preset == "small" and parsed().algo == "ppo"
