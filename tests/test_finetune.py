@@ -162,11 +162,12 @@ def test_inflection_weights():
 def test_a_run_folder_is_not_reused_nor_resumed_with_other_settings(dataset, tmp_path, capsys, monkeypatch):
     import a2train.run
 
-    monkeypatch.setattr(a2train.run, "ESTIMATE_AFTER_S", 0.0)  # print the estimate after the first update
+    monkeypatch.setattr(a2train.run, "ESTIMATE_AFTER_S", 0.0)  # print the estimate at the second update
+    monkeypatch.setattr(a2train.run, "ESTIMATE_AFTER_UPDATES", 1)  # (the first starts its clock)
     run = tmp_path / "bc"
     base = ["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--bc-batch-episodes", "4",
             "--no-progress", "--no-augment", "--out", str(run)]
-    assert main([*base, "--total-steps", "300"]) == 0
+    assert main([*base, "--total-steps", "500"]) == 0  # three updates of the 8 episodes' ~210 frames
     assert "--total-steps need ≈" in capsys.readouterr().err
     rows = (run / "metrics.csv").read_text()
     assert main([*base, "--total-steps", "500"]) == 2  # a second run into the same folder
@@ -178,8 +179,8 @@ def test_a_run_folder_is_not_reused_nor_resumed_with_other_settings(dataset, tmp
     assert main([*base[:-1], str(run), "--total-steps", "500", "--resume", "--algo", "dagger"]) == 2
     assert "algo: 'bc' → 'dagger'" in capsys.readouterr().err
     assert (run / "metrics.csv").read_text() == rows  # nothing appended by a refused run
-    assert main([*base, "--total-steps", "500", "--resume"]) == 0  # the same settings, longer: continues
-    assert read_checkpoint(latest_checkpoint(run)).step >= 500
+    assert main([*base, "--total-steps", "900", "--resume"]) == 0  # the same settings, longer: continues
+    assert read_checkpoint(latest_checkpoint(run)).step >= 900
 
 
 def test_every_flag_says_what_it_does_and_its_default(capsys):
@@ -248,3 +249,16 @@ def test_preset_paper_sets_the_papers_recipe_and_given_flags_win():
     mine = parsed("--preset", "paper", "--num-envs", "8", "--total-steps", "1000")
     assert (mine.preset, mine.num_envs, mine.total_steps, mine.algo) == ("zson", 8, 1000, "ppo")
     assert parsed("--preset", "small").preset == "small" and parsed().algo == "ppo"
+
+
+def test_vln_eval_takes_the_clip_a_navigator_was_trained_with(dataset, tmp_path):
+    """A navigator trained on random-weight CLIP embeddings (--clip-pretrained none) gets the same
+    random CLIP in vln-eval without the flag again; unknown or absent datasets leave it to the flags."""
+    from a2train.vln.evaluation import trained_clip_weights
+
+    def ckpt(data):
+        return SimpleNamespace(config={"data": data}, goal={"source": "clip", "clip_model": "ViT-S-32"})
+
+    assert trained_clip_weights(ckpt(str(dataset))) == (None, "none")
+    assert trained_clip_weights(ckpt(str(tmp_path / "gone"))) is None
+    assert trained_clip_weights(SimpleNamespace(config=None, goal={})) is None

@@ -224,6 +224,30 @@ def csr_line(name: str, value: float) -> str:
     return f"CSR({name}) = {value:.3f}"
 
 
+def trained_clip_weights(ckpt) -> tuple[Path | None, str | None] | None:
+    """``(weights file, pretrained tag)`` of the CLIP that embedded a navigator's training goals,
+    read from its training dataset's ``embeddings/<model>/info.json`` when that dataset is
+    here: random weights give ``(None, "none")``, so a navigator trained on them needs no
+    ``--clip-pretrained none`` again; None when it cannot be told (then the flags decide)."""
+    from a2data.embed import RANDOM_WEIGHTS, embedding_info
+
+    config = ckpt.config if isinstance(ckpt.config, dict) else {}
+    data, clip_model = config.get("data"), ckpt.goal.get("clip_model")
+    if not isinstance(data, str):
+        return None
+    try:
+        meta = embedding_info(data, clip_model).get("weights_meta", {})
+    except InputError:
+        return None
+    if meta.get("source") == "random":
+        return None, RANDOM_WEIGHTS
+    if meta.get("source") == "tag" and isinstance(meta.get("tag"), str):
+        return None, meta["tag"]
+    if meta.get("source") == "file" and isinstance(meta.get("path"), str) and Path(meta["path"]).is_file():
+        return Path(meta["path"]), None
+    return None
+
+
 def format_table(report: dict) -> str:
     """The rows as an aligned text table (mean ± 95 % half-width), with its legend."""
     columns = ("success", "spl", "navigation_error", "oracle_success", "ndtw", "sdtw", "subtask_success")
@@ -335,6 +359,7 @@ class VLNEvaluator:
             self.expert_config = config_from_json(ExpertConfig, self.dataset.settings("vln").get("expert", {}))
             self.m_s = self.config.m_s or DEFAULT_MAX_SUBTASK_STEPS
         self.records = select(records, self.config.limit)
+        self._trained_clip: tuple[Path | None, str | None] | None = None
         self.policies = self._load_navigators()
         if self.benchmark is not None and self.config.goal == "image" and ({"goto", "a2nav"} & set(self.config.rows)):
             raise InputError(f"{self.config.vlnce}: VLN-CE episodes carry no goal images; use --goal text "
@@ -364,15 +389,23 @@ class VLNEvaluator:
                 raise InputError(f"--navigator {action}={path}: the navigator encodes goal images itself "
                                  f"(--goal-source learned), so it cannot take CLIP text goals: use --goal image")
             out[action] = (policy, {"source": source, "pixel_dim": int(goal.get("pixel_dim", self.config.pixel_dim))})
+            if source == "clip" and self._trained_clip is None:
+                self._trained_clip = trained_clip_weights(ckpt)
         return out
 
     def _clip_model(self):
         if self._clip is None:
             from a2data.embed import load_clip
 
-            self._clip = load_clip(self.config.clip_model, weights=self.config.clip_weights,
-                                   pretrained=self.config.clip_pretrained)
+            self._clip = load_clip(self.config.clip_model, *self._clip_weights())
         return self._clip
+
+    def _clip_weights(self) -> tuple[Path | None, str | None]:
+        """(weights file, pretrained tag): the flags', else the CLIP the navigators' goals were embedded with."""
+        weights, pretrained = self.config.clip_weights, self.config.clip_pretrained
+        if weights is None and pretrained is None and self._trained_clip is not None:
+            return self._trained_clip
+        return weights, pretrained
 
     def goal_vector(self, action_source: dict, subtask, gold_subtask) -> np.ndarray:
         """The goal observation of one sub-task for a navigator trained with ``action_source``:
@@ -382,8 +415,7 @@ class VLNEvaluator:
             if self._text is None:
                 from .actionmap import ClipTextEmbedder
 
-                self._text = ClipTextEmbedder(self.config.clip_model, self.config.clip_weights,
-                                              self.config.clip_pretrained)
+                self._text = ClipTextEmbedder(self.config.clip_model, *self._clip_weights())
             if subtask.landmark not in self._text_vectors:  # landmarks repeat across episodes and rows
                 self._text_vectors[subtask.landmark] = self._text.embed([subtask.landmark])[0]
             vector = self._text_vectors[subtask.landmark]
