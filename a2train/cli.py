@@ -313,7 +313,8 @@ def _run_parse(args: argparse.Namespace) -> int:
         result = parse_file(config.r2r, config.out, parser, config.max_words, bar.update)
     print(f"a2train parse: {result.instructions} instructions → {result.subtasks} sub-tasks in {result.out}"
           + (f"; {result.action_mappings} invented actions mapped" if result.action_mappings else "")
-          + (f"; {result.failed} instructions not parsed (see their \"error\")" if result.failed else ""))
+          + (f"; {result.failed} instructions not parsed (see their \"error\")" if result.failed else "")
+          + (f"; {result.kept} kept as it was (every line of it parsed)" if result.kept else ""))
     return 1 if result.failed else 0
 
 

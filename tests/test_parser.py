@@ -155,8 +155,10 @@ def test_parse_file_and_cli(tmp_path, capsys):
     assert [s["action"] for s in rows[3]["subtasks"]] == ["goThrough", "goInto", "goTo"]
     assert all(s["action"] in ACTIONS for r in rows for s in r["subtasks"])
 
-    # one bad instruction is recorded, the rest are written; exit code 1
+    # one bad instruction is recorded, the rest are written; exit code 1 (into a new file: a run with
+    # failures does not replace a good one, test_a_run_with_failures_does_not_replace_a_good_output)
     long = _r2r_file(tmp_path / "long.json", [{"path_id": 1, "instructions": ["go " * 50, CASES[1][0]]}])
+    out = out.with_name("long.jsonl")
     assert main(["parse", "--r2r", str(long), "--out", str(out), "--max-words", "20", "--no-progress"]) == 1
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert "at most 20" in rows[0]["error"] and rows[1]["subtasks"]
@@ -253,3 +255,19 @@ def test_the_sample_r2r_file_parses(tmp_path, capsys):
         ("exit", "bedroom"), ("goPast", "couch"), ("goTo", "fridge")]
     assert rows[-1]["subtasks"] == [] and "error" not in rows[-1]
     assert {s["action"] for r in rows for s in r["subtasks"]} == set(ACTIONS)
+
+
+def test_a_run_with_failures_does_not_replace_a_good_output(tmp_path, capsys):
+    sample = Path(__file__).resolve().parents[1] / "examples" / "r2r_sample.json"
+    out = tmp_path / "parsed.jsonl"
+    assert main(["parse", "--r2r", str(sample), "--out", str(out), "--no-progress"]) == 0
+    good = out.read_text()
+    capsys.readouterr()
+    assert main(["parse", "--r2r", str(sample), "--out", str(out), "--no-progress", "--max-words", "8"]) == 1
+    printed = capsys.readouterr().out
+    failed = tmp_path / "parsed.jsonl.failed"
+    assert out.read_text() == good and f"in {failed};" in printed and f"{out} kept as it was" in printed
+    assert any("error" in json.loads(line) for line in failed.read_text().splitlines())
+    # an output that already holds failures is replaced as before
+    assert main(["parse", "--r2r", str(sample), "--out", str(failed), "--no-progress", "--max-words", "8"]) == 1
+    assert not (tmp_path / "parsed.jsonl.failed.failed").exists()

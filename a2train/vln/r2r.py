@@ -41,6 +41,9 @@ class ParseFileResult:
     subtasks: int
     failed: int
     action_mappings: int
+    kept: Path | None = None
+    """An earlier ``--out`` left as it was (every line of it parsed), when this run had failures:
+    ``out`` is then ``<out>.failed`` beside it."""
 
 
 def read_r2r(path: Path | str) -> list[R2RInstruction]:
@@ -114,9 +117,25 @@ def _lines(instructions: list[R2RInstruction], parser: Parser, max_words: int,
         yield record, mappings, ok
 
 
+FAILED_SUFFIX = ".failed"
+"""Appended to ``--out`` for a run with failures that would have replaced a file whose every line parsed."""
+
+
+def _every_line_parsed(path: Path) -> bool:
+    """``path`` is an earlier output in which no line has an ``error``."""
+    try:
+        with path.open(encoding="utf-8") as f:
+            return all("error" not in json.loads(line) for line in f if line.strip())
+    except (OSError, ValueError, TypeError):
+        return False
+
+
 def parse_file(path: Path | str, out: Path | str, parser: Parser, max_words: int,
                progress: Callable[[int], None] | None = None) -> ParseFileResult:
-    """Parse every instruction of ``path`` into JSON lines at ``out`` (written whole, then renamed)."""
+    """Parse every instruction of ``path`` into JSON lines at ``out`` (written whole, then renamed).
+
+    A run in which some instructions failed never replaces an earlier ``out`` whose every line
+    parsed: its lines go to ``<out>.failed`` instead (:attr:`ParseFileResult.kept`)."""
     instructions = read_r2r(path)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -129,7 +148,9 @@ def parse_file(path: Path | str, out: Path | str, parser: Parser, max_words: int
                 n_sub += len(record["subtasks"])
                 failed += not ok
                 mapped += mappings
-        os.replace(tmp, out)
+        kept = out if failed and out.is_file() and _every_line_parsed(out) else None
+        written = out.with_name(out.name + FAILED_SUFFIX) if kept is not None else out
+        os.replace(tmp, written)
     finally:
         tmp.unlink(missing_ok=True)
-    return ParseFileResult(out, len(instructions), n_sub, failed, mapped)
+    return ParseFileResult(written, len(instructions), n_sub, failed, mapped, kept)
