@@ -174,7 +174,7 @@ def finetune_summary(config, summary: dict) -> str:
                                                            ("success", "success"), ("spl", "SPL"))
             if key in summary and summary[key] == summary[key]]  # NaN: no episode finished
     split = f" --split {config.split}" if config.split else ""
-    return (f"done in {format_duration(summary['seconds'])}: {summary['steps']:,} {unit} in {summary['update']} updates, "
+    return (f"done in {format_duration(summary['seconds'])}: {summary['steps']:,} {unit} in {summary['updates']} updates, "
             f"{summary['steps_per_s']:,.1f} {unit}/s after set-up"
             + (f"; last logged update: {', '.join(last)}" if last else "") + "\n"
             f"  next: a2train eval --checkpoint {config.out} --data {config.data} --action {config.action}{split} "

@@ -46,14 +46,6 @@ from a2train.ppo import PPO, PPOConfig, RolloutStorage, bootstrap_value, is_dist
 from a2train.run import SCRATCH, EpisodeStats, Run, init_distributed, latest_checkpoint
 
 ALGOS = ("ppo", "bc", "dagger")
-#: Named training recipes for ``--preset`` beside the architectures of :data:`~a2train.policy.PRESETS`:
-#: FinetuneConfig fields (``ppo`` given as PPOConfig fields). ``paper``: A²Nav's fine-tuning (appendix):
-#: ZSON's architecture and DD-PPO hyper-parameters (PPOConfig's defaults: Adam 2.25e-4, 64-step
-#: rollouts), ZSON's 32 environments per GPU, 100M steps, CLIP goals; start it with ``--init`` ZSON's checkpoint.
-RECIPES: dict[str, dict] = {
-    "paper": {"preset": "zson", "algo": "ppo", "num_envs": 32, "total_steps": 100_000_000,
-              "ppo": {"num_steps": 64, "lr": 2.25e-4}, "goal_source": "clip"},
-}
 PPO_STATS = ("value_loss", "action_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
 
 __all__ = ["ALGOS", "RECIPES", "FinetuneConfig", "finetune", "latest_checkpoint", "train_bc", "train_dagger", "train_ppo"]
@@ -150,6 +142,16 @@ class FinetuneConfig:
     def env_config(self, **overrides) -> EnvConfig:
         """The environments of this run (``overrides``: other :class:`EnvConfig` fields)."""
         return EnvConfig(self.data, self.action, split=self.split, goal=self.goal, **overrides)
+
+
+#: Named training recipes for ``--preset``, beside the architectures of :data:`~a2train.policy.PRESETS`:
+#: FinetuneConfig fields (``ppo`` as PPOConfig fields). ``paper``: A²Nav's fine-tuning (appendix): ZSON's
+#: architecture and DD-PPO hyper-parameters (PPOConfig's defaults), ZSON's 32 environments per GPU,
+#: A²Nav's 100M steps, CLIP goals; start it with ``--init`` ZSON's checkpoint.
+RECIPES: dict[str, dict] = {
+    "paper": {"preset": "zson", "algo": "ppo", "num_envs": 32, "total_steps": FinetuneConfig.total_steps,
+              "ppo": {"num_steps": PPOConfig.num_steps, "lr": PPOConfig.lr}, "goal_source": "clip"},
+}
 
 
 # --------------------------------------------------------------------------- the run

@@ -279,7 +279,7 @@ class Run:
                         dynamic_ncols=True, disable=not (ranks.main and config.progress),
                         desc=f"{config.algo} {config.action}")
         self.last_path: Path | None = None
-        self.started, self.start_step = time.perf_counter(), self.step
+        self.started, self.start_step, self.start_update = time.perf_counter(), self.step, self.update
         self._first_update: tuple[float, int, int] | None = None  # (time, step, update) at the first update
         self.last_row: dict = {}
 
@@ -345,8 +345,8 @@ class Run:
         since, first_step, _ = self._first_update or (now, self.step, self.update)
         rate = (self.step - first_step) / (now - since) if now > since else float("nan")
         kept = {k: v for k, v in self.last_row.items() if isinstance(v, (int, float))}
-        return {**kept, "seconds": now - self.started, "steps": self.step - self.start_step, "update": self.update,
-                "steps_per_s": rate}
+        return {**kept, "seconds": now - self.started, "steps": self.step - self.start_step,
+                "updates": self.update - self.start_update, "update": self.update, "steps_per_s": rate}
 
     def close(self) -> None:
         self.bar.close()
