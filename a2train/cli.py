@@ -33,7 +33,7 @@ def _goal_config(args: argparse.Namespace, source: str | None = None) -> GoalCon
 
 
 def _finetune_parser(parser: argparse.ArgumentParser) -> None:
-    from a2train.finetune import ALGOS, PRESET_NAMES, FinetuneConfig
+    from a2train.finetune import ALGOS, PRESET_NAMES, RECIPES, FinetuneConfig
     from a2train.policy import LEARNED_GOAL_ENCODERS
 
     d = FinetuneConfig(data=Path("."), action="goTo")
@@ -49,9 +49,12 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-envs", type=int, default=d.num_envs, metavar="E", help="environments per process (default %(default)s)")
     parser.add_argument("--in-process-envs", action="store_true", help="step the environments in this process (no workers)")
     parser.add_argument("--out", type=Path, default=d.out, metavar="runs/NAME", help="run directory (default %(default)s)")
-    parser.add_argument("--preset", choices=PRESET_NAMES, default=d.preset,
+    parser.add_argument("--preset", choices=(*PRESET_NAMES, *RECIPES), default=d.preset,
                         help="architecture: small, zson, or probe (a perception-free navigator on the known map and "
-                             "the goal's pose; needs --goal-source pose and --algo bc or dagger) (default %(default)s)")
+                             "the goal's pose; needs --goal-source pose and --algo bc or dagger); or paper: A²Nav's "
+                             "recipe (zson architecture, --algo ppo, 32 environments, 100M steps, ZSON's DD-PPO "
+                             "learning rate and rollouts, CLIP goals; flags given with other values win; pair it with "
+                             "--init ZSON's checkpoint) (default %(default)s)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its newest checkpoint (same settings; without it a "
                              "folder holding a run is refused)")
@@ -105,11 +108,37 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
     _add_goal_arguments(parser, d.goal)
 
 
+def apply_recipe(args: argparse.Namespace, parser_defaults: dict) -> argparse.Namespace:
+    """``--preset paper`` (a :data:`~a2train.finetune.RECIPES` entry) → the flags it sets, where
+    the command line left them at their defaults; other presets pass through."""
+    from a2train.finetune import RECIPES
+
+    recipe = RECIPES.get(args.preset)
+    if recipe is None:
+        return args
+    values = {"preset": recipe["preset"], "algo": recipe["algo"], "num_envs": recipe["num_envs"],
+              "total_steps": recipe["total_steps"], "num_steps": recipe["ppo"]["num_steps"],
+              "lr": recipe["ppo"]["lr"], "goal_source": recipe["goal_source"]}
+    chosen = vars(args).copy()
+    for name, value in values.items():
+        if name == "preset" or chosen[name] == parser_defaults[name]:
+            chosen[name] = value
+    return argparse.Namespace(**chosen)
+
+
+def _finetune_defaults() -> dict:
+    parser = argparse.ArgumentParser()
+    _finetune_parser(parser)
+    return {a.dest: a.default for a in parser._actions}
+
+
 def _run_finetune(args: argparse.Namespace) -> int:
     from a2train.bc import BCConfig
     from a2train.dagger import DAggerConfig
     from a2train.finetune import FinetuneConfig, finetune
     from a2train.ppo import PPOConfig
+
+    args = apply_recipe(args, _finetune_defaults())
 
     lr = {"lr": args.lr} if args.lr is not None else {}
     batch = {"batch_episodes": args.bc_batch_episodes} if args.bc_batch_episodes is not None else {}
@@ -133,10 +162,30 @@ def _run_finetune(args: argparse.Namespace) -> int:
     )
     if args.no_augment:
         config = replace(config, augment=None)
-    path = finetune(config)
+    summaries: list[dict] = []
+    path = finetune(config, summaries.append)
     if path is not None:
         print(f"a2train finetune: checkpoint {path}")
+    for summary in summaries:
+        print(finetune_summary(config, summary))
     return 0
+
+
+def finetune_summary(config, summary: dict) -> str:
+    """The lines ``finetune`` ends with: time, steps and speed, the last logged numbers, and
+    the command that evaluates the run."""
+    from a2data.humanize import format_duration
+
+    unit = "expert frames" if config.algo == "bc" else "steps"
+    last = [f"{name} {summary[key]:.3f}" for key, name in (("loss", "loss"), ("accuracy", "accuracy"),
+                                                           ("success", "success"), ("spl", "SPL"))
+            if key in summary and summary[key] == summary[key]]  # NaN: no episode finished
+    split = f" --split {config.split}" if config.split else ""
+    return (f"done in {format_duration(summary['seconds'])}: {summary['steps']:,} {unit} in {summary['updates']} updates, "
+            f"{summary['steps_per_s']:,.1f} {unit}/s after set-up"
+            + (f"; last logged update: {', '.join(last)}" if last else "") + "\n"
+            f"  next: a2train eval --checkpoint {config.out} --data {config.data} --action {config.action}{split} "
+            f"--episodes 50   # or --data a build of held-out houses (manifests/val.txt)")
 
 
 def _eval_parser(parser: argparse.ArgumentParser) -> None:
@@ -301,7 +350,8 @@ def _run_parse(args: argparse.Namespace) -> int:
         result = parse_file(config.r2r, config.out, parser, config.max_words, bar.update)
     print(f"a2train parse: {result.instructions} instructions → {result.subtasks} sub-tasks in {result.out}"
           + (f"; {result.action_mappings} invented actions mapped" if result.action_mappings else "")
-          + (f"; {result.failed} instructions not parsed (see their \"error\")" if result.failed else ""))
+          + (f"; {result.failed} instructions not parsed (see their \"error\")" if result.failed else "")
+          + (f"; {result.kept} kept as it was (every line of it parsed)" if result.kept else ""))
     return 1 if result.failed else 0
 
 

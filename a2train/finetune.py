@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import torch
 from torch import distributed as distrib
@@ -49,7 +50,7 @@ ALGOS = ("ppo", "bc", "dagger")
 PRESET_NAMES = (*PRESETS, PROBE_PRESET)
 PPO_STATS = ("value_loss", "action_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
 
-__all__ = ["ALGOS", "FinetuneConfig", "finetune", "latest_checkpoint", "train_bc", "train_dagger", "train_ppo"]
+__all__ = ["ALGOS", "RECIPES", "FinetuneConfig", "finetune", "latest_checkpoint", "train_bc", "train_dagger", "train_ppo"]
 
 
 @dataclass(frozen=True)
@@ -151,11 +152,22 @@ class FinetuneConfig:
         return EnvConfig(self.data, self.action, split=self.split, goal=self.goal, **overrides)
 
 
+#: Named training recipes for ``--preset``, beside the architectures of :data:`~a2train.policy.PRESETS`:
+#: FinetuneConfig fields (``ppo`` as PPOConfig fields). ``paper``: A²Nav's fine-tuning (appendix): ZSON's
+#: architecture and DD-PPO hyper-parameters (PPOConfig's defaults), ZSON's 32 environments per GPU,
+#: A²Nav's 100M steps, CLIP goals; start it with ``--init`` ZSON's checkpoint.
+RECIPES: dict[str, dict] = {
+    "paper": {"preset": "zson", "algo": "ppo", "num_envs": 32, "total_steps": FinetuneConfig.total_steps,
+              "ppo": {"num_steps": PPOConfig.num_steps, "lr": PPOConfig.lr}, "goal_source": "clip"},
+}
+
+
 # --------------------------------------------------------------------------- the run
 
 
-def finetune(config: FinetuneConfig) -> Path | None:
-    """Train; returns the last checkpoint written (rank 0; None elsewhere)."""
+def finetune(config: FinetuneConfig, report: Callable[[dict], None] | None = None) -> Path | None:
+    """Train; returns the last checkpoint written (rank 0; None elsewhere). ``report`` (rank 0)
+    gets :meth:`Run.summary` at the end: time, steps, speed and the last loss / accuracy."""
     ranks, device = init_distributed(config.device)
     try:
         train, stats = TRAINERS[config.algo]
@@ -163,7 +175,10 @@ def finetune(config: FinetuneConfig) -> Path | None:
             stats = (*stats, GOAL_POSE_STAT)
         run = Run(config, ranks, device, stats)
         try:
-            return run.finish(train(run))
+            path = run.finish(train(run))
+            if report is not None and ranks.main:
+                report(run.summary())
+            return path
         finally:
             run.close()
     finally:

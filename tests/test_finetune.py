@@ -162,11 +162,12 @@ def test_inflection_weights():
 def test_a_run_folder_is_not_reused_nor_resumed_with_other_settings(dataset, tmp_path, capsys, monkeypatch):
     import a2train.run
 
-    monkeypatch.setattr(a2train.run, "ESTIMATE_AFTER_S", 0.0)  # print the estimate after the first update
+    monkeypatch.setattr(a2train.run, "ESTIMATE_AFTER_S", 0.0)  # print the estimate at the second update
+    monkeypatch.setattr(a2train.run, "ESTIMATE_AFTER_UPDATES", 1)  # (the first starts its clock)
     run = tmp_path / "bc"
     base = ["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--bc-batch-episodes", "4",
             "--no-progress", "--no-augment", "--out", str(run)]
-    assert main([*base, "--total-steps", "300"]) == 0
+    assert main([*base, "--total-steps", "500"]) == 0  # three updates of the 8 episodes' ~210 frames
     assert "--total-steps need ≈" in capsys.readouterr().err
     rows = (run / "metrics.csv").read_text()
     assert main([*base, "--total-steps", "500"]) == 2  # a second run into the same folder
@@ -178,8 +179,8 @@ def test_a_run_folder_is_not_reused_nor_resumed_with_other_settings(dataset, tmp
     assert main([*base[:-1], str(run), "--total-steps", "500", "--resume", "--algo", "dagger"]) == 2
     assert "algo: 'bc' → 'dagger'" in capsys.readouterr().err
     assert (run / "metrics.csv").read_text() == rows  # nothing appended by a refused run
-    assert main([*base, "--total-steps", "500", "--resume"]) == 0  # the same settings, longer: continues
-    assert read_checkpoint(latest_checkpoint(run)).step >= 500
+    assert main([*base, "--total-steps", "900", "--resume"]) == 0  # the same settings, longer: continues
+    assert read_checkpoint(latest_checkpoint(run)).step >= 900
 
 
 def test_every_flag_says_what_it_does_and_its_default(capsys):
@@ -201,3 +202,63 @@ def test_every_flag_says_what_it_does_and_its_default(capsys):
     with pytest.raises(SystemExit) as done:
         main(["--version"])
     assert done.value.code == 0 and capsys.readouterr().out.startswith("a2train ")
+
+
+def test_bc_ends_with_a_summary_and_the_eval_command(dataset, tmp_path, capsys):
+    run = tmp_path / "bc-summary"
+    assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--bc-batch-episodes", "4",
+                 "--total-steps", "60", "--out", str(run), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert f"a2train finetune: checkpoint {run}/checkpoints/" in out
+    assert "done in " in out and " expert frames in " in out and "expert frames/s after set-up" in out
+    assert "last logged update: loss " in out and ", accuracy " in out
+    assert f"next: a2train eval --checkpoint {run} --data {dataset} --action goTo --episodes 50" in out
+
+
+def test_the_time_estimate_leaves_set_up_out(monkeypatch, capsys):
+    """BC renders its first epoch before the first update: the estimate's clock starts there,
+    so a long set-up does not make the rest look slow."""
+    import a2train.run as run_module
+
+    clock = [0.0]
+    monkeypatch.setattr(run_module.time, "perf_counter", lambda: clock[0])
+    written = []
+    fake = SimpleNamespace(step=0, update=0, started=0.0, _first_update=None, _estimated=False, done=False,
+                           ranks=SimpleNamespace(main=True), config=SimpleNamespace(total_steps=10_000),
+                           bar=SimpleNamespace(update=lambda n: None, write=lambda text, file=None: written.append(text)))
+    clock[0] = 60.0  # a minute of rendering, then 100 frames per update, one update a second
+    for _ in range(12):
+        run_module.Run.advance(fake, 100)
+        clock[0] += 1.0
+    assert len(written) == 1 and "100 steps/s since the first update (set-up took 60 s)" in written[0]
+    assert "need ≈ 89 s more" in written[0]
+
+
+def test_preset_paper_sets_the_papers_recipe_and_given_flags_win():
+    from a2train.cli import _finetune_defaults, apply_recipe, build_parser
+    from a2train.ppo import PPOConfig
+
+    def parsed(*flags):
+        args = build_parser("finetune").parse_args(["finetune", "--data", "d", "--action", "exit", *flags])
+        return apply_recipe(args, _finetune_defaults())
+
+    paper = parsed("--preset", "paper", "--init", "zson.pth")
+    assert (paper.preset, paper.algo, paper.num_envs, paper.total_steps, paper.num_steps) == (
+        "zson", "ppo", 32, 100_000_000, 64)
+    assert paper.lr == PPOConfig().lr == 2.25e-4 and paper.goal_source == "clip" and paper.init == "zson.pth"
+    mine = parsed("--preset", "paper", "--num-envs", "8", "--total-steps", "1000")
+    assert (mine.preset, mine.num_envs, mine.total_steps, mine.algo) == ("zson", 8, 1000, "ppo")
+    assert parsed("--preset", "small").preset == "small" and parsed().algo == "ppo"
+
+
+def test_vln_eval_takes_the_clip_a_navigator_was_trained_with(dataset, tmp_path):
+    """A navigator trained on random-weight CLIP embeddings (--clip-pretrained none) gets the same
+    random CLIP in vln-eval without the flag again; unknown or absent datasets leave it to the flags."""
+    from a2train.vln.evaluation import trained_clip_weights
+
+    def ckpt(data):
+        return SimpleNamespace(config={"data": data}, goal={"source": "clip", "clip_model": "ViT-S-32"})
+
+    assert trained_clip_weights(ckpt(str(dataset))) == (None, "none")
+    assert trained_clip_weights(ckpt(str(tmp_path / "gone"))) is None
+    assert trained_clip_weights(SimpleNamespace(config=None, goal={})) is None
