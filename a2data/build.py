@@ -304,14 +304,15 @@ def _jobs(tasks: list[ShardTask], workers: int) -> list[list[ShardTask]]:
 
 def _run(todo: list[ShardTask], config: BuildConfig, out: Path, on_progress, on_result, stopping) -> None:
     if config.executor == "ray":
-        run_ray(todo, config, out, on_progress, on_result, stopping)
+        run_ray(run_task, todo, config, out, on_progress, on_result, stopping)
     elif config.num_workers == 1:
         for task in todo:
             if stopping():
                 return
             on_result(run_task(task, config, out, on_progress))
     else:
-        run_local(_jobs(todo, config.num_workers), config, out, on_progress, on_result, task_key, failed_result, stopping)
+        run_local(run_task, _jobs(todo, config.num_workers), config, out, on_progress, on_result, task_key, failed_result,
+                  stopping)
 
 
 # --------------------------------------------------------------------------------------

@@ -1,6 +1,12 @@
 """Where ``a2data build`` runs its shard tasks: a local process pool that survives its
 workers, or Ray.
 
+An executor knows nothing of builds: the caller passes in ``run(task, config, out,
+progress)``, the function that does one task and returns its result (never raising; a
+result names its task as ``result.task``), and the callbacks that take results and
+progress. ``run`` must be a module-level function: workers and Ray get it by its
+importable name, and the pool imports its module before the workers start.
+
 Local pool (workers started by :func:`start_method`, one job = the shards of one scene or one shard):
 
 - A worker reports each job's start (its pid) and each finished shard through a queue,
@@ -84,15 +90,13 @@ def _init_worker(queue, main_pid: int) -> None:
     threading.Thread(target=_watch_main, args=(main_pid,), daemon=True, name="main-watch").start()
 
 
-def _pool_job(job_id: int, tasks: list, config, out: Path) -> list:
-    """Shards of one job in a pool worker; every result is also sent as soon as it exists."""
-    from .build import run_task
-
+def _pool_job(run: Callable, job_id: int, tasks: list, config, out: Path) -> list:
+    """Tasks of one job in a pool worker; every result is also sent as soon as it exists."""
     queue = _QUEUE
     queue.put(("start", job_id, os.getpid()))
     results = []
     for task in tasks:
-        result = run_task(task, config, out, lambda n: queue.put(("progress", n)))
+        result = run(task, config, out, lambda n: queue.put(("progress", n)))
         queue.put(("result", job_id, result))
         results.append(result)
     return results
@@ -126,25 +130,28 @@ class _Job:
         return [t for t in self.tasks if key(t) not in self.done]
 
 
-PRELOAD = ("a2data.build", "a2data.pursuit", "a2data.shade", "a2data.pngrows", "a2data.hitrefine", "scipy.ndimage")
+PRELOAD = ("a2data.pursuit", "a2data.shade", "a2data.pngrows", "a2data.hitrefine", "scipy.ndimage")
 """Modules imported once before the workers start (in the fork server, or in this process
-before it forks): a worker imports scipy.ndimage on its first scene otherwise, and the
-compiled path, expert, shading and PNG-filter loops (numba and their cached machine code,
-~0.5 CPU-s; :mod:`a2data.pursuit` imports :mod:`a2data.lineofsight`) on its first path and
-goal view. A build of generated houses needs neither trimesh (the furniture primitives are
-stored, cross-sections are :mod:`a2data.sections`) nor pandas (shards and meta tables are
-built by :mod:`a2data.arrow`); a mesh scene's worker imports trimesh to load it, in
-parallel with the other workers."""
+before it forks), after the module of the task function: a worker imports scipy.ndimage
+on its first scene otherwise, and the compiled path, expert, shading and PNG-filter
+loops (numba and their cached machine code, ~0.5 CPU-s; :mod:`a2data.pursuit` imports
+:mod:`a2data.lineofsight`) on its first path and goal view. A build of generated houses
+needs neither trimesh (the furniture primitives are stored, cross-sections are
+:mod:`a2data.sections`) nor pandas (shards and meta tables are built by
+:mod:`a2data.arrow`); a mesh scene's worker imports trimesh to load it, in parallel with
+the other workers."""
 
 
-def _preload() -> list[str]:
-    """:data:`PRELOAD`, less the modules not installed."""
-    return [name for name in PRELOAD if importlib.util.find_spec(name) is not None]
+def _preload(run: Callable | None = None) -> list[str]:
+    """The module of ``run``, then :data:`PRELOAD`, less the modules not installed."""
+    names = ((run.__module__,) if run is not None else ()) + PRELOAD
+    return [name for name in names if importlib.util.find_spec(name) is not None]
 
 
-def preload() -> None:
-    """Import :data:`PRELOAD` in this process (what a pool imports before its workers fork)."""
-    for name in _preload():
+def preload(run: Callable | None = None) -> None:
+    """Import the module of ``run`` and :data:`PRELOAD` in this process (what a pool imports
+    before its workers fork)."""
+    for name in _preload(run):
         importlib.import_module(name)
 
 
@@ -160,17 +167,19 @@ def start_method() -> str:
 
 
 class _Pool:
-    """One ``ProcessPoolExecutor`` and its queue; started again after a break."""
+    """One ``ProcessPoolExecutor`` and its queue, running ``run`` on its tasks; started again
+    after a break."""
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, run: Callable):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
         ctx = mp.get_context(start_method())
         if ctx.get_start_method() == "forkserver":
-            ctx.set_forkserver_preload(_preload())
+            ctx.set_forkserver_preload(_preload(run))
         else:
-            preload()  # once here, before the fork, not once per worker
+            preload(run)  # once here, before the fork, not once per worker
+        self.run = run
         self.queue = ctx.Queue()
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                             initargs=(self.queue, os.getpid()))
@@ -181,7 +190,7 @@ class _Pool:
         from concurrent.futures.process import BrokenProcessPool
 
         try:
-            future = self.executor.submit(_pool_job, job_id, tasks, config, out)
+            future = self.executor.submit(_pool_job, self.run, job_id, tasks, config, out)
         except BrokenProcessPool as error:  # a worker died already (forked ones start at once)
             future = Future()
             future.set_exception(error)
@@ -216,10 +225,12 @@ class _Pool:
         self.queue.cancel_join_thread()
 
 
-def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], None],
+def run_local(run: Callable, jobs: list[list], config, out: Path, on_progress: Callable[[int], None],
               on_result: Callable, key: Callable, failed: Callable, stopping: Callable[[], bool] = lambda: False) -> None:
-    """Run ``jobs`` (lists of tasks) on ``config.num_workers`` processes.
+    """Run ``jobs`` (lists of tasks) on ``config.num_workers`` processes, each task as
+    ``run(task, config, out, progress)``.
 
+    ``on_progress(n)`` gets what the tasks' ``progress`` calls tell, as they run;
     ``on_result(result)`` gets every task result once; ``key(task)`` identifies a task;
     ``failed(task, message)`` makes the result of a task that could not run; when
     ``stopping()`` turns true no further job is started and queued ones are dropped.
@@ -240,7 +251,7 @@ def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], 
                 todo[message[1]].done.add(key(message[2].task))
                 on_result(message[2])
 
-    pool = _Pool(config.num_workers)
+    pool = _Pool(config.num_workers, run)
     try:
         futures = {pool.submit(i, job.tasks, config, out): i for i, job in todo.items()}
 
@@ -290,7 +301,7 @@ def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], 
                         for task in job.remaining(key):
                             job.done.add(key(task))
                             on_result(failed(task, message))
-            pool = _Pool(config.num_workers)
+            pool = _Pool(config.num_workers, run)
             for job_id in broken:
                 job = todo[job_id]
                 if job.remaining(key):
@@ -301,21 +312,35 @@ def run_local(jobs: list[list], config, out: Path, on_progress: Callable[[int], 
         pool.stop()
 
 
-def run_ray(tasks: list, config, out: Path, on_progress, on_result, stopping: Callable[[], bool] = lambda: False) -> None:
-    """Run ``tasks`` as Ray tasks (one CPU each) on a local Ray or the cluster at ``config.ray_address``."""
+def _counted(run: Callable, task, config, out: Path) -> tuple:
+    """``run``'s result for ``task`` and the sum of what it told its ``progress`` (a Ray task
+    cannot call back the main process while it runs)."""
+    told = [0]
+
+    def progress(n: int) -> None:
+        told[0] += n
+
+    result = run(task, config, out, progress)
+    return result, told[0]
+
+
+def run_ray(run: Callable, tasks: list, config, out: Path, on_progress, on_result,
+            stopping: Callable[[], bool] = lambda: False) -> None:
+    """Run ``tasks`` as Ray tasks (one CPU each) on a local Ray or the cluster at
+    ``config.ray_address``, each as ``run(task, config, out, progress)``; ``on_progress``
+    hears a task's progress when its result comes back."""
     try:
         import ray
     except ImportError:
         raise InputError('--executor ray needs Ray: pip install "a2nav-toolkit[ray]"') from None
-    from .build import run_task
 
     started_here = not ray.is_initialized()
     if started_here:
         _ray_init(ray, config)
     try:
-        remote = ray.remote(num_cpus=1)(run_task)
+        remote = ray.remote(num_cpus=1)(_counted)
         config_ref = ray.put(config)
-        pending = [remote.remote(task, config_ref, out) for task in tasks]
+        pending = [remote.remote(run, task, config_ref, out) for task in tasks]
         while pending:
             if stopping():
                 for ref in pending:
@@ -323,8 +348,8 @@ def run_ray(tasks: list, config, out: Path, on_progress, on_result, stopping: Ca
                 return
             done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
             for ref in done:
-                result = ray.get(ref)
-                on_progress(result.row["rows"] if result.row else 0)
+                result, told = ray.get(ref)
+                on_progress(told)
                 on_result(result)
     finally:
         if started_here:
