@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numba import njit, types
 
-from .navmap import BLOCKED, FREE_RADIUS_EPSILON, SAMPLES_FREE, SEGMENT_CLEAR
+from .segmenttrace import BLOCKED, FREE_RADIUS_EPSILON, SAMPLES_FREE, SEGMENT_CLEAR
 
 # Signature types. Input arrays are read-only (a writable array converts to one): the maps'
 # arrays are frozen.

@@ -30,6 +30,7 @@ from .errors import InputError, SceneError
 from .raycast import RayCaster
 from .scenes.meshio import face_normals
 from .scenes.model import Level, Scene
+from .segmenttrace import BLOCKED, FREE_RADIUS_EPSILON, SAMPLES_FREE, SEGMENT_CLEAR  # ClearanceField.trace answers these
 
 
 @dataclass(frozen=True)
@@ -196,13 +197,6 @@ def clearance(mask: np.ndarray, resolution: float) -> np.ndarray:
     result = distance_transform_edt(padded)[1:-1, 1:-1] * resolution
     result.setflags(write=False)
     return result
-
-
-FREE_RADIUS_EPSILON = 1e-9
-"""Margin (m) taken off every free radius, far above the rounding of sample points."""
-
-#: :meth:`ClearanceField.trace` outcomes.
-BLOCKED, SAMPLES_FREE, SEGMENT_CLEAR = 0, 1, 2
 
 
 class ClearanceField:

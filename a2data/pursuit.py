@@ -20,7 +20,7 @@ from numba import njit, types
 
 from .agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, yaw_from_direction
 from .lineofsight import B1, F8, FIELD, I8, VECTOR, bisect_left, forward_xz, hypot, sample_count, sample_fractions, trace
-from .navmap import BLOCKED
+from .segmenttrace import BLOCKED
 
 #: :func:`follow` outcomes: the actions end in STOP; the follower gives up (too many
 #: steps, the goal heading out of reach); the caller is to re-plan from the last pose.
