@@ -29,15 +29,12 @@ the same plan in every process.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import SceneError
 from ..polygons import signed_area
-
-if TYPE_CHECKING:  # the config lives with the generator; the plan only reads it
-    from .procedural import ProceduralConfig
+from .houseconfig import ProceduralConfig
 
 EPS = 1e-6
 """Coordinate tolerance (m) for collinear edges and touching rectangles."""
