@@ -296,165 +296,183 @@ def _match_trigger(toks: list[_Tok], i: int) -> tuple[str, int] | None:
     return None
 
 
+def _close_clause(s: _State, toks: list[_Tok], i: int, sentence: int, items: list[_Item]) -> None:
+    """Decide the landmark of a verb that got none as its clause ends at ``toks[i]``: an
+    "exit" / "go out" takes the sentence's last door or region."""
+    v = s.verb
+    pending = s.trigger
+    if v is None or pending is None:
+        return
+    if pending[0] == "direct" and v.action in ("exit", "goInto"):
+        action = v.action
+    elif pending[0] in ("out", "outside") and v.kind != L.STOP:
+        action = "exit"
+    else:
+        return
+    for words in reversed(s.mentions):
+        if _object_head(words) in _PLACES:
+            items.append(_Item(action, list(words), v.start, toks[min(i, len(toks) - 1)].end, sentence, v.index,
+                               v.kind, "bare"))
+            return
+
+
+def _clause_break(s: _State, toks: list[_Tok], i: int, sentence: int, items: list[_Item]) -> int | None:
+    """Decide whether ``toks[i]`` ends a clause (punctuation, a conjunction, a subordinator
+    that opens a clause): then close it, reset what the next clause starts from and return
+    the index of the word after the break; else None."""
+    t = toks[i]
+    w = t.w
+    n = len(toks)
+    nxt = toks[i + 1].w if i + 1 < n else ""
+    if t.punct:
+        _close_clause(s, toks, i, sentence, items)
+        s.trigger = s.last_trigger = None
+        s.after_np = s.after_conj = s.suppress = s.skip_np = False
+        s.boundary = True
+        return i + 1
+    if w in L.CONJUNCTIONS:
+        _close_clause(s, toks, i, sentence, items)
+        s.trigger = None
+        s.after_np = False
+        s.after_conj = s.boundary = True
+        return i + 1
+    if w in L.SUBORDINATORS and (w not in ("after", "before", "where", "as") or nxt in L.AUX | {"you", "it"}
+                                 or nxt in L.VERBS) and not (w in ("until", "till", "til") and nxt not in L.AUX
+                                                             and nxt not in L.VERBS):
+        _close_clause(s, toks, i, sentence, items)
+        s.trigger = s.last_trigger = None
+        s.after_np = s.after_conj = s.suppress = False
+        s.boundary = s.subordinate = True
+        return i + 1 + (w == "as" and nxt == "soon" and i + 2 < n and toks[i + 2].w == "as") * 2
+    return None
+
+
+def _read_verb(s: _State, toks: list[_Tok], i: int, sentence: int, items: list[_Item],
+               bare: list[tuple[int, str, int]]) -> int:
+    """Decide what the verb ``toks[i]`` makes of the clause it opens (its class and the
+    action a landmark right after it gets) → the index of the next word to read."""
+    t = toks[i]
+    cls, action, base = L.VERBS[t.w]
+    if s.suppress and not s.boundary:
+        return i + 1
+    _close_clause(s, toks, i, sentence, items)
+    s.suppress = cls == L.LOOK and not (base == "see" and s.subordinate)
+    if base == "see" and s.subordinate:
+        cls, action = L.DIRECT, "goTo"
+    s.verb = _Verb(cls, action, base, i, t.start)
+    s.skip_np = False
+    s.last_trigger = None
+    s.trigger = ("direct", t.start) if action else None
+    s.after_np = s.after_conj = s.boundary = s.subordinate = False
+    if cls == L.STOP:
+        bare.append((sentence, "stop", i))
+    i += 1
+    if cls == L.TURN and i < len(toks) and toks[i].w == "around":
+        i += 1                      # "turn around" is a direction
+    return i
+
+
+def _read_trigger(s: _State, toks: list[_Tok], i: int, name: str, length: int) -> int:
+    """Decide what the trigger ``name`` (``length`` words from ``toks[i]``) does: set the
+    trigger the next landmark is read under, or mark the next noun phrase as no landmark
+    (a preposition that only locates the last one) → the index after the trigger."""
+    if s.suppress:
+        s.trigger = None
+    elif name == "with":
+        s.suppress = True
+    elif name in L.MODIFIER_TRIGGERS or (s.after_np and name not in L.CHAIN_TRIGGERS and not (
+            name in L.STOP_CHAIN_TRIGGERS and s.verb is not None and s.verb.kind == L.STOP and s.mentions
+            and _object_head(s.mentions[-1]) in L.ROUTES)) or (
+            s.after_np and name == "through" and s.verb is not None and s.verb.kind == L.DIRECT
+            and s.verb.action in ("exit", "goInto")):
+        # "enter the study through the glass doors": the door is part of the enter
+        s.skip_np = True
+        s.trigger = None
+    else:
+        keep = s.trigger is not None and s.trigger[0] == "direct" and name in ("through", "out") \
+            and s.verb is not None and s.verb.action in ("exit", "goInto")
+        if not (s.trigger and s.trigger[0] in ("upto",) and name == "to"):
+            s.trigger = (name, toks[i].start) if not keep else s.trigger
+        if name in ("out", "outside") and keep:
+            s.trigger = ("direct", s.trigger[1])
+        s.chained = s.after_np
+        s.skip_np = False
+    s.after_np = s.after_conj = False
+    s.boundary = False
+    return i + length
+
+
+def _read_noun_phrase(s: _State, toks: list[_Tok], i: int, sentence: int, items: list[_Item]) -> int:
+    """Decide whether the noun phrase at ``toks[i]`` is a landmark and which action it gets
+    (appended to ``items``) → the index of the next word to read."""
+    words, j = _noun_phrase(toks, i)
+    if not words:
+        return i + 1
+    trigger = s.trigger
+    if trigger is None and s.after_conj and s.last_trigger is not None:
+        trigger = s.last_trigger          # "past the sink and the oven"
+    end = toks[j - 1].end
+    if _is_direction(words):
+        s.after_np = s.skip_np = False
+        return j
+    if words[0] in L.PRONOUNS and len(words) == 1:
+        if not items:
+            return j
+        words = list(items[-1].words)
+    s.mentions.append(words)
+    if s.suppress or s.skip_np or trigger is None:
+        s.skip_np = False
+        s.after_np = True
+        s.trigger = None
+        s.boundary = False
+        return j
+    action = _resolve(s.verb, trigger[0], words)
+    if len(words) == 2 and words[0] in L.NUMBERS and words[1] in L.STAIRS:
+        if s.verb is not None and s.verb.base == "take" and trigger[0] == "direct":
+            action = None              # "take two steps forward" is a pace, not stairs
+        words = words[1:]              # "climb three steps": the count only measures the climb
+    if action is not None:
+        if action == "goPast" and len(words) > 3 and words[0] in L.PASS_PARTS and words[1:3] == ["of", "the"]:
+            words = words[3:]             # "behind the back of the couch" passes the couch
+        start = min(trigger[1], toks[i].start)
+        items.append(_Item(action, words, start, end, sentence, s.verb.index if s.verb else -1,
+                           s.verb.kind if s.verb else None, trigger[0], s.chained and trigger is s.trigger))
+    s.last_trigger = trigger
+    s.trigger = None
+    s.after_np = True
+    s.after_conj = s.boundary = False
+    return j
+
+
 def _scan(toks: list[_Tok], sentence: int, items: list[_Item], bare: list[tuple[int, str, int]]) -> None:
-    """Append the raw sub-tasks of one sentence to ``items``."""
+    """Append the raw sub-tasks of one sentence to ``items`` (and each stop verb's position
+    to ``bare``): every word is read by the first reader that takes it, and each reader
+    returns the index of the next word to read."""
     s = _State()
     n = len(toks)
     i = 0
-
-    def close_clause() -> None:
-        # a verb like "exit" / "go out" that got no landmark takes the sentence's last door or region
-        v = s.verb
-        pending = s.trigger
-        if v is None or pending is None:
-            return
-        if pending[0] == "direct" and v.action in ("exit", "goInto"):
-            action = v.action
-        elif pending[0] in ("out", "outside") and v.kind != L.STOP:
-            action = "exit"
-        else:
-            return
-        for words in reversed(s.mentions):
-            if _object_head(words) in _PLACES:
-                items.append(_Item(action, list(words), v.start, toks[min(i, n - 1)].end, sentence, v.index,
-                                   v.kind, "bare"))
-                return
-
     while i < n:
-        t = toks[i]
-        w = t.w
+        w = toks[i].w
         nxt = toks[i + 1].w if i + 1 < n else ""
-        if t.punct:
-            close_clause()
-            s.trigger = s.last_trigger = None
-            s.after_np = s.after_conj = s.suppress = s.skip_np = False
-            s.boundary = True
-            i += 1
-            continue
-        if w in L.CONJUNCTIONS:
-            close_clause()
-            s.trigger = None
-            s.after_np = False
-            s.after_conj = s.boundary = True
-            i += 1
-            continue
-        if w in L.SUBORDINATORS and (w not in ("after", "before", "where", "as") or nxt in L.AUX | {"you", "it"}
-                                     or nxt in L.VERBS) and not (w in ("until", "till", "til") and nxt not in L.AUX
-                                                                 and nxt not in L.VERBS):
-            close_clause()
-            s.trigger = s.last_trigger = None
-            s.after_np = s.after_conj = s.suppress = False
-            s.boundary = s.subordinate = True
-            i += 1 + (w == "as" and nxt == "soon" and i + 2 < n and toks[i + 2].w == "as") * 2
-            continue
-        if w in L.RELATIVES and (s.after_np or w != "that"):
-            s.suppress = True
+        after_break = _clause_break(s, toks, i, sentence, items)
+        if after_break is not None:
+            i = after_break
+        elif (w in L.RELATIVES and (s.after_np or w != "that")) or w in L.BE:
+            s.suppress = True           # a relative clause or a description: no landmark
             s.boundary = False
             i += 1
-            continue
-        if w in L.BE:
-            s.suppress = True
-            s.boundary = False
+        elif w == "to" and nxt in L.VERBS and nxt not in ("exit",) or (w == "to" and nxt in L.BE):
+            i += 1                      # infinitive "to"
+        elif w in L.VERBS and not (w in ("left",)):
+            i = _read_verb(s, toks, i, sentence, items, bare)
+        elif (m := _match_trigger(toks, i)) is not None and not (
+                m[0] in _PARTICLES and (i + m[1] >= n or toks[i + m[1]].punct or toks[i + m[1]].w in _PARTICLE_NEXT)):
+            i = _read_trigger(s, toks, i, *m)
+        elif w in L.AUX or (w in L.ADVERBS and not (w in L.DIRECTION_WORDS and i > 0 and toks[i - 1].w in L.DETERMINERS)):
             i += 1
-            continue
-        if w == "to" and nxt in L.VERBS and nxt not in ("exit",) or (w == "to" and nxt in L.BE):
-            i += 1                          # infinitive "to"
-            continue
-        if w in L.VERBS and not (w in ("left",)):
-            cls, action, base = L.VERBS[w]
-            if s.suppress and not s.boundary:
-                i += 1
-                continue
-            close_clause()
-            s.suppress = cls == L.LOOK and not (base == "see" and s.subordinate)
-            if base == "see" and s.subordinate:
-                cls, action = L.DIRECT, "goTo"
-            s.verb = _Verb(cls, action, base, i, t.start)
-            s.skip_np = False
-            s.last_trigger = None
-            s.trigger = ("direct", t.start) if action else None
-            s.after_np = s.after_conj = s.boundary = s.subordinate = False
-            if cls == L.STOP:
-                bare.append((sentence, "stop", i))
-            i += 1
-            if cls == L.TURN and i < n and toks[i].w == "around":
-                i += 1                      # "turn around" is a direction
-            continue
-        m = _match_trigger(toks, i)
-        if m is not None and not (m[0] in _PARTICLES
-                                  and (i + m[1] >= n or toks[i + m[1]].punct
-                                       or toks[i + m[1]].w in _PARTICLE_NEXT)):
-            name, length = m
-            if s.suppress:
-                s.trigger = None
-            elif name == "with":
-                s.suppress = True
-            elif name in L.MODIFIER_TRIGGERS or (s.after_np and name not in L.CHAIN_TRIGGERS and not (
-                    name in L.STOP_CHAIN_TRIGGERS and s.verb is not None and s.verb.kind == L.STOP and s.mentions
-                    and _object_head(s.mentions[-1]) in L.ROUTES)) or (
-                    s.after_np and name == "through" and s.verb is not None and s.verb.kind == L.DIRECT
-                    and s.verb.action in ("exit", "goInto")):
-                # "enter the study through the glass doors": the door is part of the enter
-                s.skip_np = True
-                s.trigger = None
-            else:
-                keep = s.trigger is not None and s.trigger[0] == "direct" and name in ("through", "out") \
-                    and s.verb is not None and s.verb.action in ("exit", "goInto")
-                if not (s.trigger and s.trigger[0] in ("upto",) and name == "to"):
-                    s.trigger = (name, toks[i].start) if not keep else s.trigger
-                if name in ("out", "outside") and keep:
-                    s.trigger = ("direct", s.trigger[1])
-                s.chained = s.after_np
-                s.skip_np = False
-            s.after_np = s.after_conj = False
-            s.boundary = False
-            i += length
-            continue
-        if w in L.AUX or (w in L.ADVERBS and not (w in L.DIRECTION_WORDS and i > 0 and toks[i - 1].w in L.DETERMINERS)):
-            i += 1
-            continue
-        words, j = _noun_phrase(toks, i)
-        if not words:
-            i += 1
-            continue
-        trigger = s.trigger
-        if trigger is None and s.after_conj and s.last_trigger is not None:
-            trigger = s.last_trigger          # "past the sink and the oven"
-        end = toks[j - 1].end
-        if _is_direction(words):
-            s.after_np = s.skip_np = False
-            i = j
-            continue
-        if words[0] in L.PRONOUNS and len(words) == 1:
-            if not items:
-                i = j
-                continue
-            words = list(items[-1].words)
-        s.mentions.append(words)
-        if s.suppress or s.skip_np or trigger is None:
-            s.skip_np = False
-            s.after_np = True
-            s.trigger = None
-            s.boundary = False
-            i = j
-            continue
-        action = _resolve(s.verb, trigger[0], words)
-        if len(words) == 2 and words[0] in L.NUMBERS and words[1] in L.STAIRS:
-            if s.verb is not None and s.verb.base == "take" and trigger[0] == "direct":
-                action = None              # "take two steps forward" is a pace, not stairs
-            words = words[1:]              # "climb three steps": the count only measures the climb
-        if action is not None:
-            if action == "goPast" and len(words) > 3 and words[0] in L.PASS_PARTS and words[1:3] == ["of", "the"]:
-                words = words[3:]             # "behind the back of the couch" passes the couch
-            start = min(trigger[1], toks[i].start)
-            items.append(_Item(action, words, start, end, sentence, s.verb.index if s.verb else -1,
-                               s.verb.kind if s.verb else None, trigger[0], s.chained and trigger is s.trigger))
-        s.last_trigger = trigger
-        s.trigger = None
-        s.after_np = True
-        s.after_conj = s.boundary = False
-        i = j
-    close_clause()
+        else:
+            i = _read_noun_phrase(s, toks, i, sentence, items)
+    _close_clause(s, toks, i, sentence, items)
 
 
 # --------------------------------------------------------------------------- merging (LABELLING.md §3)
