@@ -132,6 +132,73 @@ def _aim_error(aim_yaw, exact, dx, dz, yaw, half_turn):
 _STEP_ARGS = (FIELD, FIELD, F8, F8, F8)  # the clearance field in cells, origin, resolution
 
 
+@njit(cache=True)
+def _goal_action(yaw, goal_yaw, has_goal_yaw, heading_tolerance, half_turn):
+    """The action at the goal: STOP, or a turn towards the goal yaw (when ``has_goal_yaw``)
+    while the heading is off by more than ``heading_tolerance`` and a turn brings it
+    nearer; -1 when no turn can (the follower gives up)."""
+    if not has_goal_yaw:
+        return STOP
+    error = _wrap(goal_yaw - yaw)
+    if abs(error) > heading_tolerance and abs(_wrap(error - math.copysign(2 * half_turn, error))) < abs(error):
+        return TURN_LEFT if error > 0 else TURN_RIGHT
+    if abs(error) > heading_tolerance:
+        return -1
+    return STOP
+
+
+@njit(cache=True)
+def _aim(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, x, z, s, lookaheads):
+    """The farthest look-ahead point in sight of ``(x, z)`` from arc length ``s`` → (found,
+    direction dx, dz to it). Its segments are sampled as NavMap.segment_free samples them
+    all at once (one count of points, set by the longest)."""
+    longest = 0.0
+    for ahead in lookaheads:
+        cx, cz, _ = point_at(arc, lengths, points, s + ahead)
+        length = math.sqrt((cx - x) * (cx - x) + (cz - z) * (cz - z))
+        longest = length if length > longest else longest
+    fractions = sample_fractions(sample_count(longest, res / 4))
+    for ahead in lookaheads:
+        cx, cz, _ = point_at(arc, lengths, points, s + ahead)
+        if trace(radius_cells, gap_cells, x0, z0, res, x, z, cx - x, cz - z, fractions) != BLOCKED:
+            return True, cx - x, cz - z
+    return False, 0.0, 0.0
+
+
+@njit(cache=True)
+def _step_heading(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, x, z, yaw, s, window, turn_angle,
+                  forward_step, substeps, heading_order, yaws):
+    """The heading of the next forward step: straight on when free and shorter, else the free
+    heading within the detour turns that leaves the least path ``(L − s') + |p' − P(s')|``
+    → (found, x and z after the step, its yaw, the detour turns before it). ``yaws`` is
+    scratch space, one per entry of ``heading_order``."""
+    end = arc[-1]
+    detour = (len(heading_order) - 1) // 2
+    here_s, here_off = project(arc, lengths, points, x, z, s, window)
+    here = end - here_s + here_off
+    least = math.inf
+    planned, planned_x, planned_z, planned_yaw, turns = False, 0.0, 0.0, 0.0, 0
+    for k in range(len(heading_order)):
+        option = heading_order[k]
+        if option == 0:
+            yaws[detour] = yaw
+        else:
+            step = 1 if option > 0 else -1  # turns reached one by one, as executed
+            yaws[detour + option] = _wrap(yaws[detour + option - step] + step * turn_angle)
+        option_yaw = yaws[detour + option]
+        nx, nz, collided = forward_xz(radius_cells, gap_cells, x0, z0, res, x, z, option_yaw, forward_step, substeps)
+        if collided:
+            continue
+        option_s, option_off = project(arc, lengths, points, nx, nz, s, window)
+        left = end - option_s + option_off
+        if option == 0 and left < here:
+            return True, nx, nz, option_yaw, 0
+        if left < least:
+            least = left
+            planned, planned_x, planned_z, planned_yaw, turns = True, nx, nz, option_yaw, option
+    return planned, planned_x, planned_z, planned_yaw, turns
+
+
 @njit(types.UniTuple(I8, 2)(
     *_STEP_ARGS, *_ARC, F8, F8, F8, B1,
     F8, F8, F8, F8, F8, VECTOR, VECTOR, F8, types.Array(I8, 1, "C", readonly=True), I8, F8, I8,
@@ -150,27 +217,25 @@ def follow(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, goal_x, g
     ``lookaheads`` the aim distances (farthest first), ``heading_order`` the detour turns in
     the order tried (0, +1, −1, …). Returns (outcome, action count): :data:`STOPPED`,
     :data:`GAVE_UP`, or :data:`REPLAN` (the caller plans a new path from the last pose and
-    calls again)."""
+    calls again).
+
+    Each step decides, in order: whether the goal is reached (:func:`_goal_action`);
+    whether the path still gets nearer (else re-plan); where to aim (:func:`_aim`, kept
+    while the pose and arc length stay); whether to turn towards the aim or step, and on
+    which heading (:func:`_step_heading`)."""
     x, z, yaw = poses[count, 0], poses[count, 1], poses[count, 2]
     end = arc[-1]
-    quarter = res / 4
     s, best_remaining, stalled = 0.0, math.inf, 0
     aim_known, key_x, key_z, key_s = False, 0.0, 0.0, 0.0  # the pose and arc length the kept aim is for
     aim_found, aim_yaw, aim_exact, aim_dx, aim_dz = False, 0.0, False, 0.0, 0.0  # heading and direction
-    detour = (len(heading_order) - 1) // 2
     yaws = np.empty(len(heading_order))
     while count < max_steps:
-        action = -1
         planned, planned_x, planned_z, planned_yaw = False, 0.0, 0.0, 0.0
         turns = 0
         if hypot(goal_x - x, goal_z - z) <= goal_tolerance:
-            action = STOP
-            if has_goal_yaw:
-                error = _wrap(goal_yaw - yaw)
-                if abs(error) > heading_tolerance and abs(_wrap(error - math.copysign(2 * half_turn, error))) < abs(error):
-                    action = TURN_LEFT if error > 0 else TURN_RIGHT
-                elif abs(error) > heading_tolerance:
-                    return GAVE_UP, count
+            action = _goal_action(yaw, goal_yaw, has_goal_yaw, heading_tolerance, half_turn)
+            if action < 0:
+                return GAVE_UP, count
         else:
             s, off_path = project(arc, lengths, points, x, z, s, window)
             remaining = end - s + off_path
@@ -181,21 +246,10 @@ def follow(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, goal_x, g
                 if stalled > stall_steps:
                     return REPLAN, count
             if not (aim_known and x == key_x and z == key_z and s == key_s):
-                # the farthest look-ahead point in sight, sampled as NavMap.segment_free samples
-                # them all at once (one count of points, set by the longest)
-                longest = 0.0
-                for ahead in lookaheads:
-                    cx, cz, _ = point_at(arc, lengths, points, s + ahead)
-                    length = math.sqrt((cx - x) * (cx - x) + (cz - z) * (cz - z))
-                    longest = length if length > longest else longest
-                fractions = sample_fractions(sample_count(longest, quarter))
-                aim_found = False
-                for ahead in lookaheads:
-                    cx, cz, _ = point_at(arc, lengths, points, s + ahead)
-                    if trace(radius_cells, gap_cells, x0, z0, res, x, z, cx - x, cz - z, fractions) != BLOCKED:
-                        aim_found, aim_dx, aim_dz = True, cx - x, cz - z
-                        aim_yaw, aim_exact = math.atan2(-aim_dx, -aim_dz), False  # yaw_from_direction
-                        break
+                aim_found, aim_dx, aim_dz = _aim(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, x, z, s,
+                                                 lookaheads)
+                if aim_found:
+                    aim_yaw, aim_exact = math.atan2(-aim_dx, -aim_dz), False  # yaw_from_direction
                 aim_known, key_x, key_z, key_s = True, x, z, s
             if not aim_found:
                 return REPLAN, count
@@ -203,31 +257,9 @@ def follow(radius_cells, gap_cells, x0, z0, res, arc, lengths, points, goal_x, g
             if abs(error) > half_turn:
                 action = TURN_LEFT if error > 0 else TURN_RIGHT
             else:
-                # straight on when free and shorter, else the free heading within the detour
-                # turns that leaves the least path ((L − s') + |p' − P(s')|)
-                here_s, here_off = project(arc, lengths, points, x, z, s, window)
-                here = end - here_s + here_off
-                least = math.inf
-                for k in range(len(heading_order)):
-                    option = heading_order[k]
-                    if option == 0:
-                        yaws[detour] = yaw
-                    else:
-                        step = 1 if option > 0 else -1  # turns reached one by one, as executed
-                        yaws[detour + option] = _wrap(yaws[detour + option - step] + step * turn_angle)
-                    option_yaw = yaws[detour + option]
-                    nx, nz, collided = forward_xz(radius_cells, gap_cells, x0, z0, res, x, z, option_yaw, forward_step,
-                                                  substeps)
-                    if collided:
-                        continue
-                    option_s, option_off = project(arc, lengths, points, nx, nz, s, window)
-                    left = end - option_s + option_off
-                    if option == 0 and left < here:
-                        planned, planned_x, planned_z, planned_yaw, turns = True, nx, nz, option_yaw, 0
-                        break
-                    if left < least:
-                        least = left
-                        planned, planned_x, planned_z, planned_yaw, turns = True, nx, nz, option_yaw, option
+                planned, planned_x, planned_z, planned_yaw, turns = _step_heading(
+                    radius_cells, gap_cells, x0, z0, res, arc, lengths, points, x, z, yaw, s, window, turn_angle,
+                    forward_step, substeps, heading_order, yaws)
                 if not planned:
                     return REPLAN, count
                 action = MOVE_FORWARD
