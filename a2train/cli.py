@@ -538,7 +538,9 @@ def check_flags(args: argparse.Namespace) -> None:
         check_device(args.device, allow_auto=args.command == "finetune")
     weights = getattr(args, "clip_weights", None)
     if weights is not None and not Path(weights).is_file():
-        raise InputError(f"--clip-weights {weights}: no such file")
+        from a2data.embed import missing_weights_file
+
+        raise InputError(missing_weights_file(weights))
 
 
 def main(argv: list[str] | None = None) -> int:

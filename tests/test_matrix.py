@@ -49,9 +49,9 @@ def test_learned_goal_checkpoint_round_trips_through_eval(dataset, runs, tmp_pat
     metrics = json.loads(report.read_text())["actions"]["goTo"]
     assert metrics["episodes"] == 3 and 0 <= metrics["success"] <= 1 and metrics["num_steps"] >= 1
     table = capsys.readouterr().out.splitlines()
-    assert table[0].split()[:7] == ["policy", "action", "episodes", "SR", "SPL", "softSPL", "angleSR"]
+    assert table[0].split()[:8] == ["policy", "action", "episodes", "SR", "regionSR", "SPL", "softSPL", "angleSR"]
     assert table[1].split()[:2] == [runs["goTo"].name, "goTo"]  # the run, not its checkpoint file
-    assert float(table[1].split()[5]) == pytest.approx(metrics["soft_spl"], abs=5e-4)
+    assert float(table[1].split()[6]) == pytest.approx(metrics["soft_spl"], abs=5e-4)
     # a learned-goal policy given CLIP-style embeddings is refused with a clear message
     assert main(["eval", "--data", str(dataset), "--checkpoint", str(runs["goTo"]), "--goal-source", "pixels"]) == 2
     assert "--goal-source learned" in capsys.readouterr().err
@@ -91,7 +91,7 @@ def test_matrix_prints_a_row_per_navigator_and_a_column_per_action(dataset, runs
     expert = matrix["navigators"]["expert"]["actions"]
     assert all(expert[a]["success"] == 1.0 for a in ACTIONS)
     assert "1.00 [0.34,1.00]" in text  # the expert's 2/2 with its interval
-    assert lines[header + 1].split() == ["SR", "[95%", "CI]", "SPL", "sSPL", "aSR"] * len(ACTIONS)
+    assert lines[header + 1].split() == ["SR", "[95%", "CI]", "regionSR", "[CI]", "SPL", "sSPL", "aSR"] * len(ACTIONS)
     assert "SPL, soft SPL, angle SR)" in text
     rows = list(csv.DictReader(open(out_csv)))
     assert [(r["navigator"], r["action"]) for r in rows] == [(n, a) for n in body for a in ACTIONS]
