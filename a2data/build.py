@@ -36,6 +36,7 @@ from .navmap import NavMapConfig, keep_navmaps, scene_navmaps
 from .outputs import refuse_links
 from .paths import PathConfig
 from .provenance import differences, environment
+from .buildsettings import MAX_EPISODES_PER_SCENE, MAX_SEED, MAX_SHARD_SIZE, recorded_settings_problems
 from .render import RenderConfig
 from .rooms import RoomLabelConfig, label_rooms_clip
 from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
@@ -64,10 +65,6 @@ from .vln import VLN_ACTION, VLNConfig, sample_vln_episodes, write_vln_shard
 from .vln.chain import eligibility_problem as vln_eligibility_problem
 
 EXECUTORS = ("local", "ray")
-MAX_EPISODES_PER_SCENE = 10_000_000
-"""Largest --episodes-per-scene accepted (the paper uses 9,000)."""
-MAX_SHARD_SIZE = 100_000
-"""Largest --shard-size accepted: a worker holds one shard's episodes in memory."""
 MAX_WORKERS = 1024
 """Most worker processes one build starts."""
 MAX_TASKS = 1_000_000
@@ -165,31 +162,6 @@ class BuildConfig:
         })
 
 
-MAX_SEED = 2**63 - 1
-"""Largest |seed| recorded (seeds are int64 in the shards)."""
-
-
-def recorded_settings_problems(settings: dict, where: str) -> list[str]:
-    """What is wrong with the ``settings`` an ``info.json`` records (empty: nothing): each
-    section through the config class the CLI fills, with its types and bounds, and the
-    counts within the bounds :class:`BuildConfig` enforces."""
-    from .jsontypes import config_from_json
-
-    sections = {"navmap": NavMapConfig, "entrances": EntranceConfig, "paths": PathConfig, "render": RenderConfig,
-                "sampling": SamplingConfig, "expert": ExpertConfig, "vln": VLNConfig}
-    problems = []
-    for name, cls in sections.items():
-        if name in settings:
-            try:
-                config_from_json(cls, settings[name], f"{where}.{name}")
-            except InputError as error:
-                problems.append(str(error))
-    for name, low, high in (("episodes_per_scene", 1, MAX_EPISODES_PER_SCENE), ("shard_size", 1, MAX_SHARD_SIZE),
-                            ("seed", -MAX_SEED - 1, MAX_SEED)):
-        value = settings.get(name)
-        if name in settings and not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
-            problems.append(f"{where}.{name}: expected an int in {low:,}..{high:,}, got {str(value)[:40]!r}")
-    return problems
 
 
 @dataclass(frozen=True)

@@ -47,10 +47,8 @@ from .errors import DatasetError, InputError
 from .atomic import atomic_write, sha256_file
 from .humanize import rate_estimate
 from .metadata import VERIFY_HINT, read_meta
-from .shards import DatasetLayout, read_shard, verify_shard_against
+from .shards import EMBEDDINGS_DIR, DatasetLayout, read_shard, verify_shard_against
 
-EMBEDDINGS_DIR = "embeddings"
-"""Folder under the dataset root holding one sub-folder per CLIP model."""
 EMBED_INFO_NAME = "info.json"
 """Per-model meta: model name, weights id, embedding dim."""
 EMBEDDING_SUFFIX = ".npy"

@@ -114,7 +114,7 @@ class ActionInfo:
         data_root = _expect(problems, f"{where}.data_root", values.get("data_root"), str, "a path", optional=True)
         settings = _expect(problems, f"{where}.settings", values.get("settings", {}), dict, "an object") or {}
         if settings:
-            from .build import recorded_settings_problems  # the build's own config classes and bounds
+            from .buildsettings import recorded_settings_problems  # the build's own config classes and bounds
 
             problems += recorded_settings_problems(settings, f"{where}.settings")
         complete = _expect(problems, f"{where}.complete", values.get("complete", False), bool, "true or false")

@@ -106,8 +106,7 @@ def output_folder(path: Path | str, flag: str, inside: Path | str | None = None)
 def refuse_inside_dataset(path: Path | str, flag: str, dataset: Path | str) -> None:
     """:class:`OutputError` when ``path`` lies in the dataset's own ``data/``, ``meta/`` or
     ``embeddings/`` folders (a report or export written there would be taken for dataset files)."""
-    from .embed import EMBEDDINGS_DIR
-    from .shards import DATA_DIR, META_DIR
+    from .shards import DATA_DIR, EMBEDDINGS_DIR, META_DIR
 
     resolved = Path(os.path.realpath(path))
     base = Path(os.path.realpath(dataset))

@@ -51,6 +51,8 @@ HF_METADATA_KEY = b"huggingface"
 
 META_DIR = "meta"
 DATA_DIR = "data"
+EMBEDDINGS_DIR = "embeddings"
+"""Folder under the dataset root holding one sub-folder per CLIP model (``a2data embed``)."""
 INFO_NAME = "info.json"
 SCENES_NAME = "scenes.parquet"
 SHARDS_NAME = "shards.parquet"
