@@ -59,6 +59,20 @@ def parse_json(text: str | bytes, where: str, error=None) -> Any:
     return value
 
 
+def finite_number(value: Any) -> bool:
+    """A JSON number (not a bool) that is finite as a float: ``-10**19`` is, ``10**400`` and NaN are not.
+
+    >>> [finite_number(v) for v in (1, -10**19, 2.5, 10**400, float("nan"), True, "1")]
+    [True, True, True, False, False, False, False]
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
 def to_json(value: Any) -> Any:
     """``value`` as plain JSON types: dataclasses → dicts, tuples → lists, paths → POSIX
     strings, numpy scalars/arrays → Python numbers/lists.

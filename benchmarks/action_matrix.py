@@ -117,6 +117,42 @@ class Runner:
                     raise SystemExit(f"{name} failed: see {self.log_dir / (name + '.log')}")
 
 
+def stage_clock(out: Path):
+    """``stage(name, since) -> now``: prints a stage's wall and CPU time since ``since``
+    (``(perf_counter, cpu_seconds)``) and adds it to ``out/stages.json``, so a stage re-used
+    from an earlier run keeps its cost."""
+    stages_file = out / "stages.json"
+    stages: dict[str, list[float]] = json.loads(stages_file.read_text()) if stages_file.exists() else {}
+
+    def stage(name: str, since: tuple[float, float]) -> tuple[float, float]:
+        now = (time.perf_counter(), cpu_seconds())
+        wall, cpu = now[0] - since[0], now[1] - since[1]
+        previous = stages.get(name, [0.0, 0.0])
+        stages[name] = [previous[0] + wall, previous[1] + cpu]
+        stages_file.write_text(json.dumps(stages, indent=1) + "\n")
+        print(f"[{time.strftime('%H:%M:%S')}] {name}: {wall:.0f} s wall, {cpu / 60:.1f} CPU-min "
+              f"(all runs: {stages[name][1] / 60:.1f})", flush=True)
+        return now
+
+    return stage
+
+
+def manifests(tune: bool, houses: int | None, out: Path) -> tuple[Path, Path]:
+    """(train, evaluation) manifests: the repository's train and val houses, or with ``tune``
+    the development houses (:data:`DEV_SEEDS`, disjoint from both) in place of val; the first
+    ``houses`` of each for a smoke run."""
+    if tune:
+        eval_manifest = out / "dev.txt"
+        eval_manifest.write_text("# development houses for choices, disjoint from train.txt and val.txt\n"
+                                 + "".join(f"procedural:{s}\n" for s in DEV_SEEDS))
+    else:
+        eval_manifest = ROOT / "manifests" / "val.txt"
+    train_manifest = ROOT / "manifests" / "train.txt"
+    if houses:
+        train_manifest, eval_manifest = (first_houses(m, houses, out / "manifests") for m in (train_manifest, eval_manifest))
+    return train_manifest, eval_manifest
+
+
 def heat_map(matrix: dict, path: Path, title: str) -> None:
     import matplotlib
 
@@ -232,30 +268,10 @@ def main() -> None:
             parser.error(f"{path}: no such file")
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    # cost of each stage, kept across runs: a stage re-used from an earlier run keeps its cost
-    stages_file = out / "stages.json"
-    stages: dict[str, list[float]] = json.loads(stages_file.read_text()) if stages_file.exists() else {}
-
-    def stage(name: str, since: tuple[float, float]) -> tuple[float, float]:
-        now = (time.perf_counter(), cpu_seconds())
-        wall, cpu = now[0] - since[0], now[1] - since[1]
-        previous = stages.get(name, [0.0, 0.0])
-        stages[name] = [previous[0] + wall, previous[1] + cpu]
-        stages_file.write_text(json.dumps(stages, indent=1) + "\n")
-        print(f"[{time.strftime('%H:%M:%S')}] {name}: {wall:.0f} s wall, {cpu / 60:.1f} CPU-min "
-              f"(all runs: {stages[name][1] / 60:.1f})", flush=True)
-        return now
+    stage = stage_clock(out)
 
     # -- 1. datasets ------------------------------------------------------------------------
-    if args.tune:
-        eval_manifest = out / "dev.txt"
-        eval_manifest.write_text("# development houses for tuning, disjoint from train.txt and val.txt\n"
-                                 + "".join(f"procedural:{s}\n" for s in DEV_SEEDS))
-    else:
-        eval_manifest = ROOT / "manifests" / "val.txt"
-    train_manifest = ROOT / "manifests" / "train.txt"
-    if args.houses:
-        train_manifest, eval_manifest = (first_houses(m, args.houses, out / "manifests") for m in (train_manifest, eval_manifest))
+    train_manifest, eval_manifest = manifests(args.tune, args.houses, out)
     eval_split = eval_manifest.stem
     train_dir, eval_dir = out / "train", out / eval_split
     mark = (time.perf_counter(), 0.0)  # CPU from the start of this process

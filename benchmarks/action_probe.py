@@ -44,7 +44,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from action_matrix import ACTIONS, DEV_SEEDS, ROOT, Runner, build_one, cpu_seconds, first_houses  # noqa: E402
+from action_matrix import ACTIONS, ROOT, Runner, build_one, manifests, stage_clock  # noqa: E402
 
 #: Region rules, as the README and docs name them.
 RULES = {
@@ -171,29 +171,10 @@ def main() -> None:
     args = parser.parse_args()
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    stages_file = out / "stages.json"
-    stages: dict[str, list[float]] = json.loads(stages_file.read_text()) if stages_file.exists() else {}
-
-    def stage(name: str, since: tuple[float, float]) -> tuple[float, float]:
-        now = (time.perf_counter(), cpu_seconds())
-        wall, cpu = now[0] - since[0], now[1] - since[1]
-        previous = stages.get(name, [0.0, 0.0])
-        stages[name] = [previous[0] + wall, previous[1] + cpu]
-        stages_file.write_text(json.dumps(stages, indent=1) + "\n")
-        print(f"[{time.strftime('%H:%M:%S')}] {name}: {wall:.0f} s wall, {cpu / 60:.1f} CPU-min "
-              f"(all runs: {stages[name][1] / 60:.1f})", flush=True)
-        return now
+    stage = stage_clock(out)
 
     # -- 1. datasets ------------------------------------------------------------------------
-    if args.tune:
-        eval_manifest = out / "dev.txt"
-        eval_manifest.write_text("# development houses for choices, disjoint from train.txt and val.txt\n"
-                                 + "".join(f"procedural:{s}\n" for s in DEV_SEEDS))
-    else:
-        eval_manifest = ROOT / "manifests" / "val.txt"
-    train_manifest = ROOT / "manifests" / "train.txt"
-    if args.houses:
-        train_manifest, eval_manifest = (first_houses(m, args.houses, out / "manifests") for m in (train_manifest, eval_manifest))
+    train_manifest, eval_manifest = manifests(args.tune, args.houses, out)
     eval_split = eval_manifest.stem
     train_dir, eval_dir, vln_dir = out / "train", out / eval_split, out / f"vln-{eval_split}"
     mark = (time.perf_counter(), 0.0)

@@ -22,7 +22,6 @@ the scene has no regions and its levels are found from the floors.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +29,7 @@ import numpy as np
 from ..errors import SceneError
 from .meshio import read_mesh_arrays
 from .model import Door, Level, Region, Scene, SceneObject
-from ..jsontypes import parse_json
+from ..jsontypes import finite_number, parse_json
 from .uri import SceneURI, read_text_file
 
 SIDECAR_SUFFIX = ".regions.json"
@@ -71,18 +70,8 @@ class _Problems:
         self.items.append(f"{where}: {message}")
 
 
-def _finite_number(value) -> bool:
-    """A JSON number (not a bool) that is finite as a float: ``-10**19`` is, ``10**400`` is not."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
-    try:
-        return math.isfinite(float(value))
-    except OverflowError:
-        return False
-
-
 def _vector(value, size: int, where: str, problems: _Problems):
-    ok = isinstance(value, list) and len(value) == size and all(_finite_number(v) for v in value)
+    ok = isinstance(value, list) and len(value) == size and all(finite_number(v) for v in value)
     if not ok:
         problems.add(where, f"expected a list of {size} finite numbers, got {json.dumps(value)[:60]}")
         return None
@@ -98,7 +87,7 @@ def _field(item: dict, key: str, kind, where: str, problems: _Problems, default=
     if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
         problems.add(f"{where}.{key}", f"expected an integer, got {json.dumps(value)[:40]}")
         return None
-    if kind is float and not _finite_number(value):
+    if kind is float and not finite_number(value):
         problems.add(f"{where}.{key}", f"expected a finite number, got {json.dumps(value)[:40]}")
         return None
     if kind is str and not isinstance(value, str):

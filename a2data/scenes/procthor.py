@@ -33,7 +33,6 @@ colour, or a colour derived (md5) from a material's name when it has none.
 from __future__ import annotations
 
 import hashlib
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,7 +41,7 @@ import numpy as np
 from ..errors import SceneError
 from ..polygons import points_in_polygon
 from .model import Door, Level, Region, Scene, SceneObject
-from ..jsontypes import parse_json
+from ..jsontypes import finite_number, parse_json
 from .uri import SceneURI, read_text_file
 
 
@@ -100,18 +99,8 @@ def _fail(path: Path, where: str, message: str) -> SceneError:
     return SceneError(f"{path}: {where}: {message}")
 
 
-def _number(value) -> bool:
-    """A finite JSON number (not a bool)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
-    try:
-        return math.isfinite(float(value))
-    except OverflowError:
-        return False
-
-
 def _point(path: Path, where: str, value, axes: str = "xyz") -> np.ndarray:
-    if not isinstance(value, dict) or any(not _number(value.get(a)) for a in axes):
+    if not isinstance(value, dict) or any(not finite_number(value.get(a)) for a in axes):
         raise _fail(path, where, f"expected a point {{{', '.join(axes)}}} of finite numbers, got {value!r:.80}")
     return np.array([float(value[a]) for a in axes])
 
@@ -171,7 +160,7 @@ def material_color(material, fallback_name: str) -> np.ndarray:
     """
     material = material if isinstance(material, dict) else {}
     color = material.get("color")
-    if isinstance(color, dict) and all(_number(color.get(c)) for c in "rgb"):
+    if isinstance(color, dict) and all(finite_number(color.get(c)) for c in "rgb"):
         return np.clip(np.rint([255 * float(color[c]) for c in "rgb"]), 0, 255).astype(np.uint8)
     name = str(material.get("name") or fallback_name)
     digest = hashlib.md5(name.encode("utf-8")).digest()
@@ -379,7 +368,7 @@ def build_structure(
 
 def _object_box(item: dict) -> tuple[np.ndarray, np.ndarray] | None:
     def vec(value):
-        if isinstance(value, dict) and all(_number(value.get(a)) for a in "xyz"):
+        if isinstance(value, dict) and all(finite_number(value.get(a)) for a in "xyz"):
             return np.array([float(value[a]) for a in "xyz"])
         return None
 
