@@ -612,7 +612,28 @@ class Evaluation(NamedTuple):
     """(T·N,) entropy of the action distribution."""
 
 
-class ZSONPolicy(nn.Module):
+class ActorCritic:
+    """``act`` and ``evaluate_actions`` of a recurrent actor-critic whose ``forward``
+    returns (action distribution, values, hidden): the ZSON policy and the probe share them."""
+
+    @torch.no_grad()
+    def act(self, observations, hidden, prev_actions, masks, deterministic: bool = False,
+            generator: torch.Generator | None = None, augment=None) -> ActResult:
+        """One step for N environments; samples with ``generator`` (or takes the arg-max)."""
+        dist, values, hidden = self(observations, hidden, prev_actions, masks, augment)
+        if deterministic:
+            actions = dist.probs.argmax(dim=-1)
+        else:
+            actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
+        return ActResult(actions, dist.log_prob(actions), values, hidden)
+
+    def evaluate_actions(self, observations, hidden, prev_actions, masks, actions, augment=None) -> Evaluation:
+        """Re-run a T·N rollout from its t = 0 state ``hidden`` (N, L, H)."""
+        dist, values, _ = self(observations, hidden, prev_actions, masks, augment)
+        return Evaluation(values, dist.log_prob(actions), dist.entropy())
+
+
+class ZSONPolicy(ActorCritic, nn.Module):
     """Actor-critic over :class:`ZSONNet`; the submodule names are habitat's
     (``net``, ``action_distribution``, ``critic``).
 
@@ -648,21 +669,6 @@ class ZSONPolicy(nn.Module):
         pose = self.goal_pose(features) if self.cfg.goal_pose_head else None
         return self.action_distribution(features), pose
 
-    @torch.no_grad()
-    def act(self, observations, hidden, prev_actions, masks, deterministic: bool = False,
-            generator: torch.Generator | None = None, augment=None) -> ActResult:
-        """One step for N environments; samples with ``generator`` (or takes the arg-max)."""
-        dist, values, hidden = self(observations, hidden, prev_actions, masks, augment)
-        if deterministic:
-            actions = dist.probs.argmax(dim=-1)
-        else:
-            actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
-        return ActResult(actions, dist.log_prob(actions), values, hidden)
-
-    def evaluate_actions(self, observations, hidden, prev_actions, masks, actions, augment=None) -> Evaluation:
-        """Re-run a T·N rollout from its t = 0 state ``hidden`` (N, L, H)."""
-        dist, values, _ = self(observations, hidden, prev_actions, masks, augment)
-        return Evaluation(values, dist.log_prob(actions), dist.entropy())
 
 
 def to_torch(observations: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:

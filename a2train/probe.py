@@ -20,7 +20,7 @@ from torch import nn
 from a2data.errors import InputError
 from a2data.jsontypes import config_from_json, to_json
 from a2train.egocentric import POSE_BYTES, POSE_FEATURES, ProbeViewConfig
-from a2train.policy import ActResult, CategoricalNet, CriticHead, Evaluation, RNNStateEncoder
+from a2train.policy import ActorCritic, CategoricalNet, CriticHead, RNNStateEncoder
 
 #: Observation key of the packed probe observation.
 PROBE_KEY = "probe"
@@ -136,7 +136,7 @@ class ProbeNet(nn.Module):
         return self.state_encoder(x, hidden, masks.view(-1))
 
 
-class ProbePolicy(nn.Module):
+class ProbePolicy(ActorCritic, nn.Module):
     """Actor-critic over :class:`ProbeNet`, with :class:`~a2train.policy.ZSONPolicy`'s interface
     (``augment`` is accepted and ignored: there is no image to augment)."""
 
@@ -160,16 +160,3 @@ class ProbePolicy(nn.Module):
         features, _ = self.net(observations, hidden, prev_actions, masks)
         return self.action_distribution(features), None
 
-    @torch.no_grad()
-    def act(self, observations, hidden, prev_actions, masks, deterministic: bool = False,
-            generator: torch.Generator | None = None, augment=None) -> ActResult:
-        dist, values, hidden = self(observations, hidden, prev_actions, masks)
-        if deterministic:
-            actions = dist.probs.argmax(dim=-1)
-        else:
-            actions = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
-        return ActResult(actions, dist.log_prob(actions), values, hidden)
-
-    def evaluate_actions(self, observations, hidden, prev_actions, masks, actions, augment=None) -> Evaluation:
-        dist, values, _ = self(observations, hidden, prev_actions, masks)
-        return Evaluation(values, dist.log_prob(actions), dist.entropy())
