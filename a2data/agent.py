@@ -97,11 +97,13 @@ def libm(function, *arrays) -> np.ndarray:
     True
     >>> libm(math.sin, np.zeros((0, 2))).shape
     (0, 2)
+    >>> f"{libm(math.atan2, 1.0, 1.0):.4f}"  # a scalar, as np.arctan2(1.0, 1.0) is
+    '0.7854'
     """
     values = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in arrays))
-    shape = values[0].shape
     flat = [v.ravel().tolist() for v in values]
-    return np.fromiter(map(function, *flat), np.float64, count=values[0].size).reshape(shape)
+    out = np.fromiter(map(function, *flat), np.float64, count=values[0].size).reshape(values[0].shape)
+    return out[()] if out.ndim == 0 else out  # a scalar for scalars, as numpy's own functions give
 
 
 def yaw_to_quaternion(yaw: float | np.ndarray) -> np.ndarray:
