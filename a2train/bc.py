@@ -188,9 +188,9 @@ def imitation_optimizer(run: Run, lr: float) -> torch.optim.Adam:
     return optimizer
 
 
-def train_bc(run: Run) -> torch.optim.Optimizer:
+def train_bc(run: Run, cfg: BCConfig) -> torch.optim.Optimizer:
     """Epochs over the selection's expert trajectories until ``total_steps`` frames."""
-    config, cfg = run.config, run.config.bc
+    config = run.config
     optimizer = imitation_optimizer(run, cfg.lr)
     simulator = NavEnv(run.env_config)
     keys = sorted(dataset_selection(run.env_config).keys())

@@ -174,9 +174,9 @@ class ReplayBuffer:
         return [self.episodes[i] for i in sorted(picks.tolist())]
 
 
-def train_dagger(run: Run) -> torch.optim.Optimizer:
+def train_dagger(run: Run, cfg: DAggerConfig) -> torch.optim.Optimizer:
     """Iterations of roll-out (β-mixture), labelling, aggregation and updates until ``total_steps`` frames."""
-    config, cfg = run.config, run.config.dagger
+    config = run.config
     optimizer = imitation_optimizer(run, cfg.lr)
     coef = None
     if cfg.inflection_weighting:

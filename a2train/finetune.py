@@ -170,12 +170,17 @@ def finetune(config: FinetuneConfig, report: Callable[[dict], None] | None = Non
     gets :meth:`Run.summary` at the end: time, steps, speed and the last loss / accuracy."""
     ranks, device = init_distributed(config.device)
     try:
-        train, stats = TRAINERS[config.algo]
-        if config.algo == "bc" and config.bc.goal_pose_weight:
-            stats = (*stats, GOAL_POSE_STAT)
-        run = Run(config, ranks, device, stats)
+        pose_head = config.algo == "bc" and config.bc.goal_pose_weight > 0
+        stats = {"ppo": PPO_STATS, "bc": BC_STATS, "dagger": DAGGER_STATS}[config.algo]
+        run = Run(config, ranks, device, (*stats, GOAL_POSE_STAT) if pose_head else stats, pose_head)
         try:
-            path = run.finish(train(run))
+            if config.algo == "ppo":
+                optimizer = train_ppo(run, config.ppo, config.critic_warmup)
+            elif config.algo == "bc":
+                optimizer = train_bc(run, config.bc)
+            else:
+                optimizer = train_dagger(run, config.dagger)
+            path = run.finish(optimizer)
             if report is not None and ranks.main:
                 report(run.summary())
             return path
@@ -186,32 +191,33 @@ def finetune(config: FinetuneConfig, report: Callable[[dict], None] | None = Non
             distrib.destroy_process_group()
 
 
-def train_ppo(run: Run) -> torch.optim.Optimizer:
-    """DD-PPO: rollouts of ``ppo.num_steps`` steps in ``num_envs`` environments per rank, then an update."""
+def train_ppo(run: Run, cfg: PPOConfig, critic_warmup: int = 0) -> torch.optim.Optimizer:
+    """DD-PPO: rollouts of ``cfg.num_steps`` steps in ``num_envs`` environments per rank, then an
+    update; the first ``critic_warmup`` updates train the critic only."""
     config, policy, device = run.config, run.policy, run.device
-    ppo = PPO(policy, config.ppo, run.augment)  # broadcasts rank 0's weights
+    ppo = PPO(policy, cfg, run.augment)  # broadcasts rank 0's weights
     if run.resumed is not None and run.resumed.optimizer:
         ppo.optimizer.load_state_dict(run.resumed.optimizer)
     envs = make_vec_env(run.env_config, config.num_envs, config.env_processes,
                         offset=run.ranks.rank * config.num_envs, total=run.ranks.world * config.num_envs)
     try:
         observations = envs.reset()
-        storage = RolloutStorage.for_policy(policy, config.ppo.num_steps, config.num_envs,
+        storage = RolloutStorage.for_policy(policy, cfg.num_steps, config.num_envs,
                                             observations["rgb"].shape[1:], device)
         storage.reset(to_torch(observations, device))
-        steps_per_update = config.ppo.num_steps * config.num_envs * run.ranks.world
+        steps_per_update = cfg.num_steps * config.num_envs * run.ranks.world
         policy.eval()
         episodes = EpisodeStats()  # since the last log row
         while not run.done:
-            for _ in range(config.ppo.num_steps):
+            for _ in range(cfg.num_steps):
                 act = policy.act(*storage.current(), generator=run.generator, augment=run.augment)
                 observations, rewards, dones, infos = envs.step(act.actions.cpu().numpy())
                 episodes.add(infos)
                 storage.insert(to_torch(observations, device), act, torch.from_numpy(rewards).to(device),
                                torch.from_numpy(dones).to(device))
-            storage.compute_returns(bootstrap_value(policy, storage, run.augment), config.ppo.gamma, config.ppo.tau)
+            storage.compute_returns(bootstrap_value(policy, storage, run.augment), cfg.gamma, cfg.tau)
             # the update count restarts with a fresh --init, so a resumed warm-up goes on where it stopped
-            stats = ppo.update(storage, run.shuffle, value_only=run.update < config.critic_warmup)
+            stats = ppo.update(storage, run.shuffle, value_only=run.update < critic_warmup)
             storage.after_update()
             run.advance(steps_per_update)
             if run.log_due():
@@ -222,6 +228,3 @@ def train_ppo(run: Run) -> torch.optim.Optimizer:
         envs.close()
     return ppo.optimizer
 
-
-#: ``algo`` → (loop, the statistics it logs).
-TRAINERS = {"ppo": (train_ppo, PPO_STATS), "bc": (train_bc, BC_STATS), "dagger": (train_dagger, DAGGER_STATS)}

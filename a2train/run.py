@@ -1,11 +1,15 @@
 """What every training loop of ``a2train finetune`` shares: ranks, the run folder, the
 policy it starts from, seeds, metrics.csv + TensorBoard, the progress bar and checkpoints.
 
-A loop (``train_ppo``, ``train_bc``, ``train_dagger``) gets an open :class:`Run`, trains
-``run.policy``, calls :meth:`Run.advance` after each update and :meth:`Run.log` /
+A loop (``train_ppo``, ``train_bc``, ``train_dagger``) gets an open :class:`Run` and its own
+hyper-parameters, trains ``run.policy``, calls :meth:`Run.advance` after each update and :meth:`Run.log` /
 :meth:`Run.checkpoint` when they are due, and returns its optimiser; building the
 :class:`Run` (which checks the run folder: :func:`check_run_folder`), :meth:`Run.finish`
 and :meth:`Run.close` do the rest. Only rank 0 writes.
+
+This module is the base the loops stand on and names none of them: a run's settings come in
+as any :class:`RunConfig` (``a2train.finetune.FinetuneConfig`` is the one the command
+builds), and what an algorithm adds to the policy (BC's goal-pose head) is an argument.
 
 Run layout::
 
@@ -26,7 +30,7 @@ import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -34,7 +38,7 @@ from torch import distributed as distrib
 
 from a2data.errors import InputError
 from a2data.humanize import format_duration
-from a2train.augment import ImageAugment
+from a2train.augment import AugmentConfig, ImageAugment
 from a2train.checkpoint import (CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, make_policy,
                                 save_checkpoint)
 from a2train.env import EnvConfig, dataset_selection, goal_dim, goal_kind
@@ -42,14 +46,39 @@ from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
 from a2train.probe import ProbeConfig
 from a2train.ppo import is_distributed
 
-if TYPE_CHECKING:
-    from a2train.finetune import FinetuneConfig
-
 SCRATCH = "scratch"
 #: ``--preset`` of a probe navigator (:mod:`a2train.probe`; goal source ``pose``).
 PROBE_PRESET = "probe"
 #: Episode metrics averaged into the logs (keys of RewardTracker metrics).
 EPISODE_METRICS = ("success", "angle_success", "spl", "soft_spl", "distance_to_goal", "num_steps", "return")
+
+
+class RunConfig(Protocol):
+    """The settings of a run that :class:`Run` reads (``FinetuneConfig`` has these and the
+    algorithms' own); each is documented on ``FinetuneConfig``."""
+
+    out: Path
+    action: str
+    algo: str
+    init: str
+    preset: str
+    goal_encoder: str
+    seed: int
+    total_steps: int
+    num_envs: int
+    env_processes: bool
+    augment: AugmentConfig | None
+    checkpoint_interval: int
+    log_interval: int
+    resume: bool
+    progress: bool
+    debug_rank_hashes: bool
+
+    def to_dict(self) -> dict:
+        """The settings as plain JSON types (written to ``config.json`` and checkpoints)."""
+
+    def env_config(self, **overrides) -> EnvConfig:
+        """The environments of the run (``overrides``: other :class:`EnvConfig` fields)."""
 
 
 @dataclass(frozen=True)
@@ -116,7 +145,7 @@ def config_changes(old: dict, new: dict) -> list[str]:
             if k.split(".")[0] not in RESUMABLE_CHANGES and a.get(k, "(absent)") != b.get(k, "(absent)")]
 
 
-def check_run_folder(config: "FinetuneConfig", columns: list[str]) -> None:
+def check_run_folder(config: RunConfig, columns: list[str]) -> None:
     """Refuse a second run into the folder of another, and a resume that changes the run.
 
     Without ``resume`` the folder must hold no run (config, checkpoints, metrics), as
@@ -153,18 +182,19 @@ def check_run_folder(config: "FinetuneConfig", columns: list[str]) -> None:
                              f"give another --out")
 
 
-def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: torch.device,
-                 goals: int | str | None = None) -> tuple[ZSONPolicy, Checkpoint | None, int, int]:
+def build_policy(config: RunConfig, env_goal_dim: int | None, device: torch.device,
+                 goals: int | str | None = None, pose_head: bool = False
+                 ) -> tuple[ZSONPolicy, Checkpoint | None, int, int]:
     """Policy from scratch, from ``init``, or from the newest checkpoint when resuming.
 
     ``env_goal_dim``: width of the environments' goal embeddings, None for goal images;
-    ``goals``: what the environments give (:func:`a2train.env.goal_kind`; None: from ``env_goal_dim``).
-    Returns (policy, the resumed checkpoint or None, step, update)."""
+    ``goals``: what the environments give (:func:`a2train.env.goal_kind`; None: from ``env_goal_dim``);
+    ``pose_head``: the algorithm trains a goal-pose head (a new policy gets one, and so does
+    an ``init`` checkpoint without one). Returns (policy, the resumed checkpoint or None, step, update)."""
     resume_from = latest_checkpoint(config.out) if config.resume else None
     source = resume_from or (None if config.init == SCRATCH else Path(config.init))
     torch.manual_seed(config.seed)
     goals = goals if goals is not None else ("image" if env_goal_dim is None else env_goal_dim)
-    pose_head = config.algo == "bc" and config.bc.goal_pose_weight > 0
     if config.preset == PROBE_PRESET:
         default_cfg = ProbeConfig()
     else:
@@ -269,16 +299,20 @@ class EpisodeStats:
 
 class Run:
     """One training run as the loops see it: the policy, counters, seeded generators,
-    logs, progress bar and checkpoints."""
+    logs, progress bar and checkpoints.
 
-    def __init__(self, config: "FinetuneConfig", ranks: Ranks, device: torch.device, stats: tuple[str, ...]):
+    ``stats``: the columns the loop logs beside the episode metrics; ``pose_head``: the loop
+    trains a goal-pose head (:func:`build_policy`)."""
+
+    def __init__(self, config: RunConfig, ranks: Ranks, device: torch.device, stats: tuple[str, ...],
+                 pose_head: bool = False):
         self.config, self.ranks, self.device = config, ranks, device
         columns = ["update", "step", "time_s", "steps_per_s", "episodes", *EPISODE_METRICS, *stats, "epoch"]
         check_run_folder(config, columns)
         probe = config.env_config()
         dataset_selection(probe)  # an action or split the dataset lacks fails here: no run folder, no progress bar
         self.policy, self.resumed, self.step, self.update = build_policy(config, goal_dim(probe), device,
-                                                                         goal_kind(probe))
+                                                                         goal_kind(probe), pose_head)
         # a resumed run draws new episode streams and samples: seeds derive from (seed, rank, update)
         seeds = np.random.SeedSequence([config.seed, ranks.rank, self.update]).generate_state(3)
         probe_view = {"probe_view": self.policy.cfg.view} if hasattr(self.policy.cfg, "view") else {}

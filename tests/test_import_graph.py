@@ -24,9 +24,8 @@ What does not:
 * imports by computed name (``importlib.import_module`` in ``a2data.cli``, which loads
   its command modules: outward only).
 
-A circle is a strongly connected component of more than one module. :data:`KNOWN` lists
-the circles not yet taken apart; a circle outside them fails the test, and an entry goes
-when its circle does.
+A circle is a strongly connected component of more than one module; any circle fails the
+test.
 """
 
 from __future__ import annotations
@@ -38,14 +37,6 @@ import a2data
 import a2train
 
 PACKAGES = (a2data, a2train)
-
-KNOWN = (
-    # issue 29: run.py is to be the base the algorithms share and import no algorithm
-    # (today it names finetune.FinetuneConfig for its annotations).
-    frozenset({"a2train.run", "a2train.finetune", "a2train.bc", "a2train.dagger"}),
-)
-"""Circles left to take apart: each found circle must lie within one of these."""
-
 
 def module_files() -> dict[str, Path]:
     """Dotted module name → source file, for every module of :data:`PACKAGES`."""
@@ -80,22 +71,25 @@ def _targets(node: ast.Import | ast.ImportFrom, module: str, is_package: bool, m
     return found
 
 
-def import_graph() -> dict[str, dict[str, int]]:
-    """module → {imported module: line of the first such import}, as the docstring counts."""
-    modules = module_files()
-    graph = {}
-    for module, path in modules.items():
-        is_package = path.name == "__init__.py"
-        edges: dict[str, int] = {}
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            if not isinstance(node, (ast.Import, ast.ImportFrom)):
+def module_edges(source: str, module: str, is_package: bool, modules) -> dict[str, int]:
+    """{module of ``modules`` that ``source`` (the text of ``module``) imports: line of the
+    first such import}, as the docstring counts."""
+    edges: dict[str, int] = {}
+    for node in ast.walk(ast.parse(source, module)):
+        if not isinstance(node, (ast.Import, ast.ImportFrom)):
+            continue
+        for target in _targets(node, module, is_package, modules):
+            if target == module or module.startswith(target + "."):  # itself, or an ancestor package
                 continue
-            for target in _targets(node, module, is_package, modules):
-                if target == module or module.startswith(target + "."):  # itself, or an ancestor package
-                    continue
-                edges.setdefault(target, node.lineno)
-        graph[module] = edges
-    return graph
+            edges.setdefault(target, node.lineno)
+    return edges
+
+
+def import_graph() -> dict[str, dict[str, int]]:
+    """module → {imported module: line of the first such import}, for both packages."""
+    modules = module_files()
+    return {module: module_edges(path.read_text(), module, path.name == "__init__.py", modules)
+            for module, path in modules.items()}
 
 
 def circles(graph: dict[str, dict[str, int]]) -> list[frozenset[str]]:
@@ -167,8 +161,8 @@ def describe(component: frozenset[str], graph) -> str:
 
 def test_no_import_circles():
     graph = import_graph()
-    new = [c for c in circles(graph) if not any(c <= known for known in KNOWN)]
-    assert not new, "import circles: " + " | ".join(describe(c, graph) for c in new)
+    found = circles(graph)
+    assert not found, "import circles: " + " | ".join(describe(c, graph) for c in found)
 
 
 def test_a2data_never_imports_a2train():
@@ -183,9 +177,19 @@ def test_the_graph_sees_lazy_and_type_checking_imports():
     graph = import_graph()
     assert "a2data.lineofsight" in graph["a2data.navmap"]  # inside ClearanceField.trace
     assert "a2data.reader" in graph["a2data"]  # inside the package's __getattr__
-    assert "a2train.finetune" in graph["a2train.run"]  # under `if TYPE_CHECKING:`
     assert "a2train.vln.lexicon" in graph["a2train.vln.rules"]  # `from . import lexicon`
     assert "a2data" not in graph["a2data.shards"]  # its own root package
+
+
+def test_an_annotation_only_import_is_an_edge():
+    """``if TYPE_CHECKING:`` and function-level imports count (none stands in the tree today)."""
+    source = ("from typing import TYPE_CHECKING\n"
+              "if TYPE_CHECKING:\n"
+              "    from a2train.finetune import FinetuneConfig\n"
+              "def f():\n"
+              "    from . import bc\n")
+    modules = module_files()
+    assert module_edges(source, "a2train.run", False, modules) == {"a2train.finetune": 3, "a2train.bc": 5}
 
 
 def test_circles_finds_a_circle_and_its_loop():
