@@ -25,6 +25,7 @@ from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 from .agent import AgentConfig
 from .cache import LRUCache
@@ -454,15 +455,22 @@ def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI]
     return problems
 
 
-def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI],
-                 inputs: dict) -> tuple[DatasetInfo, list, list]:
-    """Check the output folder against this build; returns its info and meta rows (empty for a new dataset)."""
+class _Earlier(NamedTuple):
+    """What the output folder holds before the build: its info and meta rows (empty for a new dataset)."""
+
+    info: DatasetInfo
+    shards: list[dict]
+    scenes: list[dict]
+
+
+def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI], inputs: dict) -> _Earlier:
+    """Check the output folder against this build; returns what it holds."""
     root = layout.root
     if not layout.info_path.exists():
         if any(p.name != LOCK_NAME for p in layout.meta_dir.iterdir()) or any(root.glob(f"{layout.data_dir.name}/*")):
             raise DatasetError(f"--out {root}: holds files but no {layout.info_path.name}; not a dataset this build can "
                                f"add to: choose another directory")
-        return DatasetInfo(), [], []
+        return _Earlier(DatasetInfo(), [], [])
     info = read_dataset_info(layout)
     ours = info.actions.get(config.action)
     has_shards = any(layout.data_dir.joinpath(config.action).glob("*/shard-*.parquet"))
@@ -482,7 +490,7 @@ def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI
             raise DatasetError(f"dataset at {root}: --resume needs the inputs of the earlier {config.action} build; "
                                f"these differ: " + "; ".join(problems) +
                                ". Nothing was changed: use --overwrite to replace that build, or another --out")
-    return info, old_shards, old_scenes
+    return _Earlier(info, old_shards, old_scenes)
 
 
 def _old_rows(checked, raw, layout: DatasetLayout, info: DatasetInfo, config: BuildConfig) -> list[dict]:
@@ -558,10 +566,48 @@ def manifest_note(config: BuildConfig, info: DatasetInfo) -> str | None:
 
 def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, started: float, log) -> int:
     inputs = _input_digests(uris)
-    info, old_shards, old_scenes = _prepare_out(config, layout, uris, inputs)
-    note = manifest_note(config, info)
+    earlier = _prepare_out(config, layout, uris, inputs)
+    note = manifest_note(config, earlier.info)
     if note is not None:
         log(note)
+    _clear_out(config, layout)
+    tasks = plan_tasks(config, uris)
+    kept = _kept_shards(config, layout, tasks, earlier) if config.resume else {}
+    _note_foreign_shards(config, layout, tasks, log)
+    todo = [t for t in tasks if task_key(t) not in kept]
+    action_info = ActionInfo(
+        manifest=str(Path(config.scenes).resolve()),
+        data_root=str(Path(config.data_root).resolve()) if config.data_root is not None else None,
+        settings=config.sampling_settings(), complete=False, uris={u.scene_id: u.canonical for u in uris},
+        environment=environment(),
+        inputs=inputs,
+    )
+    meta = _Meta(layout, earlier.info.replace(
+        agent=to_json(config.agent), camera={"intrinsics": config.agent.intrinsics().tolist()},
+        actions={**earlier.info.actions, config.action: action_info},
+    ))
+    meta.write()
+    other_shards = [r for r in earlier.shards if r["action"] != config.action]
+    written = _ShardsWritten(config, meta, other_shards, kept, total=sum(t.count for t in todo))
+    log(
+        f"a2data build: {config.action}, {len(uris)} scenes × {config.episodes_per_scene} episodes, "
+        f"{len(tasks)} shards ({len(kept)} kept from an earlier run), "
+        f"{config.executor} executor, {config.num_workers} worker(s) → {layout.root}"
+    )
+    interrupted = written.run(todo, layout.root)
+    scene_rows = _scene_rows(config, uris, written.results, kept, earlier.scenes)
+    _record_action(config, meta, action_info, scene_rows, other_shards + list(written.rows.values()),
+                   [r for r in earlier.scenes if r["action"] != config.action])
+    code = _summarise(config, scene_rows, written.results, time.perf_counter() - started, log)
+    if interrupted:
+        log(f"interrupted: {len(written.rows)} of {len(tasks)} shards are written; rerun with --resume to finish")
+        return INTERRUPTED
+    return code
+
+
+def _clear_out(config: BuildConfig, layout: DatasetLayout) -> None:
+    """Remove what no build will finish: temporary files of killed builds and, with
+    --overwrite, this action's earlier shards."""
     try:
         for stale in layout.stale_temp_files():  # safe: the lock says no other build writes here
             stale.unlink()
@@ -570,115 +616,114 @@ def _build(config: BuildConfig, uris: list[SceneURI], layout: DatasetLayout, sta
     except OSError as error:
         raise OutputError(f"--out {layout.root}: cannot write there ({error.strerror})") from None
 
-    tasks = plan_tasks(config, uris)
-    other_shards = [r for r in old_shards if r["action"] != config.action]
-    other_scenes = [r for r in old_scenes if r["action"] != config.action]
+
+def _kept_shards(config: BuildConfig, layout: DatasetLayout, tasks: list[ShardTask], earlier: "_Earlier") -> dict:
+    """--resume: task key → shards-table row of each earlier shard this build keeps: one of
+    its tasks (same seed and episode count) whose row is sound and whose file is intact."""
     by_key = {task_key(t): t for t in tasks}
-    kept: dict = {}
-    if config.resume:
-        for row in old_shards:
-            task = by_key.get((row["scene_id"], row["shard_index"]))
-            if row["action"] == config.action and task and row["seed"] == task.seed and row["rows"] == task.count:
-                if not shard_row_problems(layout, row) and not verify_shard_against(row, layout):
-                    kept[task_key(task)] = row
+    kept = {}
+    for row in earlier.shards:
+        task = by_key.get((row["scene_id"], row["shard_index"]))
+        if row["action"] != config.action or not task or row["seed"] != task.seed or row["rows"] != task.count:
+            continue
+        if not shard_row_problems(layout, row) and not verify_shard_against(row, layout):
+            kept[task_key(task)] = row
+    return kept
+
+
+def _note_foreign_shards(config: BuildConfig, layout: DatasetLayout, tasks: list[ShardTask], log) -> None:
+    """Say which of this action's shard files no task writes (they stay; ``a2data verify`` lists them)."""
     wanted = {layout.shard_path(t.action, t.scene_id, t.shard_index) for t in tasks}
     foreign = [p for p in sorted(layout.data_dir.joinpath(config.action).glob("*/shard-*.parquet")) if p not in wanted]
     if foreign:
         log(f"  left in place: {len(foreign)} {config.action} shard file(s) no task of this build writes, e.g. "
             f"{layout.relative(foreign[0])} (a2data verify lists them)")
-    todo = [t for t in tasks if task_key(t) not in kept]
 
-    action_info = ActionInfo(
-        manifest=str(Path(config.scenes).resolve()),
-        data_root=str(Path(config.data_root).resolve()) if config.data_root is not None else None,
-        settings=config.sampling_settings(), complete=False, uris={u.scene_id: u.canonical for u in uris},
-        environment=environment(),
-        inputs=inputs,
-    )
-    meta = _Meta(layout, info.replace(
-        agent=to_json(config.agent), camera={"intrinsics": config.agent.intrinsics().tolist()},
-        actions={**info.actions, config.action: action_info},
-    ))
-    meta.write()
 
-    results: list[ShardResult] = []
-    shard_rows = dict(kept)
-    last_flush = [0.0]
-    output_error: list[str] = []
+class _ShardsWritten:
+    """The shards of a running build as the main process learns of them: the results, the
+    shards-table rows (kept ones first), the progress bar, and the first error of the output
+    folder, which stops the build. The table is rewritten at most once a second while shards
+    come in, so a killed build resumes from nearly all it finished."""
 
-    def flush(force: bool = False) -> None:
-        if force or time.monotonic() - last_flush[0] > 1.0:
-            meta.write(shard_rows=other_shards + list(shard_rows.values()))
-            last_flush[0] = time.monotonic()
+    FLUSH_EVERY_S = 1.0
 
-    total = sum(t.count for t in todo)
-    bar = None
-    if config.progress:
-        from tqdm import tqdm
+    def __init__(self, config: BuildConfig, meta: _Meta, other_shards: list[dict], kept: dict, total: int):
+        self.config, self.meta, self.other_shards = config, meta, other_shards
+        self.results: list[ShardResult] = []
+        self.rows = dict(kept)
+        self.output_errors: list[str] = []
+        self._last_flush = 0.0
+        self.bar = None
+        if config.progress:
+            from tqdm import tqdm
 
-        bar = tqdm(total=total, unit="ep", desc=f"{config.action}", dynamic_ncols=True, file=sys.stderr)
+            self.bar = tqdm(total=total, unit="ep", desc=f"{config.action}", dynamic_ncols=True, file=sys.stderr)
 
-    def on_progress(n: int) -> None:
-        if bar is not None and n:
-            bar.update(n)
+    def flush(self, force: bool = False) -> None:
+        if force or time.monotonic() - self._last_flush > self.FLUSH_EVERY_S:
+            self.meta.write(shard_rows=self.other_shards + list(self.rows.values()))
+            self._last_flush = time.monotonic()
 
-    def on_result(result: ShardResult) -> None:
+    def on_progress(self, n: int) -> None:
+        if self.bar is not None and n:
+            self.bar.update(n)
+
+    def on_result(self, result: ShardResult) -> None:
         if result.output_error:
-            output_error.append(result.error)
+            self.output_errors.append(result.error)
             return
-        results.append(result)
+        self.results.append(result)
         if result.row is not None:
-            shard_rows[task_key(result.task)] = result.row
-            flush()
-        if result.status == "failed" and bar is not None:
-            bar.write(f"  {result.task.scene_id} shard {result.task.shard_index}: failed: {result.error}")
+            self.rows[task_key(result.task)] = result.row
+            self.flush()
+        if result.status == "failed" and self.bar is not None:
+            self.bar.write(f"  {result.task.scene_id} shard {result.task.shard_index}: failed: {result.error}")
 
-    log(
-        f"a2data build: {config.action}, {len(uris)} scenes × {config.episodes_per_scene} episodes, "
-        f"{len(tasks)} shards ({len(kept)} kept from an earlier run), "
-        f"{config.executor} executor, {config.num_workers} worker(s) → {layout.root}"
-    )
-    interrupted = False
-    try:
-        if todo:
-            _run(todo, config, layout.root, on_progress, on_result, lambda: bool(output_error))
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        if bar is not None:
-            bar.close()
-    if output_error:
+    def run(self, todo: list[ShardTask], out: Path) -> bool:
+        """Run ``todo`` and record every shard; returns whether Ctrl-C stopped it (the tasks
+        it left count as failed). An output error raises :class:`OutputError` once the
+        table holds every shard written."""
+        interrupted = False
         try:
-            flush(force=True)
-        except OutputError:
-            pass
-        raise OutputError(f"--out {layout.root}: cannot write shards ({output_error[0]}); the shards and meta files "
-                          f"already there are intact: free space or fix permissions, then rerun with --resume")
-    flush(force=True)
-    if interrupted:
-        finished = {task_key(r.task) for r in results}
-        results += [failed_result(t, "interrupted before this shard was written; rerun with --resume")
-                    for t in todo if task_key(t) not in finished]
+            if todo:
+                _run(todo, self.config, out, self.on_progress, self.on_result, lambda: bool(self.output_errors))
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            if self.bar is not None:
+                self.bar.close()
+        if self.output_errors:
+            try:
+                self.flush(force=True)
+            except OutputError:
+                pass
+            raise OutputError(f"--out {out}: cannot write shards ({self.output_errors[0]}); the shards and meta "
+                              f"files already there are intact: free space or fix permissions, then rerun with --resume")
+        self.flush(force=True)
+        if interrupted:
+            finished = {task_key(r.task) for r in self.results}
+            self.results += [failed_result(t, "interrupted before this shard was written; rerun with --resume")
+                             for t in todo if task_key(t) not in finished]
+        return interrupted
 
-    scene_rows = _scene_rows(config, uris, results, kept, old_scenes)
-    episodes = {r["scene_id"]: r["episodes"] for r in scene_rows}
+
+def _record_action(config: BuildConfig, meta: _Meta, action_info: ActionInfo, scene_rows: list[dict],
+                   all_shards: list[dict], other_scenes: list[dict]) -> None:
+    """The build's closing meta files: the action complete or not, its episodes per scene,
+    the totals per action over every shard."""
     action_info = dataclasses.replace(
         action_info,
         complete=all(r["status"] != "failed" for r in scene_rows),
-        episodes=int(sum(episodes.values())),
+        episodes=int(sum({r["scene_id"]: r["episodes"] for r in scene_rows}.values())),
         scenes={r["scene_id"]: {"status": r["status"], "episodes": r["episodes"]} for r in scene_rows},
     )
-    all_shards = other_shards + list(shard_rows.values())
     totals = Counter()
     for row in all_shards:
         totals[row["action"]] += row["rows"]
     meta.info = meta.info.replace(actions={**meta.info.actions, config.action: action_info}, totals=dict(sorted(totals.items())))
     meta.write(shard_rows=all_shards, scene_rows=other_scenes + scene_rows)
-    code = _summarise(config, scene_rows, results, time.perf_counter() - started, log)
-    if interrupted:
-        log(f"interrupted: {len(shard_rows)} of {len(tasks)} shards are written; rerun with --resume to finish")
-        return INTERRUPTED
-    return code
+
 
 def _scene_rows(config, uris, results, kept, old_scenes) -> list[dict]:
     old = {r["scene_id"]: r for r in old_scenes if r["action"] == config.action}
