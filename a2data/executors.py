@@ -32,6 +32,7 @@ import signal
 import sys
 import threading
 import time
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -160,10 +161,31 @@ def start_method() -> str:
     (the ``a2data build`` command: workers start at once, with everything imported), else
     ``forkserver`` (workers fork from a clean server that imports a2data once, about a
     CPU-second before the first one runs). Embree's TBB threads do not survive a fork: a
-    child of a process that used them could hang building its own scenes."""
+    child of a process that used them could hang building its own scenes.
+
+    OpenCV's threads do not survive one either (a child of a process whose OpenCV pool ran
+    could hang in its first ``cv2.setNumThreads``), but that pool can be stopped and
+    started again: a forking pool runs with it stopped (:func:`opencv_pool_stopped`)."""
     from .raycast import embree_started
 
     return "fork" if sys.platform.startswith("linux") and not embree_started() else "forkserver"
+
+
+@contextmanager
+def opencv_pool_stopped():
+    """Within the block this process's OpenCV runs on one thread, so it has no pool threads
+    a forked child would inherit half of; its thread count is set back after. A no-op while
+    OpenCV is not imported (nothing can have started its pool)."""
+    cv2 = sys.modules.get("cv2")
+    if cv2 is None:
+        yield
+        return
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # joins the pool's threads (OpenCV starts them again on demand)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(threads)
 
 
 class _Pool:
@@ -175,6 +197,7 @@ class _Pool:
         from concurrent.futures import ProcessPoolExecutor
 
         ctx = mp.get_context(start_method())
+        self._opencv = ExitStack()
         if ctx.get_start_method() == "forkserver":
             ctx.set_forkserver_preload(_preload(run))
         else:
@@ -184,6 +207,9 @@ class _Pool:
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                             initargs=(self.queue, os.getpid()))
         self.processes: dict = {}
+        if ctx.get_start_method() == "fork":
+            # the workers fork at the first submit; this process runs no OpenCV until stop()
+            self._opencv.enter_context(opencv_pool_stopped())
 
     def submit(self, job_id: int, tasks: list, config, out: Path):
         from concurrent.futures import Future
@@ -223,6 +249,7 @@ class _Pool:
             process.join(5.0)
         self.queue.close()
         self.queue.cancel_join_thread()
+        self._opencv.close()
 
 
 def run_local(run: Callable, jobs: list[list], config, out: Path, on_progress: Callable[[int], None],

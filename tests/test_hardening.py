@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from a2data import shards as shards_module
@@ -446,6 +447,45 @@ def test_pool_workers_fork_until_this_process_has_used_embree():
              "RayCaster(box.vertices, box.faces).cast([[0, 0, 0]], [[1, 0, 0]]); print(start_method())")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["fork", "forkserver"]
+
+
+def test_opencv_pool_stopped_ends_its_threads_and_sets_the_count_back():
+    import cv2
+
+    from a2data.executors import opencv_pool_stopped
+
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(4)
+        image = np.random.default_rng(0).random((2000, 2000), np.float32)
+        cv2.GaussianBlur(image, (31, 31), 5)  # starts the pool's threads (an all-zero image would not)
+        running = len(os.listdir("/proc/self/task"))
+        with opencv_pool_stopped():
+            assert cv2.getNumThreads() == 1
+            assert len(os.listdir("/proc/self/task")) < running
+        assert cv2.getNumThreads() == 4
+    finally:
+        cv2.setNumThreads(before)
+
+
+def test_a_forked_two_worker_build_after_opencv_ran_here_finishes(tmp_path):
+    """OpenCV's pool threads of this process are not inherited half-alive by forked workers
+    (they would hang in their first cv2.setNumThreads); the thread count is set back after."""
+    manifest = tmp_path / "m.txt"
+    manifest.write_text("procedural:31\nprocedural:32\n")
+    probe = ("import cv2, numpy as np; cv2.setNumThreads(4); "
+             "cv2.GaussianBlur(np.random.default_rng(0).random((2000, 2000), np.float32), (31, 31), 5); "  # pool runs
+             "from a2data.cli import main; from a2data.executors import start_method; "
+             f"code = main(['build', '--action', 'goTo', '--scenes', {str(manifest)!r}, '--out', {str(tmp_path / 'ds')!r}, "
+             "'--episodes-per-scene', '2', '--shard-size', '1', '--workers', '2', '--no-progress']); "
+             "print(start_method(), code, cv2.getNumThreads())")
+    try:
+        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        pytest.fail("a two-worker build after OpenCV ran in its process did not finish in 300 s")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-3:] == ["fork", "0", "4"]
+    assert len(list((tmp_path / "ds" / "data" / "goTo").rglob("shard-*.parquet"))) == 4
 
 
 # -- 12. links inside a dataset ------------------------------------------------------------
