@@ -461,6 +461,10 @@ class _Earlier(NamedTuple):
     info: DatasetInfo
     shards: list[dict]
     scenes: list[dict]
+    shards_checked: bool
+    """The shard rows were read through the checksum info.json records, and so checked row
+    by row (:func:`a2data.metadata.read_shard_rows`); False: read past a stale checksum
+    (:func:`_old_rows`), each row still to check."""
 
 
 def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI], inputs: dict) -> _Earlier:
@@ -470,7 +474,7 @@ def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI
         if any(p.name != LOCK_NAME for p in layout.meta_dir.iterdir()) or any(root.glob(f"{layout.data_dir.name}/*")):
             raise DatasetError(f"--out {root}: holds files but no {layout.info_path.name}; not a dataset this build can "
                                f"add to: choose another directory")
-        return _Earlier(DatasetInfo(), [], [])
+        return _Earlier(DatasetInfo(), [], [], True)
     info = read_dataset_info(layout)
     ours = info.actions.get(config.action)
     has_shards = any(layout.data_dir.joinpath(config.action).glob("*/shard-*.parquet"))
@@ -482,28 +486,29 @@ def _prepare_out(config: BuildConfig, layout: DatasetLayout, uris: list[SceneURI
     if info.agent and info.agent != to_json(config.agent):
         raise DatasetError(f"dataset at {root} was built with another agent configuration "
                            f"({'; '.join(_settings_diff(info.agent, to_json(config.agent)))}); use another --out")
-    old_shards = _old_rows(read_shard_rows, read_shards_table, layout, info, config)
-    old_scenes = _old_rows(read_scene_rows, read_scenes_table, layout, info, config)
+    old_shards, shards_checked = _old_rows(read_shard_rows, read_shards_table, layout, info, config)
+    old_scenes, _ = _old_rows(read_scene_rows, read_scenes_table, layout, info, config)
     if config.resume and ours:
         problems = _resume_problems(config, ours, uris, old_shards, old_scenes, inputs)
         if problems:
             raise DatasetError(f"dataset at {root}: --resume needs the inputs of the earlier {config.action} build; "
                                f"these differ: " + "; ".join(problems) +
                                ". Nothing was changed: use --overwrite to replace that build, or another --out")
-    return _Earlier(info, old_shards, old_scenes)
+    return _Earlier(info, old_shards, old_scenes, shards_checked)
 
 
-def _old_rows(checked, raw, layout: DatasetLayout, info: DatasetInfo, config: BuildConfig) -> list[dict]:
-    """Rows of a meta table. A table whose checksum no longer matches (a build killed between
-    writing it and info.json) is accepted only for this action's rows, which are re-checked
-    shard by shard; rows of other actions would be copied on unchecked, so they must match."""
+def _old_rows(checked, raw, layout: DatasetLayout, info: DatasetInfo, config: BuildConfig) -> tuple[list[dict], bool]:
+    """Rows of a meta table, and whether ``checked`` read them (True) or ``raw``. A table whose
+    checksum no longer matches (a build killed between writing it and info.json) is accepted
+    only for this action's rows, which are re-checked shard by shard; rows of other actions
+    would be copied on unchecked, so they must match."""
     try:
-        return checked(layout, info, missing_ok=True)
+        return checked(layout, info, missing_ok=True), True
     except ChecksumError:
         rows = raw(layout, missing_ok=True)
         if not config.resume or any(r["action"] != config.action for r in rows):
             raise
-        return rows
+        return rows, False
 
 
 def _remove_action_shards(layout: DatasetLayout, action: str) -> int:
@@ -626,7 +631,8 @@ def _kept_shards(config: BuildConfig, layout: DatasetLayout, tasks: list[ShardTa
         task = by_key.get((row["scene_id"], row["shard_index"]))
         if row["action"] != config.action or not task or row["seed"] != task.seed or row["rows"] != task.count:
             continue
-        if not shard_row_problems(layout, row) and not verify_shard_against(row, layout):
+        # rows read through their recorded checksum were checked on reading
+        if (earlier.shards_checked or not shard_row_problems(layout, row)) and not verify_shard_against(row, layout):
             kept[task_key(task)] = row
     return kept
 

@@ -242,6 +242,26 @@ def test_resume_redoes_a_corrupted_shard(tmp_path):
     assert shard_bytes(out) == before
 
 
+def test_resume_past_a_stale_shards_table_checks_each_of_its_rows(tmp_path):
+    """A build killed between writing meta/shards.parquet and info.json leaves a table its
+    recorded checksum no longer matches: --resume reads its rows unchecked, so it checks each
+    one itself. Here row 0 names shard 1's intact file: shard 0 is redone, not kept under it."""
+    from a2data.shards import write_shards_table
+
+    out = tmp_path / "ds"
+    assert build(tmp_path, out, "goTo", "--workers", "1", uris=SCENES[:1], episodes=4, shard=2) == 0
+    before = shard_bytes(out)
+    table = (out / "meta" / "shards.parquet").read_bytes()
+    layout = DatasetLayout(out)
+    rows = read_shards_table(layout)
+    assert [r["shard_index"] for r in rows] == [0, 1]
+    rows[0] = {**rows[0], "path": rows[1]["path"], "sha256": rows[1]["sha256"]}
+    write_shards_table(layout, rows)  # info.json still records the old table's checksum
+    assert build(tmp_path, out, "goTo", "--workers", "1", "--resume", uris=SCENES[:1], episodes=4, shard=2) == 0
+    assert shard_bytes(out) == before
+    assert (out / "meta" / "shards.parquet").read_bytes() == table
+
+
 def test_bad_inputs_give_clear_errors(tmp_path, capsys):
     out = tmp_path / "ds"
     assert build(tmp_path, out, "goInot") == 2
