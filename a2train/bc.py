@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
-from a2train.env import DEMONSTRATIONS, NavEnv, dataset_selection, view_key
+from a2train.env import DEMONSTRATIONS, NavEnv, view_key
 from a2train.ppo import all_reduce_gradients, broadcast_module, is_distributed
 from a2train.run import Run, all_ranks_sum
 
@@ -82,9 +82,12 @@ def inflection_coefficient(action_lists: list[np.ndarray]) -> float:
     return total / max(changes, 1)
 
 
-def dataset_inflection_coefficient(dataset, keys) -> float:
-    """:func:`inflection_coefficient` of the recorded expert actions of ``keys`` in ``dataset``."""
-    return inflection_coefficient([dataset.record(*k).expert_actions for k in keys])
+def selection_inflection_coefficient(dataset) -> float:
+    """:func:`inflection_coefficient` of the recorded expert actions of every episode of
+    ``dataset`` (a :class:`~a2data.reader.Dataset` selection, e.g. :func:`a2train.env.dataset_selection`);
+    BC and DAgger weigh by it. Reads that one column, not whole records."""
+    column = dataset.table(["expert_actions"]).column("expert_actions")
+    return inflection_coefficient([np.asarray(actions, np.int64) for actions in column.to_pylist()])
 
 
 class ImitationBatch(NamedTuple):
@@ -193,20 +196,24 @@ def train_bc(run: Run, cfg: BCConfig) -> torch.optim.Optimizer:
     config = run.config
     optimizer = imitation_optimizer(run, cfg.lr)
     simulator = NavEnv(run.env_config)
-    keys = sorted(dataset_selection(run.env_config).keys())
+    keys = sorted(simulator.dataset.keys())  # the environment's dataset is the run's selection
     per_rank = len(keys) // run.ranks.world
     if per_rank < cfg.batch_episodes:
         raise InputError(f"{len(keys)} episodes over {run.ranks.world} rank(s) make no batch of {cfg.batch_episodes}")
-    coef = dataset_inflection_coefficient(simulator.dataset, keys) if cfg.inflection_weighting else None
-    mine_slice = slice(run.ranks.rank * per_rank, (run.ranks.rank + 1) * per_rank)  # this rank's share of an epoch
+    coef = selection_inflection_coefficient(simulator.dataset) if cfg.inflection_weighting else None
+
+    def share(epoch: int) -> list:
+        """This rank's episodes of ``epoch``, in its shuffled order."""
+        order = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
+        return [keys[i] for i in order[run.ranks.rank * per_rank:(run.ranks.rank + 1) * per_rank]]
+
     cache: dict = {}
     cached_frames = 0
     epoch = run.update  # a resumed run re-seeds its shuffle from the update count
     # render the first epoch's episodes scene by scene into the cache: in shuffled order
     # nearly every episode would load its scene anew (an environment keeps two)
-    first = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
     needed = -(-(config.total_steps - run.step) // run.ranks.world)  # frames this rank still trains on
-    for key in sorted(keys[i] for i in first[mine_slice]):
+    for key in sorted(share(epoch)):
         if cached_frames >= needed:  # a short run renders no more than it trains on; later batches render as they go
             break
         item = simulator.expert_frames(key, cfg.demonstration)
@@ -216,8 +223,7 @@ def train_bc(run: Run, cfg: BCConfig) -> torch.optim.Optimizer:
         cached_frames += len(item.actions)
     run.policy.train()
     while not run.done:
-        order = np.random.default_rng([config.seed, epoch]).permutation(len(keys))
-        mine = [keys[i] for i in order[mine_slice]]
+        mine = share(epoch)
         for start in range(0, per_rank - cfg.batch_episodes + 1, cfg.batch_episodes):
             batch = []
             for key in mine[start:start + cfg.batch_episodes]:

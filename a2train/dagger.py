@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
-from a2train.bc import bc_batch, dataset_inflection_coefficient, imitation_optimizer, imitation_step
+from a2train.bc import bc_batch, imitation_optimizer, imitation_step, selection_inflection_coefficient
 from a2train.env import VIEW_KEYS, dataset_selection, make_vec_env, view_key
 from a2train.policy import to_torch
 from a2train.run import EpisodeStats, Run, all_ranks_sum
@@ -178,10 +178,7 @@ def train_dagger(run: Run, cfg: DAggerConfig) -> torch.optim.Optimizer:
     """Iterations of roll-out (β-mixture), labelling, aggregation and updates until ``total_steps`` frames."""
     config = run.config
     optimizer = imitation_optimizer(run, cfg.lr)
-    coef = None
-    if cfg.inflection_weighting:
-        dataset = dataset_selection(run.env_config)
-        coef = dataset_inflection_coefficient(dataset, sorted(dataset.keys()))
+    coef = selection_inflection_coefficient(dataset_selection(run.env_config)) if cfg.inflection_weighting else None
     buffer = ReplayBuffer(cfg.buffer_frames)
     rng = np.random.default_rng([config.seed, run.ranks.rank, run.update])  # β coins and batch draws
     envs = make_vec_env(run.env_config, config.num_envs, config.env_processes,

@@ -17,8 +17,8 @@ from a2data.cli import main as a2data_main
 from a2data.embed import EmbedConfig, embed_dataset
 from a2train.checkpoint import read_checkpoint
 from a2train.cli import main
-from a2train.bc import bc_batch, imitation_step, inflection_coefficient, inflection_weights
-from a2train.env import EnvConfig, GoalConfig, NavEnv
+from a2train.bc import bc_batch, imitation_step, inflection_coefficient, inflection_weights, selection_inflection_coefficient
+from a2train.env import EnvConfig, GoalConfig, NavEnv, dataset_selection
 from a2train.policy import PolicyConfig, ZSONPolicy
 from a2train.run import latest_checkpoint
 
@@ -157,6 +157,15 @@ def test_the_goal_pose_loss_fits_one_batch_of_expert_frames(dataset):
 def test_inflection_weights():
     assert inflection_weights(np.array([1, 1, 1, 2, 0]), 2.5).tolist() == [2.5, 1.0, 1.0, 2.5, 2.5]
     assert inflection_coefficient([np.array([1, 1, 1, 0])]) == 2.0  # 4 steps, 2 inflections
+
+
+def test_the_selection_coefficient_is_that_of_every_recorded_episode_it_holds(dataset):
+    selection = dataset_selection(EnvConfig(dataset, "goTo"))
+    scene = selection.scene_ids[0]
+    for part in (selection, selection.filter(scene=scene)):
+        lists = [record.expert_actions for record in part.records()]
+        assert len(lists) == (8 if part is selection else 4)
+        assert selection_inflection_coefficient(part) == inflection_coefficient(lists)
 
 
 def test_a_run_folder_is_not_reused_nor_resumed_with_other_settings(dataset, tmp_path, capsys, monkeypatch):
