@@ -36,6 +36,7 @@ import pickle
 import re
 import sys
 import types
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -110,6 +111,11 @@ class Checkpoint:
             return goal
         source = self.config.get("goal_source")  # runs written before the goal settings were nested
         return {"source": source} if isinstance(source, str) else {}
+
+    def goal_source(self, given: str | None = None) -> str:
+        """The goal source to run this navigator with: ``given`` (a flag), else the one its
+        run trained with, else ``clip`` (ZSON's, for files that do not say)."""
+        return given or self.goal.get("source") or "clip"
 
 
 
@@ -288,8 +294,12 @@ def checkpoint_file(path: str | os.PathLike) -> Path:
     return path
 
 
-def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
+def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu", mmap: bool = False) -> Checkpoint:
     """Read ours or a habitat/ZSON checkpoint (a file, or a run folder's newest); no code in it runs.
+
+    ``mmap``: map the tensors from the file instead of reading them (torch's zip format,
+    which ours and recent habitat files have; others are read whole), for a look at the
+    config, counters or architecture that costs no read of the weights.
 
     torch's ``weights_only`` loader reads ours. A habitat file pickles its config object,
     which that loader refuses: it is read again by a restricted unpickler that resolves only
@@ -299,11 +309,12 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     """
     path = checkpoint_file(path)
     stand_ins: list[str] = []
+    mmap = mmap and zipfile.is_zipfile(path)
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        payload = torch.load(path, map_location=map_location, weights_only=True, mmap=mmap)
     except pickle.UnpicklingError:
         try:
-            payload = torch.load(path, map_location=map_location, weights_only=False,
+            payload = torch.load(path, map_location=map_location, weights_only=False, mmap=mmap,
                                  pickle_module=_restricted_pickle(stand_ins))
         except Exception as exc:  # torch raises many types for a corrupt file
             _refuse_code(path, stand_ins)
@@ -378,10 +389,13 @@ def policy_goal_mismatch(cfg: PolicyConfig | ProbeConfig, goals: int | str) -> s
     return None if probe else goal_mismatch(cfg, None if goals == "image" else goals)
 
 
-def load_policy(path: str | os.PathLike, cfg: PolicyConfig | ProbeConfig | None = None, strict: bool = True,
+def load_policy(path: str | os.PathLike | Checkpoint, cfg: PolicyConfig | ProbeConfig | None = None, strict: bool = True,
                 map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | ProbeConfig | None = None,
                 goals: int | str | None = None) -> tuple[ZSONPolicy | ProbePolicy, Checkpoint]:
     """Build the policy a checkpoint describes and load its weights.
+
+    ``path``: a checkpoint file or run folder, or a :class:`Checkpoint` already read (then
+    ``map_location`` is the one it was read with).
 
     ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
     ZSON) uses the architecture its config names (:func:`habitat_policy_config`), else
@@ -392,7 +406,8 @@ def load_policy(path: str | os.PathLike, cfg: PolicyConfig | ProbeConfig | None 
     """
     if goals is not None and goals not in ("image", "pose") and not isinstance(goals, int):
         raise ValueError(f"goals must be an embedding width, 'image', 'pose' or None, got {goals!r}")
-    ckpt = read_checkpoint(path, map_location)
+    ckpt = path if isinstance(path, Checkpoint) else read_checkpoint(path, map_location)
+    path = ckpt.path if isinstance(path, Checkpoint) else path
     named = None if cfg or ckpt.model_args else habitat_policy_config(ckpt.config)
     cfg = cfg or ckpt.model_args or named or default_cfg or PolicyConfig.zson()
     if goals is not None:

@@ -91,9 +91,10 @@ def split_by_scene(keys: list[tuple[str, str, int]], parts: int) -> list[list[tu
     return [ordered[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str):
+def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str, policy=None):
     """→ (environment overrides (image size, probe view), act(observations, dones, episodes) -> actions (n,));
-    ``goals`` what the environments give (:func:`a2train.env.goal_kind`)."""
+    ``goals`` what the environments give (:func:`a2train.env.goal_kind`); ``policy`` the
+    checkpoint's navigator, loaded once for every action (None: loaded here)."""
     reference = {"image_size": REFERENCE_IMAGE_SIZE}
     if config.policy == "random":
         rng = np.random.default_rng(config.seed)
@@ -106,11 +107,13 @@ def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str):
 
     import torch
 
-    from a2train.checkpoint import load_policy
+    from a2train.checkpoint import policy_goal_mismatch
     from a2train.policy import to_torch
 
-    policy, _ = load_policy(config.checkpoint, map_location=config.device, goals=goals)
-    policy.to(config.device).eval()
+    policy = policy if policy is not None else load_navigator(config)
+    problem = policy_goal_mismatch(policy.cfg, goals)
+    if problem:
+        raise InputError(f"{config.checkpoint}: {problem}")
     device = torch.device(config.device)
     generator = torch.Generator(device=device).manual_seed(config.seed)
     state = {"hidden": policy.initial_hidden(num_envs, device), "prev": torch.zeros(num_envs, dtype=torch.long, device=device)}
@@ -127,13 +130,23 @@ def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str):
     return overrides, act
 
 
-def evaluate_action(config: EvalConfig, action: str) -> dict:
-    """Metrics of one action: ``{"episodes": n, "success": ..., ...}`` (means)."""
+def load_navigator(config: EvalConfig):
+    """The navigator of ``config.checkpoint`` on ``config.device``, in eval mode (its weights
+    do not change while it plays, so one load serves every action)."""
+    from a2train.checkpoint import load_policy
+
+    policy, _ = load_policy(config.checkpoint, map_location=config.device)
+    return policy.to(config.device).eval()
+
+
+def evaluate_action(config: EvalConfig, action: str, policy=None) -> dict:
+    """Metrics of one action: ``{"episodes": n, "success": ..., ...}`` (means); ``policy``:
+    the checkpoint's navigator if already loaded (:func:`load_navigator`)."""
     dataset = open_dataset(config.data).filter(action=action, split=config.split)
     keys = select_episodes(list(dataset.keys()), config.episodes)
     num_envs = min(config.num_envs, len(keys))
     base = EnvConfig(config.data, action, split=config.split, goal=config.goal)
-    overrides, act = _policy_actor(config, num_envs, goal_kind(base))
+    overrides, act = _policy_actor(config, num_envs, goal_kind(base), policy)
     env_config = replace(base, **overrides)
     envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=split_by_scene(keys, num_envs))
     finished: list[dict] = []
@@ -174,8 +187,9 @@ def evaluate(config: EvalConfig) -> dict:
                          + (f" in split {config.split!r}" if config.split else ""))
     report = {"policy": config.policy, "checkpoint": str(config.checkpoint) if config.checkpoint else None,
               "split": config.split, "config": to_json(config), "actions": {}}
+    policy = load_navigator(config) if config.policy == "checkpoint" else None
     for action in actions:
-        report["actions"][action] = evaluate_action(config, action)
+        report["actions"][action] = evaluate_action(config, action, policy)
     return report
 
 

@@ -69,11 +69,6 @@ class Navigator:
     """Goal source it is evaluated with."""
 
 
-def trained_goal_source(checkpoint: Path) -> str | None:
-    """The goal source a checkpoint's run was trained with, None if its config does not say."""
-    return read_checkpoint(checkpoint).goal.get("source")
-
-
 def is_named(spec: str) -> bool:
     """Whether a ``--checkpoint`` value is ``NAME=PATH`` (a path that exists is never split at "=")."""
     return "=" in spec and not Path(spec).exists()
@@ -96,7 +91,9 @@ def parse_navigators(specs: list[str], goal_source: str | None) -> list[Navigato
             raise InputError(f"--checkpoint {spec!r}: navigator name {name!r} given twice")
         seen.add(name)
         checkpoint = checkpoint_file(path)
-        navigators.append(Navigator(name, checkpoint, goal_source or trained_goal_source(checkpoint) or "clip"))
+        # the weights are only mapped: evaluate reads them, once
+        source = goal_source or read_checkpoint(checkpoint, mmap=True).goal_source()
+        navigators.append(Navigator(name, checkpoint, source))
     return navigators
 
 

@@ -24,7 +24,7 @@ def dataset(tmp_path_factory) -> Path:
 def test_first_step_of_every_episode_is_flagged_as_a_start(dataset, monkeypatch):
     calls = []
 
-    def recording_actor(config, num_envs, goal_width):
+    def recording_actor(config, num_envs, goals, policy=None):
         def act(obs, dones, specs, t):
             calls.append((dones.copy(), t.copy(), np.array([s is None for s in specs])))
             return np.array([s.expert_actions[min(ti, len(s.expert_actions) - 1)] if s is not None else 0

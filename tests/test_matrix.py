@@ -108,6 +108,40 @@ def test_matrix_bad_inputs_exit_2(dataset, runs, tmp_path, capsys):
     assert "twice" in capsys.readouterr().err
 
 
+def test_each_navigator_is_read_once_for_every_action_and_plays_as_if_alone(dataset, runs, monkeypatch):
+    """The goal source comes from the checkpoint with its weights only mapped; eval then reads
+    them once for all actions, and a navigator shared by two actions plays each as it would alone."""
+    import a2train.checkpoint as checkpoint_module
+    from a2train.env import GoalConfig
+    from a2train.evaluate import EvalConfig, evaluate
+    from a2train.matrix import parse_navigators
+
+    reads = []
+    real = checkpoint_module.read_checkpoint
+
+    def counted(path, map_location="cpu", mmap=False):
+        reads.append(mmap)
+        return real(path, map_location, mmap)
+
+    monkeypatch.setattr(checkpoint_module, "read_checkpoint", counted)
+    import a2train.matrix as matrix_module
+
+    monkeypatch.setattr(matrix_module, "read_checkpoint", counted)
+    [navigator] = parse_navigators([f"goTo={runs['goTo']}"], None)
+    assert navigator.goal_source == "learned" and reads == [True]
+    config = EvalConfig(dataset, navigator.checkpoint, episodes=2, goal=GoalConfig(source=navigator.goal_source))
+    both = evaluate(config)
+    assert sorted(both["actions"]) == sorted(ACTIONS) and reads == [True, False]
+    for action in ACTIONS:
+        alone = evaluate(EvalConfig(dataset, navigator.checkpoint, actions=(action,), episodes=2,
+                                    goal=GoalConfig(source="learned")))
+        assert alone["actions"][action] == both["actions"][action]
+    mapped, whole = real(navigator.checkpoint, mmap=True), real(navigator.checkpoint)
+    assert mapped.config == whole.config and mapped.state_dict.keys() == whole.state_dict.keys()
+    assert all(mapped.state_dict[k].equal(whole.state_dict[k]) for k in whole.state_dict)
+    assert whole.goal_source() == "learned" and whole.goal_source("pixels") == "pixels"
+
+
 def test_wilson_interval():
     assert wilson_interval(0, 0) == (0.0, 1.0)
     low, high = wilson_interval(70, 200)

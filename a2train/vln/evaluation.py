@@ -395,7 +395,7 @@ class VLNEvaluator:
             policy, ckpt = load_policy(path, map_location=self.config.device)
             policy.to(self.config.device).eval()
             goal = ckpt.goal
-            source = self.config.goal_source or goal.get("source", "clip")
+            source = ckpt.goal_source(self.config.goal_source)
             if source not in ("clip", "pixels", "learned", "pose"):
                 raise InputError(f"--navigator {action}={path}: unknown goal source {source!r} "
                                  f"(clip, pixels, learned or pose)")
