@@ -7,7 +7,8 @@ Each iteration (one update of the run):
    environment's expert labels the state (:meth:`a2train.env.NavEnv.expert_action`:
    the recorded action on the episode's expert trajectory, else a re-plan from the
    current pose on the episode's distance field to the goal, see
-   :mod:`a2data.expert_query`), and the action executed is the expert's with
+   :mod:`a2data.expert_query`; it comes back in the reply of the step that reached the
+   state, so a step costs one round trip to the environment workers), and the action executed is the expert's with
    probability β, else the learner's (sampled). β = 1 plays the recorded expert
    episodes, so the first iterations are behaviour cloning.
 2. The episodes (views, executed previous actions, expert labels) join a replay buffer of
@@ -112,6 +113,8 @@ class EpisodeCollector:
         self.envs, self.policy, self.device = envs, policy, device
         n = envs.num_envs
         self.observations = envs.reset()
+        # the first states' labels; each step's reply brings the next ones
+        self.labels = envs.expert_actions()
         self.view_key = next(k for k in VIEW_KEYS if k in self.observations)
         self.hidden = policy.initial_hidden(n, device)
         self.prev = torch.zeros(n, dtype=torch.long, device=device)
@@ -128,7 +131,7 @@ class EpisodeCollector:
         n, done = self.envs.num_envs, []
         self.policy.eval()
         while len(done) < count:
-            labels = self.envs.expert_actions()
+            labels = self.labels
             with torch.no_grad():
                 act = self.policy.act(to_torch(self.observations, self.device), self.hidden, self.prev, self.masks,
                                       generator=generator)
@@ -138,7 +141,8 @@ class EpisodeCollector:
                 ep["labels"].append(labels[i])
                 ep["prev"].append(int(self.prev[i]))
                 ep["executed"].append(int(executed[i]))
-            self.observations, _, dones, infos = self.envs.step(executed)
+            self.observations, _, dones, infos = self.envs.step(executed, expert=True)
+            self.labels = np.array([info["expert_action"] for info in infos], np.int64)
             if stats is not None:
                 stats.add(infos)
             self.hidden = act.hidden

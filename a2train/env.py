@@ -538,7 +538,8 @@ class NavEnv:
         pose = goal_pose_targets(positions[:-1, [0, 2]], yaws[:-1], spec.goal_xz, spec.goal_yaw)
         return ExpertFrames(rgb, spec.goal, actions, pose)
 
-    def step(self, action: int, auto_reset: bool = True) -> tuple[dict[str, np.ndarray], float, bool, dict]:
+    def step(self, action: int, auto_reset: bool = True,
+             expert: bool = False) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         """Apply ``action`` → (observation, reward, done, info).
 
         ``info``: ``key`` of the episode the action was taken in, ``collided``,
@@ -547,8 +548,15 @@ class NavEnv:
         return, and region_success: :mod:`a2train.regions`' rule of the action over the
         episode's poses). With ``auto_reset`` the observation of a done step is the next
         episode's first. An exhausted environment returns zeros, done and
-        ``exhausted: True``.
+        ``exhausted: True``. ``expert``: ``info`` also holds ``expert_action``, the
+        :meth:`expert_action` from the pose the observation shows (DAgger's next label).
         """
+        observation, reward, done, info = self._step(action, auto_reset)
+        if expert:
+            info["expert_action"] = self.expert_action()
+        return observation, reward, done, info
+
+    def _step(self, action: int, auto_reset: bool) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         if self.episode is None:
             return dict(self._blank), 0.0, True, {"exhausted": True}
         result = self.sim.step(int(action))
@@ -594,9 +602,11 @@ class InProcessVecEnv:
         """(n, ...) first observations."""
         return _stack([env.reset() for env in self.envs])
 
-    def step(self, actions: Sequence[int]) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
-        """actions (n,) → (observations (n, ...), rewards (n,), dones (n,) bool, infos)."""
-        results = [env.step(int(a)) for env, a in zip(self.envs, actions)]
+    def step(self, actions: Sequence[int],
+             expert: bool = False) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
+        """actions (n,) → (observations (n, ...), rewards (n,), dones (n,) bool, infos);
+        ``expert``: each info holds the next ``expert_action`` (:meth:`NavEnv.step`)."""
+        results = [env.step(int(a), expert=expert) for env, a in zip(self.envs, actions)]
         return _unzip(results)
 
     def current_episodes(self) -> list[EpisodeSpec | None]:
@@ -626,8 +636,8 @@ def _worker(conn, config: EnvConfig, env_index: int, num_envs: int, episodes) ->
             command, arg = conn.recv()
             if command == "reset":
                 conn.send(("ok", env.reset()))
-            elif command == "step":
-                conn.send(("ok", env.step(arg)))
+            elif command == "step":  # arg: (action, expert)
+                conn.send(("ok", env.step(arg[0], expert=arg[1])))
             elif command == "episode":
                 conn.send(("ok", env.episode))
             elif command == "expert":
@@ -699,8 +709,10 @@ class VecEnv:
     def reset(self) -> dict[str, np.ndarray]:
         return _stack(self._call("reset"))
 
-    def step(self, actions: Sequence[int]) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
-        return _unzip(self._call("step", [int(a) for a in actions]))
+    def step(self, actions: Sequence[int],
+             expert: bool = False) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
+        """As :meth:`InProcessVecEnv.step`; the expert's labels come in the same reply."""
+        return _unzip(self._call("step", [(int(a), expert) for a in actions]))
 
     def current_episodes(self) -> list[EpisodeSpec | None]:
         return self._call("episode")

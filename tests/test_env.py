@@ -232,6 +232,26 @@ def test_worker_processes_match_the_in_process_variant(config):
         remote.close()
 
 
+def test_a_step_reply_carries_the_label_a_separate_expert_query_gives(config):
+    """DAgger's labels come back with each step (one pipe round trip): the same actions a
+    separate expert_actions() call gives after a plain step, through worker processes too."""
+    actions = np.random.default_rng(2).integers(0, 4, size=(12, 2))
+    plain = InProcessVecEnv([NavEnv(config, g, 2) for g in range(2)])
+    labelled = VecEnv(config, 2)
+    try:
+        plain.reset(), labelled.reset()
+        dones = 0
+        for step in actions:
+            _, _, done, _ = plain.step(step)
+            _, _, _, infos = labelled.step(step, expert=True)
+            assert [info["expert_action"] for info in infos] == plain.expert_actions().tolist()
+            dones += int(done.sum())
+        assert dones > 0  # a label of the next episode's first state was among them
+        assert "expert_action" not in plain.step(actions[0])[3][0]  # only when asked for
+    finally:
+        labelled.close()
+
+
 def test_a_worker_answers_an_unknown_command_with_an_error(config):
     remote = VecEnv(config, 1)
     try:
