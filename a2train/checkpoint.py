@@ -46,6 +46,7 @@ import torch
 from a2data.atomic import atomic_write
 from a2data.jsontypes import to_json
 from a2data.errors import InputError
+from a2train.goals import GoalKind, GoalSpec
 from a2train.policy import PolicyConfig, ZSONPolicy, goal_mismatch
 from a2train.probe import ProbeConfig, ProbePolicy, is_probe_args
 
@@ -379,19 +380,17 @@ def make_policy(cfg: PolicyConfig | ProbeConfig) -> ZSONPolicy | ProbePolicy:
     return ProbePolicy(cfg) if isinstance(cfg, ProbeConfig) else ZSONPolicy(cfg)
 
 
-def policy_goal_mismatch(cfg: PolicyConfig | ProbeConfig, goals: int | str) -> str | None:
-    """Why a policy cannot take the environments' goals (``goals`` as in :func:`load_policy`), or None."""
-    probe = isinstance(cfg, ProbeConfig)
-    if probe and goals != "pose":
-        return "a probe navigator reads the goal's pose, not images: use --goal-source pose"
-    if not probe and goals == "pose":
-        return "the navigator takes goal images or embeddings; --goal-source pose is for probe navigators"
-    return None if probe else goal_mismatch(cfg, None if goals == "image" else goals)
+def policy_goal_mismatch(cfg: PolicyConfig | ProbeConfig, goals: GoalSpec) -> str | None:
+    """Why a policy cannot take the environments' goals, or None."""
+    if isinstance(cfg, ProbeConfig):
+        return None if goals.kind is GoalKind.POSE else \
+            "a probe navigator reads the goal's pose, not images: use --goal-source pose"
+    return goal_mismatch(cfg, goals)
 
 
 def load_policy(path: str | os.PathLike | Checkpoint, cfg: PolicyConfig | ProbeConfig | None = None, strict: bool = True,
                 map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | ProbeConfig | None = None,
-                goals: int | str | None = None) -> tuple[ZSONPolicy | ProbePolicy, Checkpoint]:
+                goals: GoalSpec | None = None) -> tuple[ZSONPolicy | ProbePolicy, Checkpoint]:
     """Build the policy a checkpoint describes and load its weights.
 
     ``path``: a checkpoint file or run folder, or a :class:`Checkpoint` already read (then
@@ -399,13 +398,12 @@ def load_policy(path: str | os.PathLike | Checkpoint, cfg: PolicyConfig | ProbeC
 
     ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
     ZSON) uses the architecture its config names (:func:`habitat_policy_config`), else
-    ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the environments give,
-    goal embeddings of that width (int), ``"image"`` (goal images) or ``"pose"`` (goal poses,
-    probe navigators); a policy that cannot take them is an :class:`~a2data.errors.InputError`.
-    None: not checked.
+    ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the environments give
+    (:func:`a2train.env.goal_spec`); a policy that cannot take them is an
+    :class:`~a2data.errors.InputError`. None: not checked.
     """
-    if goals is not None and goals not in ("image", "pose") and not isinstance(goals, int):
-        raise ValueError(f"goals must be an embedding width, 'image', 'pose' or None, got {goals!r}")
+    if goals is not None and not isinstance(goals, GoalSpec):
+        raise TypeError(f"goals must be a GoalSpec or None, got {goals!r}")
     ckpt = path if isinstance(path, Checkpoint) else read_checkpoint(path, map_location)
     path = ckpt.path if isinstance(path, Checkpoint) else path
     named = None if cfg or ckpt.model_args else habitat_policy_config(ckpt.config)

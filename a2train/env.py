@@ -57,6 +57,7 @@ from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer
 from a2data.scenes import load_scene
 from a2data.sim import Simulator, apply_action, replay_actions
+from a2train.goals import GoalKind, GoalSpec
 from a2train.egocentric import ProbeViewConfig, probe_observation, probe_observations
 from a2train.regions import RegionConfig, RegionTask, region_success, region_task
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
@@ -321,7 +322,7 @@ def dataset_selection(config: EnvConfig) -> Dataset:
 
 def goal_dim(config: EnvConfig) -> int | None:
     """Width of the goal embedding of these environments; None when the goal is an image (``"learned"``)
-    or a pose (``"pose"``: see :func:`goal_kind`)."""
+    or a pose (``"pose"``: see :func:`goal_spec`)."""
     if config.goal.source in ("learned", "pose"):
         return None
     if config.goal.source == "pixels":
@@ -331,13 +332,13 @@ def goal_dim(config: EnvConfig) -> int | None:
     return int(embedding_info(config.data, config.goal.clip_model)["dim"])
 
 
-def goal_kind(config: EnvConfig) -> int | str:
-    """What the environments give as goals, as :func:`a2train.checkpoint.load_policy` checks it:
-    an embedding width, ``"image"`` or ``"pose"``."""
+def goal_spec(config: EnvConfig) -> GoalSpec:
+    """What the environments give as goals (:class:`a2train.goals.GoalSpec`), as
+    :func:`a2train.checkpoint.load_policy` checks it."""
     if config.goal.source == "pose":
-        return "pose"
+        return GoalSpec(GoalKind.POSE)
     width = goal_dim(config)
-    return "image" if width is None else width
+    return GoalSpec(GoalKind.IMAGE) if width is None else GoalSpec.embedding(width)
 
 
 def view_key(config: EnvConfig) -> str:

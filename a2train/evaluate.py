@@ -25,7 +25,7 @@ from a2data.errors import InputError
 from a2data.jsontypes import to_json
 from a2data.reader import open_dataset
 from a2train.checkpoint import CHECKPOINT_DIR
-from a2train.env import EnvConfig, GoalConfig, goal_kind, make_vec_env
+from a2train.env import EnvConfig, GoalConfig, goal_spec, make_vec_env
 
 POLICIES = ("checkpoint", "random", "expert")
 #: Metrics reported per action (means over episodes); ``region_success`` is :mod:`a2train.regions`'.
@@ -91,9 +91,9 @@ def split_by_scene(keys: list[tuple[str, str, int]], parts: int) -> list[list[tu
     return [ordered[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str, policy=None):
+def _policy_actor(config: EvalConfig, num_envs: int, goals, policy=None):
     """→ (environment overrides (image size, probe view), act(observations, dones, episodes) -> actions (n,));
-    ``goals`` what the environments give (:func:`a2train.env.goal_kind`); ``policy`` the
+    ``goals`` what the environments give (:func:`a2train.env.goal_spec`); ``policy`` the
     checkpoint's navigator, loaded once for every action (None: loaded here)."""
     reference = {"image_size": REFERENCE_IMAGE_SIZE}
     if config.policy == "random":
@@ -146,7 +146,7 @@ def evaluate_action(config: EvalConfig, action: str, policy=None) -> dict:
     keys = select_episodes(list(dataset.keys()), config.episodes)
     num_envs = min(config.num_envs, len(keys))
     base = EnvConfig(config.data, action, split=config.split, goal=config.goal)
-    overrides, act = _policy_actor(config, num_envs, goal_kind(base), policy)
+    overrides, act = _policy_actor(config, num_envs, goal_spec(base), policy)
     env_config = replace(base, **overrides)
     envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=split_by_scene(keys, num_envs))
     finished: list[dict] = []

@@ -39,6 +39,7 @@ from torch import distributed as distrib
 from torch import nn
 
 from a2data.jsontypes import config_from_json, to_json
+from a2train.goals import GoalKind, GoalSpec
 
 #: Observation keys the policy reads.
 RGB_KEY, GOAL_KEY = "rgb", "goal"
@@ -201,24 +202,28 @@ class PolicyConfig:
 PRESETS: dict[str, Callable[..., PolicyConfig]] = {"zson": PolicyConfig.zson, "small": PolicyConfig.small}
 
 
-def goal_overrides(goal_width: int | None, goal_encoder: str = "siamese") -> dict:
-    """:class:`PolicyConfig` fields for the environments' goals: ``goal_width`` D for
-    (D,) embeddings, None for goal images (encoded by ``goal_encoder``)."""
-    if goal_width is None:
+def goal_overrides(goals: GoalSpec, goal_encoder: str = "siamese") -> dict:
+    """:class:`PolicyConfig` fields for the environments' goals: embeddings of their width,
+    or goal images encoded by ``goal_encoder``. Pose goals are a probe navigator's
+    (:class:`a2train.probe.ProbeConfig`)."""
+    if goals.kind is GoalKind.POSE:
+        raise ValueError("pose goals are for probe navigators (ProbeConfig), not a PolicyConfig")
+    if goals.kind is GoalKind.IMAGE:
         return {"goal_encoder": goal_encoder}
-    return {"goal_dim": goal_width, "goal_encoder": "embedding"}
+    return {"goal_dim": goals.dim, "goal_encoder": "embedding"}
 
 
-def goal_mismatch(cfg: PolicyConfig, goal_width: int | None) -> str | None:
-    """Why a policy cannot take the environments' goals (``goal_width`` as in
-    :func:`goal_overrides`), or None when it can."""
-    if goal_width is None and not cfg.goal_image:
+def goal_mismatch(cfg: PolicyConfig, goals: GoalSpec) -> str | None:
+    """Why a policy cannot take the environments' goals, or None when it can."""
+    if goals.kind is GoalKind.POSE:
+        return "the navigator takes goal images or embeddings; --goal-source pose is for probe navigators"
+    if goals.kind is GoalKind.IMAGE and not cfg.goal_image:
         return f"the policy takes {cfg.goal_dim}-d goal embeddings, the environments give goal images (--goal-source learned)"
-    if goal_width is not None and cfg.goal_image:
+    if goals.kind is GoalKind.EMBEDDING and cfg.goal_image:
         return (f"the policy encodes goal images itself ({cfg.goal_encoder}), the environments give "
-                f"{goal_width}-d embeddings: evaluate it with --goal-source learned")
-    if goal_width is not None and cfg.goal_dim != goal_width:
-        return (f"the policy takes {cfg.goal_dim}-d goals, the dataset's are {goal_width}-d "
+                f"{goals.dim}-d embeddings: evaluate it with --goal-source learned")
+    if goals.kind is GoalKind.EMBEDDING and cfg.goal_dim != goals.dim:
+        return (f"the policy takes {cfg.goal_dim}-d goals, the dataset's are {goals.dim}-d "
                 f"(embed with the CLIP model the policy was trained with)")
     return None
 

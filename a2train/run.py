@@ -41,7 +41,8 @@ from a2data.humanize import format_duration
 from a2train.augment import AugmentConfig, ImageAugment
 from a2train.checkpoint import (CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, make_policy,
                                 save_checkpoint)
-from a2train.env import EnvConfig, dataset_selection, goal_dim, goal_kind
+from a2train.env import EnvConfig, dataset_selection, goal_spec
+from a2train.goals import GoalSpec
 from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
 from a2train.probe import ProbeConfig
 from a2train.ppo import is_distributed
@@ -182,23 +183,20 @@ def check_run_folder(config: RunConfig, columns: list[str]) -> None:
                              f"give another --out")
 
 
-def build_policy(config: RunConfig, env_goal_dim: int | None, device: torch.device,
-                 goals: int | str | None = None, pose_head: bool = False
+def build_policy(config: RunConfig, goals: GoalSpec, device: torch.device, pose_head: bool = False
                  ) -> tuple[ZSONPolicy, Checkpoint | None, int, int]:
     """Policy from scratch, from ``init``, or from the newest checkpoint when resuming.
 
-    ``env_goal_dim``: width of the environments' goal embeddings, None for goal images;
-    ``goals``: what the environments give (:func:`a2train.env.goal_kind`; None: from ``env_goal_dim``);
+    ``goals``: what the environments give (:func:`a2train.env.goal_spec`);
     ``pose_head``: the algorithm trains a goal-pose head (a new policy gets one, and so does
     an ``init`` checkpoint without one). Returns (policy, the resumed checkpoint or None, step, update)."""
     resume_from = latest_checkpoint(config.out) if config.resume else None
     source = resume_from or (None if config.init == SCRATCH else Path(config.init))
     torch.manual_seed(config.seed)
-    goals = goals if goals is not None else ("image" if env_goal_dim is None else env_goal_dim)
     if config.preset == PROBE_PRESET:
         default_cfg = ProbeConfig()
     else:
-        default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder), goal_pose_head=pose_head)
+        default_cfg = PRESETS[config.preset](**goal_overrides(goals, config.goal_encoder), goal_pose_head=pose_head)
     if source is None:
         return make_policy(default_cfg).to(device), None, 0, 0
     # strict: actor, critic and normaliser all come from the checkpoint
@@ -311,8 +309,7 @@ class Run:
         check_run_folder(config, columns)
         probe = config.env_config()
         dataset_selection(probe)  # an action or split the dataset lacks fails here: no run folder, no progress bar
-        self.policy, self.resumed, self.step, self.update = build_policy(config, goal_dim(probe), device,
-                                                                         goal_kind(probe), pose_head)
+        self.policy, self.resumed, self.step, self.update = build_policy(config, goal_spec(probe), device, pose_head)
         # a resumed run draws new episode streams and samples: seeds derive from (seed, rank, update)
         seeds = np.random.SeedSequence([config.seed, ranks.rank, self.update]).generate_state(3)
         probe_view = {"probe_view": self.policy.cfg.view} if hasattr(self.policy.cfg, "view") else {}

@@ -32,6 +32,7 @@ from a2train.bc import bc_batch
 from a2train.checkpoint import load_policy
 from a2train.env import GOAL_POSE_SCALE_M, EnvConfig, GoalConfig, NavEnv
 from a2train.evaluate import select_episodes
+from a2train.goals import GoalKind, GoalSpec
 from a2train.matrix import parse_navigators
 from a2train.policy import to_torch
 
@@ -94,7 +95,7 @@ def main() -> None:
     torch.set_num_threads(1)
     for navigator in parse_navigators(args.checkpoint, "learned"):
         name, path = navigator.name, navigator.checkpoint
-        policy, _ = load_policy(path, goals="image")
+        policy, _ = load_policy(path, goals=GoalSpec(GoalKind.IMAGE))
         policy.eval()
         config = EnvConfig(args.data, args.action, split=args.split, goal=GoalConfig(source="learned"),
                            image_size=policy.cfg.image_size)

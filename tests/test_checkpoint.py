@@ -17,6 +17,7 @@ from dataset_fixtures import build_dataset
 from a2train.checkpoint import (CheckpointError, ForeignObject, latest_checkpoint, load_policy, read_checkpoint,
                                 save_checkpoint)
 from a2train.cli import main
+from a2train.goals import GoalSpec
 from a2train.policy import PolicyConfig, ZSONPolicy
 
 
@@ -138,7 +139,7 @@ def test_a_habitat_file_names_its_architecture_in_rl_policy_and_its_step_in_extr
     config = Config(RL=Config(POLICY=Config(name="ZSONPolicy", backbone="resnet18", baseplanes=16, hidden_size=64,
                                             rnn_type="GRU", rnn_num_layers=1, CLIP_MODEL="RN50")))
     torch.save({"state_dict": weights(policy), "config": config, "extra_state": {"step": 1234}}, path)
-    loaded, ckpt = load_policy(path, default_cfg=PolicyConfig.small(goal_dim=1024), goals=1024)
+    loaded, ckpt = load_policy(path, default_cfg=PolicyConfig.small(goal_dim=1024), goals=GoalSpec.embedding(1024))
     assert loaded.cfg == named and ckpt.step == 1234
     assert all(torch.equal(loaded.state_dict()[k], v) for k, v in policy.state_dict().items())
 

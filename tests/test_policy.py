@@ -313,15 +313,26 @@ def test_learned_goal_encoder_rollout_matches_stepwise_and_trains_end_to_end(enc
 
 
 def test_goal_mismatch_messages():
+    from a2train.goals import GoalKind, GoalSpec
     from a2train.policy import goal_mismatch, goal_overrides
 
-    learned = PolicyConfig.small(**goal_overrides(None, "siamese"))
-    clip = PolicyConfig.small(**goal_overrides(512))
+    images, poses = GoalSpec(GoalKind.IMAGE), GoalSpec(GoalKind.POSE)
+    learned = PolicyConfig.small(**goal_overrides(images, "siamese"))
+    clip = PolicyConfig.small(**goal_overrides(GoalSpec.embedding(512)))
     assert clip.goal_dim == 512 and not clip.goal_image and learned.goal_image
-    assert goal_mismatch(learned, None) is None and goal_mismatch(clip, 512) is None
-    assert "--goal-source learned" in goal_mismatch(learned, 512)
-    assert "goal images" in goal_mismatch(clip, None)
-    assert "384-d" in goal_mismatch(clip, 384)
+    assert goal_mismatch(learned, images) is None and goal_mismatch(clip, GoalSpec.embedding(512)) is None
+    assert "--goal-source learned" in goal_mismatch(learned, GoalSpec.embedding(512))
+    assert "goal images" in goal_mismatch(clip, images)
+    assert "384-d" in goal_mismatch(clip, GoalSpec.embedding(384))
+    assert "probe navigators" in goal_mismatch(clip, poses) and "probe navigators" in goal_mismatch(learned, poses)
+    with pytest.raises(ValueError, match="probe navigators"):
+        goal_overrides(poses)
+    # one kind, and a width exactly with embeddings
+    for bad in ((GoalKind.EMBEDDING, None), (GoalKind.IMAGE, 512), (GoalKind.POSE, 3), (GoalKind.EMBEDDING, 0)):
+        with pytest.raises(ValueError):
+            GoalSpec(*bad)
+    with pytest.raises(TypeError):
+        GoalSpec("image")
     with pytest.raises(ValueError, match="goal_encoder"):
         PolicyConfig.small(goal_encoder="clip")
 

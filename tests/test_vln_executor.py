@@ -218,6 +218,7 @@ def test_vln_eval_runs_learned_goal_navigators_on_goal_images(tmp_path, capsys):
 
     from a2train.checkpoint import save_checkpoint
     from a2train.cli import main
+    from a2train.goals import GoalKind, GoalSpec
     from a2train.policy import PolicyConfig, ZSONPolicy, goal_overrides
 
     data = build_dataset(tmp_path, ["procedural:3"], ["vln"], 2, shard_size=2)
@@ -225,7 +226,7 @@ def test_vln_eval_runs_learned_goal_navigators_on_goal_images(tmp_path, capsys):
     seen = []
     ckpts = {}
     for encoder in ("siamese", "early_fusion"):
-        policy = ZSONPolicy(PolicyConfig.small(image_size=32, **goal_overrides(None, encoder)))
+        policy = ZSONPolicy(PolicyConfig.small(image_size=32, **goal_overrides(GoalSpec(GoalKind.IMAGE), encoder)))
         ckpts[encoder] = save_checkpoint(tmp_path / f"{encoder}.pt", policy, config={"goal": {"source": "learned"}})
     original = ZSONPolicy.act
 
