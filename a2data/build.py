@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import fcntl
 import itertools
 import json
 import math
@@ -37,6 +36,7 @@ from .navmap import NavMapConfig, keep_navmaps, scene_navmaps
 from .outputs import refuse_links
 from .paths import PathConfig
 from .provenance import differences, environment
+from .buildlock import LOCK_NAME, build_lock
 from .buildsettings import MAX_EPISODES_PER_SCENE, MAX_SEED, MAX_SHARD_SIZE, recorded_settings_problems
 from .render import RenderConfig
 from .rooms import RoomLabelConfig, label_rooms_clip
@@ -74,8 +74,6 @@ MAX_ERROR_CHARS = 2000
 """Longest error message kept per shard."""
 OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
 """Errors of the output folder (full, over quota, read-only, no permission), not of a scene."""
-LOCK_NAME = "build.lock"
-"""Lock file in ``meta/``: one build per dataset folder (``fcntl.flock``; the kernel frees it when the process dies)."""
 INTERRUPTED = 130
 """Exit code of a build stopped by Ctrl-C (128 + SIGINT)."""
 
@@ -322,48 +320,6 @@ def _run(todo: list[ShardTask], config: BuildConfig, out: Path, on_progress, on_
 
 
 @contextmanager
-def _locked(layout: DatasetLayout):
-    """Hold an exclusive ``flock`` on ``meta/build.lock`` (released by the kernel if the process dies)."""
-    try:
-        layout.meta_dir.mkdir(parents=True, exist_ok=True)
-        handle = open(layout.meta_dir / LOCK_NAME, "a+", encoding="utf-8")
-    except OSError as error:
-        raise OutputError(f"--out {layout.root}: cannot write there ({error.strerror})") from None
-    try:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "another process"
-            raise InputError(f"--out {layout.root}: another a2data build is writing to this dataset ({holder} holds "
-                             f"{layout.meta_dir / LOCK_NAME}); wait for it to finish or choose another --out") from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"a2data build, pid {os.getpid()}\n")
-        handle.flush()
-        _HELD_LOCKS.add(handle)
-        yield
-    finally:
-        _HELD_LOCKS.discard(handle)
-        handle.close()
-
-
-_HELD_LOCKS: set = set()
-"""Open lock files of builds running in this process. A forked pool worker closes its copies
-(:func:`_release_locks_in_child`): a worker that outlives a killed build by the moment it takes
-to notice would otherwise keep the dataset locked."""
-
-
-def _release_locks_in_child() -> None:
-    for handle in list(_HELD_LOCKS):
-        handle.close()  # this process's descriptor only: the build's lock stays (no LOCK_UN)
-    _HELD_LOCKS.clear()
-
-
-os.register_at_fork(after_in_child=_release_locks_in_child)
-
-
-@contextmanager
 def _ctrl_c():
     """First Ctrl-C: ``KeyboardInterrupt`` (the build stops and records what it has);
     a second one exits at once."""
@@ -546,7 +502,7 @@ def build(config: BuildConfig, log=print) -> int:
         raise DatasetError(f"--out {layout.root}: not empty and not an a2data dataset (no meta/); choose another directory")
     refuse_links(layout.root, "the dataset")  # before the lock file: meta/ itself may be the link
     probe_ray(config)
-    with _locked(layout), _ctrl_c():
+    with build_lock(layout), _ctrl_c():
         return _build(config, uris, layout, started, log)
 
 
