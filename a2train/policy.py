@@ -39,6 +39,7 @@ from torch import distributed as distrib
 from torch import nn
 
 from a2data.jsontypes import config_from_json, to_json
+from a2train.encoders import PRETRAINED_ENCODERS, VISUAL_ENCODERS, PretrainedEncoder
 
 #: Observation keys the policy reads.
 RGB_KEY, GOAL_KEY = "rgb", "goal"
@@ -109,6 +110,16 @@ class PolicyConfig:
     """Stacked recurrent layers."""
     actor_init_gain: float = 0.01
     """Orthogonal-init gain of the actor head (habitat ``CategoricalNet``): near-uniform start."""
+    visual_encoder: str = "resnet-gn"
+    """``"resnet-gn"``: ZSON's GroupNorm ResNet (``block``, ``layers``, ``base_planes``, ``ngroups``,
+    behind the running normaliser), learned from scratch or a checkpoint; ``"efficientnet-lite0"``,
+    ``"resnet18"``, ``"resnet50"``: an ImageNet-trained backbone (:mod:`a2train.encoders`, ImageNet
+    mean/std normalisation, BatchNorm statistics kept), its weights loaded for a new policy from
+    the installed package or a file (``--visual-weights``); the ResNet fields and
+    ``normalize_input`` are not read then."""
+    freeze_encoder: bool = False
+    """Keep a pretrained backbone's weights as loaded (no gradient); the compression conv, MLP,
+    recurrence and heads still learn."""
     goal_pose_head: bool = False
     """Add ``goal_pose``, a linear head from the recurrent features to the goal's pose in the
     agent's frame (:func:`a2train.env.goal_pose_targets`), trained as an auxiliary loss by
@@ -120,6 +131,14 @@ class PolicyConfig:
             problems.append(f"block must be one of {BLOCKS}, got {self.block!r}")
         if self.goal_encoder not in GOAL_ENCODERS:
             problems.append(f"goal_encoder must be one of {GOAL_ENCODERS}, got {self.goal_encoder!r}")
+        if self.visual_encoder not in VISUAL_ENCODERS:
+            problems.append(f"visual_encoder must be one of {VISUAL_ENCODERS}, got {self.visual_encoder!r}")
+        elif self.pretrained and self.goal_encoder == "early_fusion":
+            problems.append(f"a pretrained {self.visual_encoder} takes RGB images: early_fusion's six input channels "
+                            f"need visual_encoder resnet-gn")
+        if self.freeze_encoder and not self.pretrained:
+            problems.append(f"freeze_encoder keeps pretrained weights: give a visual_encoder of {PRETRAINED_ENCODERS}, "
+                            f"got {self.visual_encoder!r}")
         if self.rnn_type not in RNN_TYPES:
             problems.append(f"rnn_type must be one of {RNN_TYPES}, got {self.rnn_type!r}")
         if len(self.layers) != 4 or min(self.layers) < 1:
@@ -166,6 +185,11 @@ class PolicyConfig:
         base = cls(block="basic", layers=(1, 1, 1, 1), base_planes=8, ngroups=4, image_size=64,
                    compressed_size=256, mlp_hidden=64, hidden_size=128, rnn_layers=2)
         return replace(base, **overrides)
+
+    @property
+    def pretrained(self) -> bool:
+        """True when the visual encoder is an ImageNet-trained backbone (:mod:`a2train.encoders`)."""
+        return self.visual_encoder in PRETRAINED_ENCODERS
 
     @property
     def num_recurrent_layers(self) -> int:
@@ -376,6 +400,15 @@ class VisualEncoder(nn.Module):
         return torch.flatten(self.compression(self.backbone(self.normalize(x))), 1)
 
 
+def make_visual_encoder(cfg: PolicyConfig, in_channels: int = 3) -> VisualEncoder | PretrainedEncoder:
+    """The visual tower ``cfg.visual_encoder`` names: (n, c, s, s) in [0, 1] → (n, compressed_size).
+    A pretrained backbone starts random here: :func:`a2train.encoders.load_pretrained` loads it."""
+    if cfg.pretrained:
+        return PretrainedEncoder(cfg.visual_encoder, cfg.image_size, cfg.compressed_size, BACKBONE_STRIDE,
+                                 cfg.freeze_encoder)
+    return VisualEncoder(cfg, in_channels)
+
+
 # --------------------------------------------------------------------------- recurrence
 
 
@@ -489,10 +522,10 @@ class ZSONNet(nn.Module):
     def __init__(self, cfg: PolicyConfig):
         super().__init__()
         self.cfg = cfg
-        self.visual_encoder = VisualEncoder(cfg, in_channels=6 if cfg.goal_encoder == "early_fusion" else 3)
+        self.visual_encoder = make_visual_encoder(cfg, in_channels=6 if cfg.goal_encoder == "early_fusion" else 3)
         self.policy_mlp = visual_mlp(cfg)
         if cfg.goal_encoder == "separate":
-            self.goal_visual_encoder = VisualEncoder(cfg)
+            self.goal_visual_encoder = make_visual_encoder(cfg)
             self.goal_mlp = visual_mlp(cfg)
         self.prev_action_embedding = nn.Embedding(cfg.num_actions + 1, cfg.action_embedding_dim)
         self.state_encoder = RNNStateEncoder(cfg.rnn_input_size, cfg.hidden_size, cfg.rnn_layers, cfg.rnn_type)
@@ -510,19 +543,30 @@ class ZSONNet(nn.Module):
         self._goal_cache = None
         return super()._load_from_state_dict(*args, **kwargs)
 
+    def encode_images(self, tower: str, images: torch.Tensor, augment=None, n: int = 1) -> torch.Tensor:
+        """(B, H, W, 3) uint8 images through visual ``tower`` (``"visual_encoder"`` or
+        ``"goal_visual_encoder"``) → (B, compressed_size)."""
+        encoder = getattr(self, tower)
+        x = preprocess_rgb(images, self.cfg.image_size)
+        if augment is not None:
+            x = augment(x, n)
+        return encoder(x)
+
     def forward(self, observations: dict[str, torch.Tensor], hidden: torch.Tensor, prev_actions: torch.Tensor,
                 masks: torch.Tensor, augment: Callable[[torch.Tensor, int], torch.Tensor] | None = None):
-        rgb = preprocess_rgb(observations[RGB_KEY], self.cfg.image_size)
-        if augment is not None:
-            rgb = augment(rgb, hidden.size(0))
+        n = hidden.size(0)
         if self.cfg.goal_encoder == "early_fusion":
+            rgb = preprocess_rgb(observations[RGB_KEY], self.cfg.image_size)
+            if augment is not None:
+                rgb = augment(rgb, n)
             goal_image = observations[GOAL_KEY]
             if goal_image.dim() != 4:
                 raise ValueError(f"an early_fusion policy takes (B, H, W, 3) goal images, got {tuple(goal_image.shape)}")
             rgb = torch.cat([rgb, preprocess_rgb(goal_image, self.cfg.image_size)], dim=1)
             features = [self.policy_mlp(self.visual_encoder(rgb))]
         else:
-            features = [self.policy_mlp(self.visual_encoder(rgb)), self.encode_goal(observations[GOAL_KEY], hidden.size(0))]
+            visual = self.encode_images("visual_encoder", observations[RGB_KEY], augment, n)
+            features = [self.policy_mlp(visual), self.encode_goal(observations[GOAL_KEY], n)]
         # token 0 marks an episode start; action a is token a + 1
         tokens = torch.where(masks.view(-1).bool(), prev_actions.view(-1).long() + 1, torch.zeros_like(prev_actions.view(-1).long()))
         x = torch.cat([*features, self.prev_action_embedding(tokens)], dim=1)
@@ -554,11 +598,10 @@ class ZSONNet(nn.Module):
         """Goal images (T·N, H, W, 3) → features, each run of equal rows encoded once."""
         source = episode_first_rows(goal, n)
         unique, slot = torch.unique(source, return_inverse=True)
-        image = preprocess_rgb(goal[unique], self.cfg.image_size)
         if self.cfg.goal_encoder == "siamese":
-            features = self.policy_mlp(self.visual_encoder(image))
+            features = self.policy_mlp(self.encode_images("visual_encoder", goal[unique]))
         else:
-            features = self.goal_mlp(self.goal_visual_encoder(image))
+            features = self.goal_mlp(self.encode_images("goal_visual_encoder", goal[unique]))
         return features[slot]
 
 

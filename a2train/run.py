@@ -37,6 +37,7 @@ from a2data.humanize import format_duration
 from a2train.augment import ImageAugment
 from a2train.checkpoint import (CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, make_policy,
                                 save_checkpoint)
+from a2train.encoders import load_pretrained
 from a2train.env import EnvConfig, dataset_selection, goal_dim, goal_kind
 from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
 from a2train.probe import ProbeConfig
@@ -168,12 +169,19 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
     if config.preset == PROBE_PRESET:
         default_cfg = ProbeConfig()
     else:
-        default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder), goal_pose_head=pose_head)
+        default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder), goal_pose_head=pose_head,
+                                             visual_encoder=config.visual_encoder, freeze_encoder=config.freeze_encoder)
     if source is None:
-        return make_policy(default_cfg).to(device), None, 0, 0
+        policy = make_policy(default_cfg)
+        load_pretrained(policy, config.visual_weights)
+        return policy.to(device), None, 0, 0
+    if config.visual_weights is not None and resume_from is None:
+        raise InputError(f"--visual-weights {config.visual_weights}: is read for a new policy; --init {source} "
+                         f"brings its encoder's weights")
     # strict: actor, critic and normaliser all come from the checkpoint
     policy, ckpt = load_policy(source, default_cfg=default_cfg, goals=goals)
-    goal_fields = ("goal_dim", "goal_encoder", "goal_pose_head")  # set by the data and the algorithm, not the preset
+    # set by the data, the algorithm and the training flags, not the preset
+    goal_fields = ("goal_dim", "goal_encoder", "goal_pose_head", "freeze_encoder")
     if type(policy.cfg) is not type(default_cfg):
         differ = ["the kind of navigator"]
     else:
@@ -187,6 +195,13 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
         missing, unexpected = with_head.load_state_dict(policy.state_dict(), strict=False)
         assert not unexpected and all(k.startswith("goal_pose.") for k in missing), (missing, unexpected)
         policy = with_head
+    if resume_from is None and getattr(policy.cfg, "freeze_encoder", False) != config.freeze_encoder:
+        if not policy.cfg.pretrained:
+            raise InputError(f"--freeze-encoder: the --init policy {source} has a {policy.cfg.visual_encoder} visual "
+                             f"encoder, nothing pretrained to freeze")
+        rebuilt = ZSONPolicy(replace(policy.cfg, freeze_encoder=config.freeze_encoder))  # same tensors, other gradients
+        rebuilt.load_state_dict(policy.state_dict())
+        policy = rebuilt
     if resume_from is None:
         return policy.to(device), None, 0, 0
     return policy.to(device), ckpt, ckpt.step, ckpt.update
