@@ -10,6 +10,7 @@ the expert actions. Episodes are split over ranks; gradients are averaged over t
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -17,6 +18,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
+from a2train.encoders import FeatureCache, PretrainedEncoder
 from a2train.env import DEMONSTRATIONS, NavEnv, dataset_selection, view_key
 from a2train.ppo import all_reduce_gradients, broadcast_module, is_distributed
 from a2train.run import Run, all_ranks_sum
@@ -45,6 +47,9 @@ class BCConfig:
     """Expert actions to imitate: ``recorded`` (the episodes' shortest paths) or ``scan``
     (look around on the spot until the goal is in view, then the expert;
     :func:`a2train.env.scan_demonstration`)."""
+    feature_cache_mb: int = 1024
+    """With a frozen pretrained backbone and no augmentation: MB of its features per frame kept
+    between epochs (:class:`a2train.encoders.FeatureCache`), so each frame is encoded once; 0: off."""
     goal_pose_weight: float = 0.0
     """Weight of the auxiliary goal-pose loss (smooth L1 of the policy's ``goal_pose`` head
     against :func:`a2train.env.goal_pose_targets` along the expert trajectory); 0: none, and
@@ -57,6 +62,8 @@ class BCConfig:
             raise InputError(f"--goal-pose-weight must be >= 0, got {self.goal_pose_weight}")
         if self.lr <= 0 or self.max_grad_norm <= 0:
             raise InputError(f"BC lr and max_grad_norm must be > 0, got {self.lr} and {self.max_grad_norm}")
+        if self.feature_cache_mb < 0:
+            raise InputError(f"--feature-cache-mb must be >= 0, got {self.feature_cache_mb}")
         if self.batch_episodes < 1 or self.cache_frames < 0:
             raise InputError(f"--bc-batch-episodes must be >= 1 and cache_frames >= 0, got "
                              f"{self.batch_episodes} and {self.cache_frames}")
@@ -178,6 +185,24 @@ def imitation_step(run: Run, optimizer: torch.optim.Optimizer, batch: ImitationB
     return ImitationStats(loss.item(), accuracy, frames, pose_loss)
 
 
+def attach_feature_caches(run: Run, megabytes: int) -> list[FeatureCache]:
+    """Give each frozen pretrained tower of ``run.policy`` a :class:`FeatureCache` of ``megabytes``
+    (shared out between them), unless augmentation changes every frame; returns them."""
+    net = getattr(run.policy, "net", None)
+    towers = [name for name in ("visual_encoder", "goal_visual_encoder")
+              if isinstance(getattr(net, name, None), PretrainedEncoder) and getattr(net, name).frozen]
+    if not towers or megabytes <= 0:
+        return []
+    if run.augment is not None:
+        if run.ranks.main:
+            print("a2train finetune: note: the frozen encoder's feature cache is off, augmentation changes every frame "
+                  "(--no-augment turns it on)", file=sys.stderr)
+        return []
+    budget = megabytes * 2**20 // len(towers)
+    net.feature_caches = {name: FeatureCache(getattr(net, name), budget) for name in towers}
+    return list(net.feature_caches.values())
+
+
 def imitation_optimizer(run: Run, lr: float) -> torch.optim.Adam:
     """Adam over the trainable parameters, its state restored when resuming; weights synced over ranks."""
     optimizer = torch.optim.Adam([p for p in run.policy.parameters() if p.requires_grad], lr=lr)
@@ -192,6 +217,7 @@ def train_bc(run: Run) -> torch.optim.Optimizer:
     """Epochs over the selection's expert trajectories until ``total_steps`` frames."""
     config, cfg = run.config, run.config.bc
     optimizer = imitation_optimizer(run, cfg.lr)
+    attach_feature_caches(run, cfg.feature_cache_mb)
     simulator = NavEnv(run.env_config)
     keys = sorted(dataset_selection(run.env_config).keys())
     per_rank = len(keys) // run.ranks.world

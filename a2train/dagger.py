@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
-from a2train.bc import bc_batch, dataset_inflection_coefficient, imitation_optimizer, imitation_step
+from a2train.bc import attach_feature_caches, bc_batch, dataset_inflection_coefficient, imitation_optimizer, imitation_step
 from a2train.env import VIEW_KEYS, dataset_selection, make_vec_env, view_key
 from a2train.policy import to_torch
 from a2train.run import EpisodeStats, Run, all_ranks_sum
@@ -63,6 +63,9 @@ class DAggerConfig:
     """Weight label changes by the inverse inflection frequency of the dataset's expert actions, as BC."""
     max_grad_norm: float = 0.2
     """Global gradient-norm clip."""
+    feature_cache_mb: int = 1024
+    """As :attr:`a2train.bc.BCConfig.feature_cache_mb`: with a frozen pretrained backbone and no
+    augmentation, MB of backbone features per frame kept for the buffer's re-use; 0: off."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -70,6 +73,8 @@ class DAggerConfig:
             problems.append(f"need 0 <= --beta-min <= --beta-start <= 1, got {self.beta_min} and {self.beta_start}")
         if not 0 <= self.beta_decay <= 1:
             problems.append(f"--beta-decay must be in [0, 1], got {self.beta_decay}")
+        if self.feature_cache_mb < 0:
+            problems.append(f"--feature-cache-mb must be >= 0, got {self.feature_cache_mb}")
         for name in ("episodes", "buffer_frames", "batch_episodes", "updates_per_iteration"):
             if getattr(self, name) < 1:
                 problems.append(f"DAgger {name} must be >= 1, got {getattr(self, name)}")
@@ -178,6 +183,7 @@ def train_dagger(run: Run) -> torch.optim.Optimizer:
     """Iterations of roll-out (β-mixture), labelling, aggregation and updates until ``total_steps`` frames."""
     config, cfg = run.config, run.config.dagger
     optimizer = imitation_optimizer(run, cfg.lr)
+    attach_feature_caches(run, cfg.feature_cache_mb)
     coef = None
     if cfg.inflection_weighting:
         dataset = dataset_selection(run.env_config)

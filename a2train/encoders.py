@@ -20,16 +20,20 @@ The policy side (:class:`PretrainedEncoder`) puts ImageNet's mean/std normalisat
 front and the navigator's trainable 3×3 compression conv behind the backbone, so that it
 replaces :class:`a2train.policy.VisualEncoder` one for one. The backbone's BatchNorm
 statistics stay ImageNet's in every mode (a few egocentric frames per batch would
-overwrite them); ``freeze_encoder`` also keeps its weights.
+overwrite them); ``freeze_encoder`` also keeps its weights, and then
+:class:`FeatureCache` can keep its output per frame.
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib.resources
 import importlib.util
 import math
 import os
+from collections import OrderedDict
 from pathlib import Path
+from typing import Callable
 
 import torch
 import torch.nn.functional as F
@@ -192,7 +196,8 @@ class PretrainedEncoder(nn.Module):
         return self
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """x : (n, 3, s, s) float in [0, 1] → (n, C, s/32, s/32) backbone features."""
+        """x : (n, 3, s, s) float in [0, 1] → (n, C, s/32, s/32) backbone features (what
+        :class:`FeatureCache` keeps)."""
         return self.backbone((x - self.mean) / self.std)
 
     def compress(self, features: torch.Tensor) -> torch.Tensor:
@@ -275,3 +280,74 @@ def load_pretrained(policy: nn.Module, weights: str | os.PathLike | None = None)
     for encoder in encoders:
         load_backbone(encoder.backbone, state_dict, str(path), encoder.name)
     return path
+
+
+def module_digest(module: nn.Module) -> str:
+    """sha256 over a module's tensors (sorted names): the identity of frozen weights."""
+    h = hashlib.sha256()
+    for key, tensor in sorted(module.state_dict().items()):
+        h.update(key.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------- frozen features
+
+
+class FeatureCache:
+    """Backbone features of rendered frames, computed once per frame and kept up to
+    ``max_bytes`` (least recently used out first).
+
+    A frame is keyed by the sha256 of its uint8 pixels and the digest of the frozen
+    backbone's weights (:func:`module_digest`), so a frame seen again, in a later epoch or
+    as another episode's goal image, is not encoded again, and features of other weights
+    are never returned. Only valid for a frozen backbone fed the frames as rendered (no
+    augmentation): the caller checks that.
+    """
+
+    def __init__(self, encoder: PretrainedEncoder, max_bytes: int):
+        if not encoder.frozen:
+            raise ValueError("a feature cache needs a frozen backbone")
+        self.encoder, self.max_bytes = encoder, int(max_bytes)
+        self.digest = module_digest(encoder.backbone).encode()
+        self._entries: OrderedDict[bytes, torch.Tensor] = OrderedDict()
+        self.bytes = 0
+        self.hits = self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def _key(self, frame: torch.Tensor) -> bytes:
+        return hashlib.sha256(self.digest + frame.cpu().contiguous().numpy().tobytes()).digest()
+
+    def features(self, frames: torch.Tensor, preprocess: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """frames (n, H, W, 3) uint8 → (n, C, s, s) backbone features; ``preprocess`` turns
+        the frames that miss into the encoder's (m, 3, s, s) input."""
+        keys = [self._key(f) for f in frames]
+        values: dict[bytes, torch.Tensor] = {}
+        missing: dict[bytes, int] = {}
+        for i, k in enumerate(keys):
+            if k in self._entries:
+                values[k] = self._entries[k]
+                self._entries.move_to_end(k)
+            else:
+                missing.setdefault(k, i)
+        if missing:
+            with torch.no_grad():
+                fresh = self.encoder.features(preprocess(frames[list(missing.values())]))
+            for k, f in zip(missing, fresh):
+                values[k] = f.clone()
+                self._put(k, values[k])
+        self.hits += len(keys) - len(missing)
+        self.misses += len(missing)
+        return torch.stack([values[k] for k in keys])
+
+    def _put(self, key: bytes, value: torch.Tensor) -> None:
+        size = value.numel() * value.element_size()
+        if size > self.max_bytes:
+            return
+        self._entries[key] = value
+        self.bytes += size
+        while self.bytes > self.max_bytes:
+            _, old = self._entries.popitem(last=False)
+            self.bytes -= old.numel() * old.element_size()

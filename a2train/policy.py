@@ -39,7 +39,7 @@ from torch import distributed as distrib
 from torch import nn
 
 from a2data.jsontypes import config_from_json, to_json
-from a2train.encoders import PRETRAINED_ENCODERS, VISUAL_ENCODERS, PretrainedEncoder
+from a2train.encoders import PRETRAINED_ENCODERS, VISUAL_ENCODERS, FeatureCache, PretrainedEncoder
 
 #: Observation keys the policy reads.
 RGB_KEY, GOAL_KEY = "rgb", "goal"
@@ -534,6 +534,9 @@ class ZSONNet(nn.Module):
         # Valid while the weights are fixed: train() and load_state_dict drop it (an optimiser step
         # taken in eval mode would have to as well; every training loop here trains in train mode)
         self._goal_cache: tuple[torch.Tensor, torch.Tensor] | None = None
+        # frozen backbone features per frame (a2train.encoders.FeatureCache), attached by the imitation
+        # loops; read only for frames that are not augmented
+        self.feature_caches: dict[str, FeatureCache] = {}
 
     def train(self, mode: bool = True):
         self._goal_cache = None  # the weights may change from here on
@@ -545,8 +548,12 @@ class ZSONNet(nn.Module):
 
     def encode_images(self, tower: str, images: torch.Tensor, augment=None, n: int = 1) -> torch.Tensor:
         """(B, H, W, 3) uint8 images through visual ``tower`` (``"visual_encoder"`` or
-        ``"goal_visual_encoder"``) → (B, compressed_size)."""
+        ``"goal_visual_encoder"``) → (B, compressed_size); frames that are not augmented take a
+        frozen backbone's features from its :attr:`feature_caches` entry when there is one."""
         encoder = getattr(self, tower)
+        cache = self.feature_caches.get(tower)
+        if cache is not None and augment is None:
+            return encoder.compress(cache.features(images, lambda x: preprocess_rgb(x, self.cfg.image_size)))
         x = preprocess_rgb(images, self.cfg.image_size)
         if augment is not None:
             x = augment(x, n)

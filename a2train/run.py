@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import json
 import os
 import sys
@@ -37,7 +36,7 @@ from a2data.humanize import format_duration
 from a2train.augment import ImageAugment
 from a2train.checkpoint import (CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, make_policy,
                                 save_checkpoint)
-from a2train.encoders import load_pretrained
+from a2train.encoders import load_pretrained, module_digest
 from a2train.env import EnvConfig, dataset_selection, goal_dim, goal_kind
 from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
 from a2train.probe import ProbeConfig
@@ -209,11 +208,7 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
 
 def weights_sha256(policy: ZSONPolicy) -> str:
     """sha256 over every parameter and buffer (sorted names), to compare ranks."""
-    h = hashlib.sha256()
-    for name, tensor in sorted(policy.state_dict().items()):
-        h.update(name.encode())
-        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
+    return module_digest(policy)
 
 
 def all_ranks_sum(values: list[float], device: torch.device) -> list[float]:

@@ -1,7 +1,7 @@
 """Pretrained visual encoders (`--visual-encoder`): EfficientNet-Lite0 written in our code
 loads the published 296-tensor files strictly, classifies a photograph with the weights the
 package ships, trains frozen or fine-tuned from the CLI, and comes back from its checkpoint
-in `eval`; bad weight files are one clear error."""
+in `eval`; bad weight files are one clear error; frozen features are cached per frame."""
 
 from __future__ import annotations
 
@@ -13,10 +13,12 @@ import pytest
 import torch
 
 from a2data.errors import InputError
+from a2train.bc import bc_batch
 from a2train.checkpoint import load_policy, read_checkpoint
 from a2train.cli import main
-from a2train.encoders import (IMAGENET_MEAN, IMAGENET_STD, EfficientNetLite0, load_pretrained,
+from a2train.encoders import (IMAGENET_MEAN, IMAGENET_STD, EfficientNetLite0, FeatureCache, load_pretrained,
                               packaged_weights)
+from a2train.env import EnvConfig, GoalConfig, NavEnv
 from a2train.finetune import latest_checkpoint
 from a2train.policy import PolicyConfig, ZSONPolicy
 from dataset_fixtures import build_dataset
@@ -159,3 +161,46 @@ def test_bad_encoder_flags_exit_2(dataset, weights, tmp_path, capsys):
     assert main([*base, "--visual-encoder", "efficientnet-lite0", "--visual-weights", str(tmp_path / "none.pth"),
                  "--out", str(tmp_path / "b")]) == 2
     assert "none.pth: no such file" in capsys.readouterr().err
+
+
+def test_cached_and_uncached_frozen_features_give_the_same_loss(dataset, weights):
+    path, _ = weights
+    torch.manual_seed(0)
+    policy = ZSONPolicy(PolicyConfig.small(visual_encoder="efficientnet-lite0", goal_encoder="siamese",
+                                           freeze_encoder=True))
+    load_pretrained(policy, path)
+    policy.train()
+    env = NavEnv(EnvConfig(dataset, "goTo", goal=GoalConfig(source="learned"), image_size=64))
+    episodes = [env.expert_frames(k) for k in sorted(env.dataset.keys())[:2]]
+    batch = bc_batch(episodes, 2.0, torch.device("cpu"))
+
+    def loss() -> torch.Tensor:
+        dist, _ = policy.imitate(batch.observations, policy.initial_hidden(2), batch.prev_actions, batch.masks)
+        return -(dist.log_prob(batch.targets) * batch.weights).sum() / batch.weights.sum()
+
+    plain = loss()
+    cache = FeatureCache(policy.net.visual_encoder, 2**30)
+    policy.net.feature_caches = {"visual_encoder": cache}
+    first, again = loss(), loss()
+    frames = len(torch.unique(batch.observations["rgb"].flatten(1), dim=0)) + 2  # the two goal images
+    assert cache.misses == frames and cache.hits >= frames
+    assert torch.allclose(first, plain, rtol=1e-5) and torch.equal(first, again)
+    again.backward()  # the trainable layers behind the cache still learn
+    assert policy.net.visual_encoder.compression[0].weight.grad is not None
+    # bounded: a cache with room for three frames keeps three
+    small = FeatureCache(policy.net.visual_encoder, 3 * cache.bytes // len(cache))
+    policy.net.feature_caches = {"visual_encoder": small}
+    assert torch.allclose(loss(), plain, rtol=1e-5) and len(small) == 3
+
+
+def test_bc_with_the_feature_cache_trains_as_without_it(dataset, weights, tmp_path):
+    path, _ = weights
+    states = []
+    for cache_mb in ("64", "0"):
+        run = tmp_path / f"cache-{cache_mb}"
+        assert main(["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--goal-source", "learned",
+                     "--visual-encoder", "efficientnet-lite0", "--visual-weights", str(path), "--freeze-encoder",
+                     "--feature-cache-mb", cache_mb, "--total-steps", "60", "--bc-batch-episodes", "2", "--no-augment",
+                     "--no-progress", "--lr", "1e-3", "--out", str(run)]) == 0
+        states.append(read_checkpoint(latest_checkpoint(run)).state_dict)
+    assert all(torch.allclose(states[0][k].float(), states[1][k].float(), atol=1e-5) for k in states[0])
