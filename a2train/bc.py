@@ -44,9 +44,9 @@ class BCConfig:
     max_grad_norm: float = 0.2
     """Global gradient-norm clip."""
     demonstration: str = "recorded"
-    """Expert actions to imitate: ``recorded`` (the episodes' shortest paths) or ``scan``
-    (look around on the spot until the goal is in view, then the expert;
-    :func:`a2train.env.scan_demonstration`)."""
+    """Expert actions to imitate (:mod:`a2train.teachers`): ``recorded`` (the episodes' shortest
+    paths), ``scan`` (look around on the spot until the goal is in view, then the expert) or
+    ``search`` (explore the map it has seen until the goal image's pose is in view, then the expert)."""
     feature_cache_mb: int = 1024
     """With a frozen pretrained backbone and no augmentation: MB of its features per frame kept
     between epochs (:class:`a2train.encoders.FeatureCache`), so each frame is encoded once; 0: off."""

@@ -76,8 +76,10 @@ def _finetune_parser(parser: argparse.ArgumentParser) -> None:
                         help=f"bc / dagger: global gradient-norm clip (default: bc {d.bc.max_grad_norm:g}, dagger "
                              f"{d.dagger.max_grad_norm:g}; a probe navigator from scratch learns faster with ~5)")
     parser.add_argument("--demonstration", choices=DEMONSTRATIONS, default=d.bc.demonstration,
-                        help="bc: the expert actions to imitate, the episodes' recorded shortest paths or 'scan' "
-                             "(turn on the spot until the goal is in view, then the expert) (default %(default)s)")
+                        help="bc: the teacher whose actions to imitate, dagger: the teacher that labels the states: "
+                             "recorded (the omniscient expert's shortest paths), scan (turn on the spot until the goal "
+                             "is in view, then the expert) or search (explore what its own camera has shown it until "
+                             "the goal image's pose is in view, then the expert) (default %(default)s)")
     parser.add_argument("--goal-pose-weight", type=float, default=d.bc.goal_pose_weight, metavar="W",
                         help="bc: weight of an auxiliary loss that predicts the goal's position and heading in the "
                              "agent's frame from the recurrent features (adds a goal_pose head; default %(default)s: off)")
@@ -154,6 +156,8 @@ def _run_finetune(args: argparse.Namespace) -> int:
     from a2train.ppo import PPOConfig
 
     args = apply_recipe(args, _finetune_defaults())
+    if args.demonstration != "recorded" and args.algo not in ("bc", "dagger"):
+        raise InputError(f"--demonstration {args.demonstration} is for --algo bc or dagger")
 
     lr = {"lr": args.lr} if args.lr is not None else {}
     batch = {"batch_episodes": args.bc_batch_episodes} if args.bc_batch_episodes is not None else {}
@@ -167,13 +171,14 @@ def _run_finetune(args: argparse.Namespace) -> int:
         ppo=PPOConfig(num_steps=args.num_steps, **(lr if args.algo == "ppo" else {})),
         critic_warmup=args.critic_warmup,
         bc=BCConfig(cache_frames=args.bc_cache_frames, inflection_weighting=not args.no_inflection_weighting,
-                    goal_pose_weight=args.goal_pose_weight, demonstration=args.demonstration,
+                    goal_pose_weight=args.goal_pose_weight, **({"demonstration": args.demonstration} if args.algo == "bc" else {}),
                     feature_cache_mb=args.feature_cache_mb,
                     **(lr if args.algo == "bc" else {}), **(batch if args.algo == "bc" else {})),
         dagger=DAggerConfig(beta_start=args.beta_start, beta_decay=args.beta_decay, beta_min=args.beta_min,
                             episodes=args.dagger_episodes, updates_per_iteration=args.dagger_updates,
                             buffer_frames=args.dagger_buffer_frames, inflection_weighting=not args.no_inflection_weighting,
                             feature_cache_mb=args.feature_cache_mb,
+                            **({"teacher": args.demonstration} if args.algo == "dagger" else {}),
                             **(lr if args.algo == "dagger" else {}), **(batch if args.algo == "dagger" else {})),
         checkpoint_interval=args.checkpoint_interval, log_interval=args.log_interval,
         resume=args.resume, progress=not args.no_progress, debug_rank_hashes=args.debug_rank_hashes,

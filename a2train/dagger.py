@@ -4,10 +4,10 @@ Each iteration (one update of the run):
 
 1. β = ``beta_start · beta_decay^iteration`` (floored at ``beta_min``). ``episodes``
    whole episodes are played in ``num_envs`` environments; at every step each
-   environment's expert labels the state (:meth:`a2train.env.NavEnv.expert_action`:
-   the recorded action on the episode's expert trajectory, else a re-plan from the
-   current pose on the episode's distance field to the goal, see
-   :mod:`a2data.expert_query`), and the action executed is the expert's with
+   environment's teacher labels the state (:meth:`a2train.env.NavEnv.expert_action`;
+   ``teacher`` ``recorded``: the recorded action on the episode's expert trajectory, else
+   a re-plan from the current pose on the episode's distance field to the goal, see
+   :mod:`a2data.expert_query`; ``scan`` / ``search``: :mod:`a2train.teachers`), and the action executed is the expert's with
    probability β, else the learner's (sampled). β = 1 plays the recorded expert
    episodes, so the first iterations are behaviour cloning.
 2. The episodes (views, executed previous actions, expert labels) join a replay buffer of
@@ -24,14 +24,14 @@ from the saved update count.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
 from a2data.errors import InputError
 from a2train.bc import attach_feature_caches, bc_batch, dataset_inflection_coefficient, imitation_optimizer, imitation_step
-from a2train.env import VIEW_KEYS, dataset_selection, make_vec_env, view_key
+from a2train.env import DEMONSTRATIONS, VIEW_KEYS, dataset_selection, make_vec_env, view_key
 from a2train.policy import to_torch
 from a2train.run import EpisodeStats, Run, all_ranks_sum
 
@@ -63,6 +63,10 @@ class DAggerConfig:
     """Weight label changes by the inverse inflection frequency of the dataset's expert actions, as BC."""
     max_grad_norm: float = 0.2
     """Global gradient-norm clip."""
+    teacher: str = "recorded"
+    """Who labels the states (:mod:`a2train.teachers`, ``EnvConfig.teacher``): ``recorded`` (the
+    omniscient expert), ``scan`` or ``search``, asked at every pose the learner visits, its memory
+    following the episode."""
     feature_cache_mb: int = 1024
     """As :attr:`a2train.bc.BCConfig.feature_cache_mb`: with a frozen pretrained backbone and no
     augmentation, MB of backbone features per frame kept for the buffer's re-use; 0: off."""
@@ -73,6 +77,8 @@ class DAggerConfig:
             problems.append(f"need 0 <= --beta-min <= --beta-start <= 1, got {self.beta_min} and {self.beta_start}")
         if not 0 <= self.beta_decay <= 1:
             problems.append(f"--beta-decay must be in [0, 1], got {self.beta_decay}")
+        if self.teacher not in DEMONSTRATIONS:
+            problems.append(f"--demonstration must be one of {DEMONSTRATIONS}, got {self.teacher!r}")
         if self.feature_cache_mb < 0:
             problems.append(f"--feature-cache-mb must be >= 0, got {self.feature_cache_mb}")
         for name in ("episodes", "buffer_frames", "batch_episodes", "updates_per_iteration"):
@@ -190,7 +196,7 @@ def train_dagger(run: Run) -> torch.optim.Optimizer:
         coef = dataset_inflection_coefficient(dataset, sorted(dataset.keys()))
     buffer = ReplayBuffer(cfg.buffer_frames)
     rng = np.random.default_rng([config.seed, run.ranks.rank, run.update])  # β coins and batch draws
-    envs = make_vec_env(run.env_config, config.num_envs, config.env_processes,
+    envs = make_vec_env(replace(run.env_config, teacher=cfg.teacher), config.num_envs, config.env_processes,
                         offset=run.ranks.rank * config.num_envs, total=run.ranks.world * config.num_envs)
     stats = EpisodeStats()
     try:

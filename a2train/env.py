@@ -45,7 +45,7 @@ from typing import Iterable, Iterator, NamedTuple, Sequence
 
 import numpy as np
 
-from a2data.agent import STOP, TURN_LEFT, AgentConfig, quaternion_to_yaw, wrap_angle, yaw_from_direction
+from a2data.agent import STOP, AgentConfig, quaternion_to_yaw
 from a2data.cache import LRUCache
 from a2data.errors import InputError
 from a2data.expert import ExpertConfig
@@ -56,10 +56,13 @@ from a2data.paths import PathConfig, PathFinder
 from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer
 from a2data.scenes import load_scene
-from a2data.sim import Simulator, apply_action, replay_actions
+from a2data.sim import Simulator, replay_actions
 from a2train.egocentric import ProbeViewConfig, probe_observation, probe_observations
 from a2train.regions import RegionConfig, RegionTask, region_success, region_task
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
+# goal_in_view and scan_demonstration lived here before the teachers had a module: still importable from here
+from a2train.teachers import (DEMONSTRATIONS, ScanTeacher, SearchTeacher, Teacher, goal_in_view,  # noqa: F401
+                              scan_demonstration, teach)
 
 GOAL_SOURCES = ("clip", "pixels", "learned", "pose")
 #: Per-step observation key: the rendered view, or (goal source ``pose``) the probe's packed observation.
@@ -117,9 +120,15 @@ class EnvConfig:
     """The probe observation (goal source ``pose``): crop and goal encoding, as the probe policy reads it."""
     region: RegionConfig = field(default_factory=RegionConfig)
     """Thresholds of region success (:mod:`a2train.regions`)."""
+    teacher: str = "recorded"
+    """Who :meth:`NavEnv.expert_action` asks (DAgger's labels), one of :data:`DEMONSTRATIONS`
+    (:mod:`a2train.teachers`): the omniscient expert on the recorded trajectory, ``scan`` or
+    ``search``, whose memory follows the episode."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "data", Path(self.data))
+        if self.teacher not in DEMONSTRATIONS:
+            raise InputError(f"--demonstration must be one of {DEMONSTRATIONS}, got {self.teacher!r}")
         if (self.image_size is not None and self.image_size < 1) or self.scene_cache < 1:
             raise InputError("EnvConfig: image_size and scene_cache must be >= 1")
 
@@ -167,50 +176,6 @@ def goal_pose_targets(positions_xz: np.ndarray, yaws: np.ndarray, goal_xz: np.nd
     relative = goal_yaw - yaws
     return np.stack([forward / GOAL_POSE_SCALE_M, right / GOAL_POSE_SCALE_M, np.sin(relative), np.cos(relative)],
                     axis=1).astype(np.float32)
-
-
-#: Where imitation's expert actions come from (:meth:`NavEnv.expert_frames`).
-DEMONSTRATIONS = ("recorded", "scan")
-
-
-def goal_in_view(navmap: NavMap, position_xz: np.ndarray, yaw: float, goal_xz: np.ndarray, agent: AgentConfig,
-                 max_distance: float = 6.0, margin_deg: float = 10.0) -> bool:
-    """True when the goal point is inside the camera's horizontal field of view (less
-    ``margin_deg`` each side), at most ``max_distance`` metres away, with navigable floor
-    all along the line to it (so no wall, and no furniture, in between)."""
-    d = np.asarray(goal_xz, np.float64) - np.asarray(position_xz, np.float64)
-    distance = float(np.hypot(*d))
-    if distance > max_distance:
-        return False
-    if distance > 1e-9:
-        off = abs(float(wrap_angle(yaw_from_direction(d[0], d[1]) - yaw)))
-        if off > np.radians(agent.hfov_deg / 2 - margin_deg):
-            return False
-    return bool(navmap.segment_free(np.asarray(position_xz, np.float64)[None], np.asarray(goal_xz, np.float64)[None])[0])
-
-
-def scan_demonstration(query: ExpertQuery, start_xz: np.ndarray, start_yaw: float, agent: AgentConfig) -> np.ndarray:
-    """(m,) int64 actions: TURN_LEFT on the spot until :func:`goal_in_view` (at most one turn
-    short of a full circle), then ``query``'s expert to the goal heading and STOP (at most
-    ``agent.max_steps`` actions in all).
-
-    A shortest path turns at once towards a goal the first view may not show; this
-    demonstration looks first, the way a navigator without the map has to."""
-    navmap = query.navmap
-    position, yaw = np.asarray(start_xz, np.float64)[:2].copy(), float(start_yaw)
-    actions: list[int] = []
-    for _ in range(int(round(360.0 / agent.turn_deg)) - 1):
-        if goal_in_view(navmap, position, yaw, query.goal, agent):
-            break
-        actions.append(TURN_LEFT)
-        position, yaw, _ = apply_action(navmap, position, yaw, TURN_LEFT, agent)
-    while len(actions) < agent.max_steps:
-        action = query.action(position, yaw)
-        actions.append(action)
-        if action == STOP:
-            break
-        position, yaw, _ = apply_action(navmap, position, yaw, action, agent)
-    return np.array(actions, np.int64)
 
 
 class ExpertFrames(NamedTuple):
@@ -378,7 +343,7 @@ class NavEnv:
         self._render_config = config_from_json(RenderConfig, settings.get("render", {}))
         self._expert_config = config_from_json(ExpertConfig, settings.get("expert", {}))
         self._entrance_mode = settings.get("entrances", {}).get("mode", "auto")  # region cells as entrances see them
-        self._expert: ExpertQuery | None = None  # the current episode's, built on the first query
+        self._expert: Teacher | None = None  # the current episode's, built on the first query
         self._keys = iter(episodes) if episodes is not None else \
             episode_order(list(self.dataset.keys()), config.seed, env_index, num_envs)
         self._scenes: LRUCache[str, _SceneSim] = LRUCache(config.scene_cache)
@@ -491,16 +456,26 @@ class NavEnv:
         return self._view(rgb)
 
     def expert_action(self) -> int:
-        """The expert's action from the agent's current pose (:mod:`a2data.expert_query`):
-        the recorded action on the episode's expert trajectory, else a re-plan on the
-        episode's distance field to the goal (built on the first query). STOP once exhausted."""
+        """The teacher's action from the agent's current pose (``EnvConfig.teacher``, built on the
+        episode's first query; ask once per step: ``scan`` and ``search`` remember what they saw).
+        ``recorded`` (:mod:`a2data.expert_query`): the recorded action on the episode's expert
+        trajectory, else a re-plan on the episode's distance field to the goal. STOP once exhausted."""
         if self.episode is None:
             return 0
         if self._expert is None:
-            spec = self.episode
-            self._expert = self._expert_query(spec).with_trajectory(spec.start_position[[0, 2]], spec.start_yaw,
-                                                                    spec.expert_actions)
+            self._expert = self._teacher(self.episode, self.config.teacher)
         return self._expert.action(self.sim.state.position_xz, self.sim.state.yaw)
+
+    def _teacher(self, spec: EpisodeSpec, demonstration: str) -> Teacher:
+        """A fresh teacher of ``demonstration`` (:data:`DEMONSTRATIONS`) for an episode."""
+        query = self._expert_query(spec)
+        if demonstration == "recorded":
+            return query.with_trajectory(spec.start_position[[0, 2]], spec.start_yaw, spec.expert_actions)
+        if demonstration == "scan":
+            return ScanTeacher(query, self.agent)
+        if demonstration == "search":
+            return SearchTeacher(query, spec.goal_image_xz, self.agent, expert=self._expert_config)
+        raise ValueError(f"demonstration must be one of {DEMONSTRATIONS}, got {demonstration!r}")
 
     def _expert_query(self, spec: EpisodeSpec) -> ExpertQuery:
         """The expert of an episode from any pose: a distance field to its goal on the level's
@@ -515,8 +490,9 @@ class NavEnv:
         """Teacher-forcing data of one episode: the views before each expert action.
 
         ``demonstration``: ``recorded``, the episode's ``expert_actions`` (a shortest path);
-        ``scan``, :func:`scan_demonstration` (turn on the spot until the goal is in view, then
-        the expert from there). Replays the actions (m,) with :func:`a2data.sim.replay_actions`
+        ``scan`` (turn on the spot until the goal is in view, then the expert from there) or
+        ``search`` (explore what it has seen until the goal image's pose is in view, then the
+        expert), rolled out from the start pose (:func:`a2train.teachers.teach`). Replays the actions (m,) with :func:`a2data.sim.replay_actions`
         from the start pose and renders all m poses in one renderer call. Does not touch the
         current episode.
         """
@@ -525,10 +501,9 @@ class NavEnv:
         navmap, _ = scene.levels[spec.level]
         if demonstration == "recorded":
             actions = spec.expert_actions.astype(np.int64)
-        elif demonstration == "scan":
-            actions = scan_demonstration(self._expert_query(spec), spec.start_position[[0, 2]], spec.start_yaw, self.agent)
         else:
-            raise ValueError(f"demonstration must be one of {DEMONSTRATIONS}, got {demonstration!r}")
+            actions = teach(self._teacher(spec, demonstration), navmap, spec.start_position[[0, 2]], spec.start_yaw,
+                            self.agent)
         positions, yaws, _ = replay_actions(navmap, spec.start_position[[0, 2]], spec.start_yaw, actions, self.agent)
         if self._pose:
             rgb = probe_observations(navmap, positions[:-1, [0, 2]], yaws[:-1], spec.goal_image_xz, spec.goal_image_yaw,

@@ -163,7 +163,9 @@ class FinetuneConfig:
         if self.bc.goal_pose_weight and self.algo != "bc":
             problems.append("--goal-pose-weight is for --algo bc")
         if self.bc.demonstration != "recorded" and self.algo != "bc":
-            problems.append("--demonstration is for --algo bc")
+            problems.append("BCConfig.demonstration is for --algo bc")
+        if self.dagger.teacher != "recorded" and self.algo != "dagger":
+            problems.append("DAggerConfig.teacher is for --algo dagger")
         if self.init != SCRATCH and not Path(self.init).exists():
             problems.append(f"--init {self.init}: no such checkpoint file or run folder (or 'scratch')")
         if self.algo == "ppo" and self.num_envs < self.ppo.num_minibatches:
