@@ -15,7 +15,8 @@ from a2data.expert_query import CellGraph, ExpertQuery
 from a2data.navmap import build_navmaps
 from a2data.paths import PathFinder
 from a2data.scenes import load_scene
-from a2data.sim import apply_action
+from a2data.sim import replay_actions
+from a2train.teachers import teach
 
 AGENT = AgentConfig()
 
@@ -33,16 +34,10 @@ def island_points(navmap, rng, count):
 
 def roll_out(query, navmap, position, yaw):
     """Follow the query's actions until STOP → (position, yaw, path length, actions)."""
-    length, actions = 0.0, []
-    while len(actions) < AGENT.max_steps:
-        action = query.action(position, yaw)
-        actions.append(action)
-        if action == STOP:
-            break
-        new_position, yaw, _ = apply_action(navmap, position, yaw, action, AGENT)
-        length += float(np.linalg.norm(new_position - position))
-        position = new_position
-    return position, yaw, length, actions
+    actions = teach(query, navmap, position, yaw, AGENT)
+    positions, yaws, _ = replay_actions(navmap, position, yaw, actions, AGENT)
+    xz = positions[:, [0, 2]]
+    return xz[-1], float(yaws[-1]), float(np.linalg.norm(np.diff(xz, axis=0), axis=1).sum()), actions.tolist()
 
 
 def test_from_20_random_poses_the_expert_reaches_the_goal_facing_its_heading(navmap):
