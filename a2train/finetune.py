@@ -134,7 +134,7 @@ class FinetuneConfig:
         if self.visual_encoder not in VISUAL_ENCODERS:
             problems.append(f"--visual-encoder must be one of {VISUAL_ENCODERS}, got {self.visual_encoder!r}")
         pretrained = self.visual_encoder in PRETRAINED_ENCODERS
-        if self.freeze_encoder and not pretrained:
+        if self.freeze_encoder and not pretrained and self.init == SCRATCH:  # an --init's encoder is checked on load
             problems.append(f"--freeze-encoder keeps pretrained weights: give --visual-encoder, one of {PRETRAINED_ENCODERS}")
         if self.visual_weights is not None and not pretrained:
             problems.append(f"--visual-weights {self.visual_weights}: is for a pretrained --visual-encoder "

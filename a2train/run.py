@@ -36,7 +36,7 @@ from a2data.humanize import format_duration
 from a2train.augment import ImageAugment
 from a2train.checkpoint import (CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, make_policy,
                                 save_checkpoint)
-from a2train.encoders import load_pretrained, module_digest
+from a2train.encoders import PRETRAINED_ENCODERS, load_pretrained, module_digest
 from a2train.env import EnvConfig, dataset_selection, goal_dim, goal_kind
 from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
 from a2train.probe import ProbeConfig
@@ -169,7 +169,8 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
         default_cfg = ProbeConfig()
     else:
         default_cfg = PRESETS[config.preset](**goal_overrides(env_goal_dim, config.goal_encoder), goal_pose_head=pose_head,
-                                             visual_encoder=config.visual_encoder, freeze_encoder=config.freeze_encoder)
+                                             visual_encoder=config.visual_encoder,
+                                             freeze_encoder=config.freeze_encoder and config.visual_encoder in PRETRAINED_ENCODERS)
     if source is None:
         policy = make_policy(default_cfg)
         load_pretrained(policy, config.visual_weights)
@@ -179,8 +180,8 @@ def build_policy(config: "FinetuneConfig", env_goal_dim: int | None, device: tor
                          f"brings its encoder's weights")
     # strict: actor, critic and normaliser all come from the checkpoint
     policy, ckpt = load_policy(source, default_cfg=default_cfg, goals=goals)
-    # set by the data, the algorithm and the training flags, not the preset
-    goal_fields = ("goal_dim", "goal_encoder", "goal_pose_head", "freeze_encoder")
+    # set by the data, the algorithm and the training flags, not the preset; an --init brings its own encoder
+    goal_fields = ("goal_dim", "goal_encoder", "goal_pose_head", "visual_encoder", "freeze_encoder")
     if type(policy.cfg) is not type(default_cfg):
         differ = ["the kind of navigator"]
     else:

@@ -204,3 +204,23 @@ def test_bc_with_the_feature_cache_trains_as_without_it(dataset, weights, tmp_pa
                      "--no-progress", "--lr", "1e-3", "--out", str(run)]) == 0
         states.append(read_checkpoint(latest_checkpoint(run)).state_dict)
     assert all(torch.allclose(states[0][k].float(), states[1][k].float(), atol=1e-5) for k in states[0])
+
+
+def test_freeze_encoder_applies_to_an_init_and_needs_a_pretrained_one(dataset, weights, tmp_path, capsys):
+    path, _ = weights
+    base = ["finetune", "--data", str(dataset), "--action", "goTo", "--algo", "bc", "--goal-source", "learned",
+            "--total-steps", "20", "--bc-batch-episodes", "2", "--no-augment", "--no-progress"]
+    assert main([*base, "--visual-encoder", "efficientnet-lite0", "--visual-weights", str(path),
+                 "--out", str(tmp_path / "tuned")]) == 0
+    assert main([*base, "--init", str(tmp_path / "tuned"), "--freeze-encoder", "--out", str(tmp_path / "frozen")]) == 0
+    before, after = (read_checkpoint(latest_checkpoint(tmp_path / n)) for n in ("tuned", "frozen"))
+    assert not before.model_args.freeze_encoder and after.model_args.freeze_encoder
+    backbone = [k for k in before.state_dict if k.startswith("net.visual_encoder.backbone.")]
+    assert all(torch.equal(before.state_dict[k], after.state_dict[k]) for k in backbone)
+    assert main([*base, "--out", str(tmp_path / "learned")]) == 0
+    capsys.readouterr()
+    assert main([*base, "--init", str(tmp_path / "learned"), "--freeze-encoder", "--out", str(tmp_path / "x")]) == 2
+    assert "nothing pretrained to freeze" in capsys.readouterr().err
+    assert main([*base, "--init", str(tmp_path / "tuned"), "--visual-encoder", "efficientnet-lite0", "--visual-weights",
+                 str(path), "--out", str(tmp_path / "y")]) == 2
+    assert "is read for a new policy" in capsys.readouterr().err
