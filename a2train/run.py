@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import json
 import os
 import sys
@@ -41,6 +40,7 @@ from a2data.humanize import format_duration
 from a2train.augment import AugmentConfig, ImageAugment
 from a2train.checkpoint import (CHECKPOINT_DIR, CHECKPOINT_NAME, Checkpoint, latest_checkpoint, load_policy, make_policy,
                                 save_checkpoint)
+from a2train.encoders import PRETRAINED_ENCODERS, load_pretrained, module_digest
 from a2train.env import EnvConfig, dataset_selection, goal_spec
 from a2train.goals import GoalSpec
 from a2train.policy import PRESETS, ZSONPolicy, goal_overrides
@@ -64,6 +64,9 @@ class RunConfig(Protocol):
     init: str
     preset: str
     goal_encoder: str
+    visual_encoder: str
+    visual_weights: Path | None
+    freeze_encoder: bool
     seed: int
     total_steps: int
     num_envs: int
@@ -196,12 +199,20 @@ def build_policy(config: RunConfig, goals: GoalSpec, device: torch.device, pose_
     if config.preset == PROBE_PRESET:
         default_cfg = ProbeConfig()
     else:
-        default_cfg = PRESETS[config.preset](**goal_overrides(goals, config.goal_encoder), goal_pose_head=pose_head)
+        default_cfg = PRESETS[config.preset](**goal_overrides(goals, config.goal_encoder), goal_pose_head=pose_head,
+                                             visual_encoder=config.visual_encoder,
+                                             freeze_encoder=config.freeze_encoder and config.visual_encoder in PRETRAINED_ENCODERS)
     if source is None:
-        return make_policy(default_cfg).to(device), None, 0, 0
+        policy = make_policy(default_cfg)
+        load_pretrained(policy, config.visual_weights)
+        return policy.to(device), None, 0, 0
+    if config.visual_weights is not None and resume_from is None:
+        raise InputError(f"--visual-weights {config.visual_weights}: is read for a new policy; --init {source} "
+                         f"brings its encoder's weights")
     # strict: actor, critic and normaliser all come from the checkpoint
     policy, ckpt = load_policy(source, default_cfg=default_cfg, goals=goals)
-    goal_fields = ("goal_dim", "goal_encoder", "goal_pose_head")  # set by the data and the algorithm, not the preset
+    # set by the data, the algorithm and the training flags, not the preset; an --init brings its own encoder
+    goal_fields = ("goal_dim", "goal_encoder", "goal_pose_head", "visual_encoder", "freeze_encoder")
     if type(policy.cfg) is not type(default_cfg):
         differ = ["the kind of navigator"]
     else:
@@ -215,6 +226,13 @@ def build_policy(config: RunConfig, goals: GoalSpec, device: torch.device, pose_
         missing, unexpected = with_head.load_state_dict(policy.state_dict(), strict=False)
         assert not unexpected and all(k.startswith("goal_pose.") for k in missing), (missing, unexpected)
         policy = with_head
+    if resume_from is None and getattr(policy.cfg, "freeze_encoder", False) != config.freeze_encoder:
+        if not policy.cfg.pretrained:
+            raise InputError(f"--freeze-encoder: the --init policy {source} has a {policy.cfg.visual_encoder} visual "
+                             f"encoder, nothing pretrained to freeze")
+        rebuilt = ZSONPolicy(replace(policy.cfg, freeze_encoder=config.freeze_encoder))  # same tensors, other gradients
+        rebuilt.load_state_dict(policy.state_dict())
+        policy = rebuilt
     if resume_from is None:
         return policy.to(device), None, 0, 0
     return policy.to(device), ckpt, ckpt.step, ckpt.update
@@ -222,11 +240,7 @@ def build_policy(config: RunConfig, goals: GoalSpec, device: torch.device, pose_
 
 def weights_sha256(policy: ZSONPolicy) -> str:
     """sha256 over every parameter and buffer (sorted names), to compare ranks."""
-    h = hashlib.sha256()
-    for name, tensor in sorted(policy.state_dict().items()):
-        h.update(name.encode())
-        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
+    return module_digest(policy)
 
 
 def all_ranks_sum(values: list[float], device: torch.device) -> list[float]:
