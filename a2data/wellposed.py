@@ -4,9 +4,11 @@ Point success asks a navigator to STOP within 1 m of the episode's end point, bu
 goal image does not always determine that point. Figures per action, from the stored
 episodes and their scenes' maps (``a2data stats`` writes them into its README):
 
-``one_entrance``      exit / goThrough: share of episodes whose region has one entrance
-                      (exit) or exactly two (goThrough): only then is the end's entrance
-                      determined by the region (and, for goThrough, the start's entrance).
+``determined``        exit / goThrough: share of episodes whose end entrance is determined:
+                      the region has one entrance (exit) or exactly two (goThrough), or the
+                      goal image stands at the end entrance (within ``door_distance`` of it
+                      and nearer to it than to the region's other entrances: the ``door``
+                      goal-image rule of :class:`a2data.sampling.SamplingConfig`).
 ``entrances``         exit / goThrough: median entrances of the episodes' regions.
 ``beyond_m``          goPast: arc length (m) of the path after the landmark (the goal
                       image's position) to the end; its spread is how far "past" is left open.
@@ -47,6 +49,9 @@ class WellPosedConfig:
     """Step (m) along a ray."""
     success_distance: float = 1.0
     """Radius (m) of the point-success disc for ``disc_share``."""
+    door_distance: float = 1.0
+    """A goal image this near (m, x-z) to the end entrance, and nearest to it of the region's
+    entrances, names that entrance."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,8 @@ class ActionPosedness:
     episodes: int
     entrances: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """(n,) entrances of each episode's region (region actions)."""
+    image_at_end_entrance: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    """(n,) region actions: the goal image stands at the episode's end entrance."""
     beyond_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """(n,) goPast: path length after the landmark."""
     region_area_m2: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -90,6 +97,19 @@ def free_distance(navmap: NavMap, origin_xz: np.ndarray, yaws: np.ndarray, max_d
     return np.where(first < len(t), t[np.minimum(first, len(t) - 1)] - step, max_distance)
 
 
+def image_at_entrance(image_xz: np.ndarray, entrance_xz: np.ndarray, end: int, distance: float) -> bool:
+    """Whether the point ``image_xz`` names entrance ``end`` of the region's entrance centres
+    ``entrance_xz`` (k, 2): within ``distance`` of it and nearer to it than to any other.
+
+    >>> image_at_entrance(np.array([0.5, 0.0]), np.array([[0.0, 0.0], [4.0, 0.0]]), 0, 1.0)
+    True
+    >>> image_at_entrance(np.array([0.5, 0.0]), np.array([[0.0, 0.0], [4.0, 0.0]]), 1, 1.0)
+    False
+    """
+    gaps = np.linalg.norm(np.asarray(entrance_xz, np.float64) - np.asarray(image_xz, np.float64), axis=1)
+    return bool(gaps[end] <= distance and int(np.argmin(gaps)) == end)
+
+
 def _region_cells(scene, navmaps, region_id: int, use_polygon: bool) -> float:
     from .entrances import region_mask
 
@@ -108,8 +128,8 @@ def well_posedness(dataset, config: WellPosedConfig = WellPosedConfig(), progres
     its error appended to ``problems`` (raised without it)."""
     agent = dataset.agent
     quarter = np.radians(agent.hfov_deg) / 4
-    values: dict[str, dict[str, list[float]]] = {a: {"entrances": [], "beyond": [], "area": [], "view": []}
-                                                 for a in dataset.actions}
+    values: dict[str, dict[str, list]] = {a: {"entrances": [], "at_door": [], "beyond": [], "area": [], "view": []}
+                                          for a in dataset.actions}
     counts = {a: 0 for a in dataset.actions}
     scenes = list(dataset.scene_ids)
     if progress:
@@ -124,9 +144,9 @@ def well_posedness(dataset, config: WellPosedConfig = WellPosedConfig(), progres
                 raise
             problems.append(str(error))
             continue
-        per_region: dict[int, int] = {}
+        per_region: dict[int, list] = {}
         for e in maps.entrances:
-            per_region[e.region_id] = per_region.get(e.region_id, 0) + 1
+            per_region.setdefault(e.region_id, []).append(e)
         areas: dict[int, float] = {}
         subset = dataset.filter(scene=scene_id)
         for record in subset.records():
@@ -139,15 +159,27 @@ def well_posedness(dataset, config: WellPosedConfig = WellPosedConfig(), progres
                                  config.ray_step)
             figures["view"].append(float(np.median(rays)))
             if record.region_id >= 0:
-                figures["entrances"].append(per_region.get(record.region_id, 0))
+                entrances = per_region.get(record.region_id, [])
+                figures["entrances"].append(len(entrances))
+                ids = [e.id for e in entrances]
+                end = ids.index(record.entrance_ids[-1]) if len(record.entrance_ids) and record.entrance_ids[-1] in ids else -1
+                figures["at_door"].append(end >= 0 and image_at_entrance(
+                    image_xz, np.array([e.center[[0, 2]] for e in entrances]), end, config.door_distance))
                 if record.region_id not in areas:
                     areas[record.region_id] = _region_cells(maps.scene, maps.navmaps, record.region_id, True)
                 figures["area"].append(areas[record.region_id])
             if record.action == "goPast":
                 figures["beyond"].append(beyond_landmark(np.asarray(record.path)[:, [0, 2]], image_xz))
-    return {a: ActionPosedness(counts[a], np.array(v["entrances"], np.float64), np.array(v["beyond"], np.float64),
-                               np.array(v["area"], np.float64), np.array(v["view"], np.float64))
+    return {a: ActionPosedness(counts[a], np.array(v["entrances"], np.float64), np.array(v["at_door"], bool),
+                               np.array(v["beyond"], np.float64), np.array(v["area"], np.float64),
+                               np.array(v["view"], np.float64))
             for a, v in values.items()}
+
+
+def determined_end(action: str, figures: ActionPosedness) -> np.ndarray:
+    """(n,) exit / goThrough: whether the episode's end entrance is determined (module docstring)."""
+    by_count = figures.entrances == (1 if action == "exit" else 2)
+    return by_count | figures.image_at_end_entrance if len(figures.image_at_end_entrance) else by_count
 
 
 def _share(mask: np.ndarray) -> str:
@@ -167,8 +199,9 @@ def markdown(figures: Mapping[str, ActionPosedness], config: WellPosedConfig = W
         "## Well-posedness",
         "",
         "Can the goal image say where the episode ends? *Determined end entrance*: exit episodes whose "
-        "region has one entrance, goThrough episodes whose region has exactly two (else the end's entrance "
-        "is left open). *Beyond the landmark*: goPast path length after the goal image's position (how far "
+        "region has one entrance, goThrough episodes whose region has exactly two, or whose goal image stands "
+        f"at the end entrance (within {config.door_distance:g} m, nearest of the region's; the `door` goal-image "
+        "rule); else the end's entrance is left open. *Beyond the landmark*: goPast path length after the goal image's position (how far "
         f"\"past\" is left open). *1 m disc / region*: the part of a goInto region a {config.success_distance:g} m "
         f"success disc covers. *Blocked view*: goal views whose median free distance along three rays (centre, "
         f"±¼ field of view) on the navigable map is under {config.wall_distance:g} m (mostly wall or furniture; "
@@ -181,7 +214,7 @@ def markdown(figures: Mapping[str, ActionPosedness], config: WellPosedConfig = W
     for action, f in figures.items():
         determined = "–"
         if action in ("exit", "goThrough") and len(f.entrances):
-            determined = _share(f.entrances == (1 if action == "exit" else 2))
+            determined = _share(determined_end(action, f))
         entrances = f"{np.median(f.entrances):.0f}" if len(f.entrances) else "–"
         disc = "–"
         if action == "goInto" and len(f.region_area_m2):

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..build import EXECUTORS, BuildConfig, build
 from ..entrances import MODES
 from ..sampling import ACTIONS, REJECTION_REASONS
+from ..sampling.core import EXIT_IMAGES, GOTHROUGH_IMAGES, WELL_POSED
 from ..vln.chain import VLN_REJECTION_REASONS
 from .roomlabels import add_room_label_arguments, room_label_config
 
@@ -51,8 +52,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--entrance-mode", choices=MODES, default=d.entrances.mode,
                         help="entrance rule: polygon (the region's floor polygon), box (its bounding box, the paper's "
                              "rule) or auto (polygon where the region has one) (default %(default)s)")
+    images = parser.add_argument_group(
+        "goal images", "where goPast, goThrough and exit take their goal image; the defaults are the paper's rules")
+    images.add_argument("--well-posed", action="store_true",
+                        help="every action's end follows from its goal image: --gopast-beyond "
+                             f"{WELL_POSED['gopast_beyond']:g} --exit-image {WELL_POSED['exit_image']} "
+                             f"--gothrough-image {WELL_POSED['gothrough_image']} (flags given as well win)")
+    images.add_argument("--gopast-beyond", type=float, default=None, metavar="M",
+                        help="goPast: take the image M metres before the path's end, not at its middle")
+    images.add_argument("--exit-image", choices=EXIT_IMAGES, default=None,
+                        help=f"exit: at the path's start (paper) or at the entrance it leaves by, facing back into "
+                             f"the room (default {d.sampling.exit_image})")
+    images.add_argument("--gothrough-image", choices=GOTHROUGH_IMAGES, default=None,
+                        help=f"goThrough: at the path's middle (paper) or at entrance B, facing back into the "
+                             f"room (default {d.sampling.gothrough_image})")
+    images.add_argument("--max-geodesic", type=float, default=None, metavar="M",
+                        help=f"longest start-goal geodesic distance (default {d.sampling.max_geodesic:g} m)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_room_label_arguments(parser)
+
+
+def sampling_config(args: argparse.Namespace):
+    """The sampling settings the goal-image flags ask for (the defaults where none is given)."""
+    chosen = dict(WELL_POSED) if args.well_posed else {}
+    for field, value in (("gopast_beyond", args.gopast_beyond), ("exit_image", args.exit_image),
+                         ("gothrough_image", args.gothrough_image), ("max_geodesic", args.max_geodesic)):
+        if value is not None:
+            chosen[field] = value
+    return replace(_DEFAULTS.sampling, **chosen)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,5 +100,6 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         room_labels=room_label_config(args),
         entrances=replace(_DEFAULTS.entrances, mode=args.entrance_mode),
+        sampling=sampling_config(args),
     )
     return build(config)

@@ -17,6 +17,7 @@ from collections import Counter
 import numpy as np
 
 from ..errors import InputError, SamplingError
+from ..agent import yaw_from_direction
 from ..expert import ExpertConfig
 from .core import (
     ACTIONS,
@@ -54,10 +55,9 @@ def propose_gopast(context: SceneContext, config: SamplingConfig, rng: np.random
     level = pick_level(context, rng)
     start = random_point(level.navmap, level.cells, rng)
     end = random_point(level.navmap, island_cells(level, start), rng)
-    path = plan(level, start, end, config, config.gopast_min_geodesic)
-    middle, travel_yaw = point_at_arc_length(path, 0.5)
-    yaws = jittered_yaws(rng, travel_yaw, config.gopast_yaw_jitter_deg, config.view_attempts)
-    return Proposal(level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), middle, yaws, False)
+    path = plan(level, start, end, config, gopast_min_length(config))
+    image_xz, yaws = gopast_view(path, config, rng)
+    return Proposal(level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), image_xz, yaws, False)
 
 
 def _pick_region(context: SceneContext, rng: np.random.Generator, min_entrances: int):
@@ -92,20 +92,36 @@ def propose_exit(context: SceneContext, config: SamplingConfig, rng: np.random.G
     start = random_point(level.navmap, region_ctx.inside_cells, rng)
     goal = random_point(level.navmap, region_ctx.outside_near[k], rng)
     path = plan(level, start, goal, config, config.min_geodesic)
+    start_yaw = float(rng.uniform(-np.pi, np.pi))  # drawn before the image headings
+    image_xz, yaws = exit_view(region_ctx, level, path, start, config, rng)
     return Proposal(
-        level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), start,
-        random_yaws(rng, config.view_attempts), False, region_ctx.region, (region_ctx.entrances[k].id,),
+        level, path, start_yaw, final_heading(path), image_xz, yaws, False, region_ctx.region,
+        (region_ctx.entrances[k].id,),
     )
 
 
-def crosses_region(region_ctx, level, path, entrance_a, entrance_b, config: SamplingConfig) -> bool:
-    """The path enters the region near entrance A and leaves it near entrance B."""
+def exit_view(region_ctx, level, path, start, config: SamplingConfig, rng: np.random.Generator):
+    """exit's goal image point and candidate headings (:attr:`SamplingConfig.exit_image`)."""
+    if config.exit_image == "door":
+        return door_view(region_ctx, level, path)
+    return start, random_yaws(rng, config.view_attempts)
+
+
+def path_samples(level, path) -> tuple[np.ndarray, np.ndarray]:
+    """The path's x-z points every map cell or closer, (n, 2), and the segment each lies on, (n,)."""
     points = path.points
     seg = np.diff(points, axis=0)
     steps = np.maximum(np.ceil(np.linalg.norm(seg, axis=1) / level.navmap.resolution), 1).astype(int)
     samples = np.concatenate(
         [points[i] + seg[i] * np.linspace(0, 1, s, endpoint=False)[:, None] for i, s in enumerate(steps)] + [points[-1:]]
     )
+    segment = np.concatenate([np.repeat(np.arange(len(steps)), steps), [len(steps) - 1]])
+    return samples, segment
+
+
+def crosses_region(region_ctx, level, path, entrance_a, entrance_b, config: SamplingConfig) -> bool:
+    """The path enters the region near entrance A and leaves it near entrance B."""
+    samples, _ = path_samples(level, path)
     inside = inside_region(region_ctx, level, samples)
     if not inside.any():
         return False
@@ -115,6 +131,33 @@ def crosses_region(region_ctx, level, path, entrance_a, entrance_b, config: Samp
         np.linalg.norm(first - entrance_a.center[[0, 2]]) <= tol
         and np.linalg.norm(last - entrance_b.center[[0, 2]]) <= tol
     )
+
+
+def door_view(region_ctx, level, path) -> tuple[np.ndarray, np.ndarray]:
+    """The goal image pose of the ``"door"`` rule (exit, goThrough): the path's last point
+    inside the region, facing back into it (against the direction of travel there), as
+    (x-z point, one-heading array). Rejects paths that never are inside."""
+    samples, segment = path_samples(level, path)
+    inside = inside_region(region_ctx, level, samples)
+    if not inside.any():
+        raise Rejected("path_misses_region")
+    last = len(inside) - 1 - int(np.argmax(inside[::-1]))
+    d = path.points[segment[last] + 1] - path.points[segment[last]]
+    return samples[last].copy(), np.array([float(yaw_from_direction(-d[0], -d[1]))])
+
+
+def gopast_view(path, config: SamplingConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """goPast's goal image point and candidate headings: at the path's middle (the paper's
+    rule) or ``gopast_beyond`` metres before its end, facing the direction of travel ± jitter."""
+    fraction = 0.5 if config.gopast_beyond is None else 1.0 - config.gopast_beyond / path.length
+    point, travel_yaw = point_at_arc_length(path, fraction)
+    return point, jittered_yaws(rng, travel_yaw, config.gopast_yaw_jitter_deg, config.view_attempts)
+
+
+def gopast_min_length(config: SamplingConfig) -> float:
+    """Shortest goPast path: ``gopast_min_geodesic``, plus ``gopast_beyond`` when the image is
+    taken that far before the end (the landmark is then at least as far from the start)."""
+    return config.gopast_min_geodesic + (config.gopast_beyond or 0.0)
 
 
 def propose_gothrough(context: SceneContext, config: SamplingConfig, rng: np.random.Generator) -> Proposal:
@@ -127,12 +170,19 @@ def propose_gothrough(context: SceneContext, config: SamplingConfig, rng: np.ran
     path = plan(level, start, end, config, config.min_geodesic)
     if not crosses_region(region_ctx, level, path, entrance_a, entrance_b, config):
         raise Rejected("path_misses_region")
-    middle, travel_yaw = point_at_arc_length(path, 0.5)
-    yaws = jittered_yaws(rng, travel_yaw, config.gothrough_yaw_jitter_deg, config.view_attempts)
+    image_xz, yaws = gothrough_view(region_ctx, level, path, config, rng)
     return Proposal(
-        level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), middle, yaws, False,
+        level, path, float(rng.uniform(-np.pi, np.pi)), final_heading(path), image_xz, yaws, False,
         region_ctx.region, (entrance_a.id, entrance_b.id),
     )
+
+
+def gothrough_view(region_ctx, level, path, config: SamplingConfig, rng: np.random.Generator):
+    """goThrough's goal image point and candidate headings (:attr:`SamplingConfig.gothrough_image`)."""
+    if config.gothrough_image == "door":
+        return door_view(region_ctx, level, path)
+    middle, travel_yaw = point_at_arc_length(path, 0.5)
+    return middle, jittered_yaws(rng, travel_yaw, config.gothrough_yaw_jitter_deg, config.view_attempts)
 
 
 PROPOSERS = {

@@ -33,6 +33,12 @@ REGION_ACTIONS = ("goInto", "goThrough", "exit")
 """Actions that need regions with entrances."""
 
 
+EXIT_IMAGES = ("start", "door")
+"""Where an exit episode's goal image is taken (:attr:`SamplingConfig.exit_image`)."""
+GOTHROUGH_IMAGES = ("middle", "door")
+"""Where a goThrough episode's goal image is taken (:attr:`SamplingConfig.gothrough_image`)."""
+
+
 @dataclass(frozen=True)
 class SamplingConfig:
     """Every number of the episode samplers (DESIGN table, habitat PointNav rules)."""
@@ -73,15 +79,41 @@ class SamplingConfig:
     """A shard gives up when it needs more proposals than this per episode on average."""
     min_region_area: float = 0.5
     """Regions with less navigable area inside (m²) are not used by region actions."""
+    gopast_beyond: float | None = None
+    """goPast: None (the paper's rule) takes the goal image at the path's middle, so the
+    path ends anywhere from 0.75 m to 15 m beyond it. A distance (m) takes it that arc
+    length before the path's end instead, so every episode ends the same way past its
+    landmark; the path is then at least ``gopast_min_geodesic + gopast_beyond`` long."""
+    exit_image: str = "start"
+    """exit: ``"start"`` (the paper's rule) takes the goal image at the path's start inside
+    R, with a random yaw; it shows the room but not the entrance left by. ``"door"`` takes
+    it at the path's last point inside R, facing back into R: the room as seen from the
+    entrance the episode leaves by."""
+    gothrough_image: str = "middle"
+    """goThrough: ``"middle"`` (the paper's rule) takes the goal image at the path's middle,
+    facing the direction of travel; ``"door"`` at its last point inside R, facing back into
+    R: the room as seen from entrance B, which the episode leaves by."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_geodesic < self.max_geodesic:
             raise InputError("SamplingConfig: need 0 <= min_geodesic < max_geodesic")
+        if self.gopast_beyond is not None and not 0 < self.gopast_beyond < self.max_geodesic:
+            raise InputError(f"SamplingConfig: gopast_beyond must be None or a distance in (0, max_geodesic = "
+                             f"{self.max_geodesic} m), got {self.gopast_beyond!r}")
+        for name, rules in (("exit_image", EXIT_IMAGES), ("gothrough_image", GOTHROUGH_IMAGES)):
+            if getattr(self, name) not in rules:
+                raise InputError(f"SamplingConfig: {name} must be one of {', '.join(map(repr, rules))}, "
+                                 f"got {getattr(self, name)!r}")
         if self.view_attempts < 1 or self.max_proposals_per_episode < 1:
             raise InputError("SamplingConfig: view_attempts and max_proposals_per_episode must be >= 1")
 
 
 _DEFAULTS = SamplingConfig()
+
+WELL_POSED = {"gopast_beyond": 1.5, "exit_image": "door", "gothrough_image": "door"}
+"""The goal-image rules that make every action's end follow from its goal image
+(docs/action_probe.md): goPast ends 1.5 m past its image, exit and goThrough take theirs at
+the entrance they leave by. The defaults are the paper's."""
 
 REJECTION_REASONS = {
     "no_candidate_cells": "the sampler had no navigable cell to draw a point from (e.g. none within "

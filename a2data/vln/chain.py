@@ -34,7 +34,7 @@ from ..cache import LRUCache
 from ..errors import SamplingError
 from ..expert import ExpertConfig, follow_paths
 from ..paths import Polyline, polyline_length
-from ..sampling.actions import crosses_region, inside_region, pick_level
+from ..sampling.actions import crosses_region, exit_view, gopast_min_length, gopast_view, gothrough_view, inside_region, pick_level
 from ..sampling.core import (
     LevelContext,
     Rejected,
@@ -43,9 +43,7 @@ from ..sampling.core import (
     SceneContext,
     final_heading,
     island_cells,
-    jittered_yaws,
     plan,
-    point_at_arc_length,
     random_point,
     random_yaws,
     render_goal_view,
@@ -224,18 +222,23 @@ class ChainSampler:
 
     def _gopast(self, level, start, rng):
         end = random_point(level.navmap, island_cells(level, start), rng)
-        path = plan(level, start, end, self.sampling, self.sampling.gopast_min_geodesic)
+        path = plan(level, start, end, self.sampling, gopast_min_length(self.sampling))
         a, b = self.config.pass_window
-        samples = np.array([path.at(s)[:2] for s in np.linspace(a, b, 16) * path.length])
+        if self.sampling.gopast_beyond is None:
+            at = np.linspace(a, b, 16) * path.length
+        else:  # the same window, centred on the goal image's arc length
+            centre = path.length - self.sampling.gopast_beyond
+            half = (b - a) * min(centre, self.sampling.gopast_beyond)
+            at = np.linspace(centre - half, centre + half, 16)
+        samples = np.array([path.at(s)[:2] for s in at])
         passed = [o for o in self.objects_by_level[level.navmap.level]
                   if footprint_distance(samples, o).min() <= self.config.pass_distance
                   and footprint_distance(path.points[-1:], o)[0] > self.config.pass_distance]
         if not passed:
             raise Rejected("vln_passes_no_object")
         obj = passed[int(rng.integers(len(passed)))]
-        middle, travel_yaw = point_at_arc_length(path, 0.5)
-        yaws = jittered_yaws(rng, travel_yaw, self.sampling.gopast_yaw_jitter_deg, self.sampling.view_attempts)
-        return "object", None, obj, path, middle, yaws
+        image_xz, yaws = gopast_view(path, self.sampling, rng)
+        return "object", None, obj, path, image_xz, yaws
 
     def _gointo(self, level, start, rng):
         pairs = self._near_entrances(level, start, 1)
@@ -257,9 +260,8 @@ class ChainSampler:
         path = plan(level, start, end, self.sampling, self.sampling.min_geodesic)
         if not crosses_region(region, level, path, region.entrances[a], region.entrances[b], self.sampling):
             raise Rejected("path_misses_region")
-        middle, travel_yaw = point_at_arc_length(path, 0.5)
-        yaws = jittered_yaws(rng, travel_yaw, self.sampling.gothrough_yaw_jitter_deg, self.sampling.view_attempts)
-        return "region", region, None, path, middle, yaws
+        image_xz, yaws = gothrough_view(region, level, path, self.sampling, rng)
+        return "region", region, None, path, image_xz, yaws
 
     def _exit(self, level, start, rng):
         region = self.region_at(level, start)
@@ -268,7 +270,8 @@ class ChainSampler:
         k = int(rng.integers(len(region.entrances)))
         goal = random_point(level.navmap, region.outside_near[k], rng)
         path = plan(level, start, goal, self.sampling, self.sampling.min_geodesic)
-        return "region", region, None, path, start, random_yaws(rng, self.sampling.view_attempts)
+        image_xz, yaws = exit_view(region, level, path, start, self.sampling, rng)
+        return "region", region, None, path, image_xz, yaws
 
     def propose(self, action: str, level: LevelContext, start: np.ndarray, rng: np.random.Generator,
                 stats: Counter) -> Step:
