@@ -63,8 +63,10 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def build_one(action: str, manifest: str, out: str, per_house: int, max_geodesic: float, seed: int) -> str:
-    """One action's episodes of one manifest (run in a worker process, one build worker)."""
+def build_one(action: str, manifest: str, out: str, per_house: int, max_geodesic: float, seed: int,
+              sampling: dict | None = None) -> str:
+    """One action's episodes of one manifest (run in a worker process, one build worker);
+    ``sampling``: further :class:`~a2data.sampling.SamplingConfig` fields."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from a2data.build import BuildConfig, build
     from a2data.sampling.core import SamplingConfig
@@ -72,7 +74,7 @@ def build_one(action: str, manifest: str, out: str, per_house: int, max_geodesic
     lines: list[str] = []  # resume: the shards of an earlier run are kept
     code = build(BuildConfig(action=action, scenes=Path(manifest), out=Path(out), episodes_per_scene=per_house,
                              shard_size=per_house, workers=1, seed=seed, progress=False, resume=True,
-                             sampling=SamplingConfig(max_geodesic=max_geodesic)), log=lines.append)
+                             sampling=SamplingConfig(max_geodesic=max_geodesic, **(sampling or {}))), log=lines.append)
     if code != 0:
         raise RuntimeError(f"build of {action} from {manifest} failed:\n" + "\n".join(lines))
     return " ".join(line.strip() for line in lines[:2])
@@ -120,7 +122,7 @@ class Runner:
 def stage_clock(out: Path):
     """``stage(name, since) -> now``: prints a stage's wall and CPU time since ``since``
     (``(perf_counter, cpu_seconds)``) and adds it to ``out/stages.json``, so a stage re-used
-    from an earlier run keeps its cost."""
+    from an earlier run keeps its cost; ``stage.stages`` holds every stage's ``[wall, cpu]``."""
     stages_file = out / "stages.json"
     stages: dict[str, list[float]] = json.loads(stages_file.read_text()) if stages_file.exists() else {}
 
@@ -134,6 +136,7 @@ def stage_clock(out: Path):
               f"(all runs: {stages[name][1] / 60:.1f})", flush=True)
         return now
 
+    stage.stages = stages  # every stage's [wall, CPU] so far, for the documents
     return stage
 
 
@@ -368,6 +371,7 @@ def main() -> None:
     mark = stage("evaluation", mark)
 
     # -- 5. documents -------------------------------------------------------------------------
+    stages = stage.stages
     total_wall, total_cpu = sum(w for w, _ in stages.values()), sum(c for _, c in stages.values())
     table = format_matrix(matrix)
     print()

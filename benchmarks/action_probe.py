@@ -46,6 +46,21 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from action_matrix import ACTIONS, ROOT, Runner, build_one, manifests, stage_clock  # noqa: E402
 
+from a2data.sampling.core import WELL_POSED  # noqa: E402
+
+#: ``--goal-images`` → the sampling fields it sets (``a2data build --well-posed``).
+GOAL_IMAGES = {"paper": {}, "well-posed": WELL_POSED}
+
+GOAL_IMAGE_TEXT = {
+    "paper": "the paper's rules (DESIGN table): goPast and goThrough at the path's middle facing the "
+             "direction of travel, exit at the path's start inside R with a random yaw. The well-posed rules' "
+             "run is [action_probe.md](action_probe.md).",
+    "well-posed": "`a2data build --well-posed`: goPast 1.5 m before the path's end (its end lies a fixed "
+                  "distance past the landmark), exit and goThrough at the path's last point inside R facing back "
+                  "into R (the room as seen from the entrance the episode leaves by); goTo and goInto as the "
+                  "paper. The paper's rules' run is [action_probe_paper.md](action_probe_paper.md).",
+}
+
 #: Region rules, as the README and docs name them.
 RULES = {
     "goTo": "point success (no region)",
@@ -147,6 +162,9 @@ def main() -> None:
     parser.add_argument("--val-episodes", type=int, default=20, help="episodes per evaluation house and action")
     parser.add_argument("--vln-episodes", type=int, default=8, help="VLN episodes per evaluation house")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
+    parser.add_argument("--goal-images", choices=GOAL_IMAGES, default="well-posed",
+                        help="goal-image rules of the datasets: the paper's, or a2data build --well-posed "
+                             "(writes docs/action_probe.md; paper: docs/action_probe_paper.md)")
     parser.add_argument("--goto-bc-frames", type=int, default=100_000, help="expert frames of the goTo probe's BC")
     parser.add_argument("--goto-dagger-frames", type=int, default=30_000, help="DAgger steps after the goTo BC")
     parser.add_argument("--finetune-frames", type=int, default=15_000, help="DAgger steps of each probe from goTo")
@@ -178,19 +196,20 @@ def main() -> None:
     eval_split = eval_manifest.stem
     train_dir, eval_dir, vln_dir = out / "train", out / eval_split, out / f"vln-{eval_split}"
     mark = (time.perf_counter(), 0.0)
+    sampling = GOAL_IMAGES[args.goal_images]
     import multiprocessing as mp
 
     with ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn")) as pool:
         for action in ACTIONS:  # one dataset directory is written by one build at a time
             jobs = [pool.submit(build_one, action, str(train_manifest), str(train_dir), args.train_episodes,
-                                args.max_geodesic, args.seed),
+                                args.max_geodesic, args.seed, sampling),
                     pool.submit(build_one, action, str(eval_manifest), str(eval_dir), args.val_episodes,
-                                args.max_geodesic, args.seed + 1)]
+                                args.max_geodesic, args.seed + 1, sampling)]
             for job in jobs:
                 print("  " + job.result().splitlines()[0], flush=True)
     vln_build = ["build", "--action", "vln", "--scenes", str(eval_manifest), "--out", str(vln_dir),
                  "--episodes-per-scene", str(args.vln_episodes), "--workers", str(args.jobs), "--seed", str(args.seed + 2),
-                 "--resume", "--no-progress"]
+                 "--resume", "--no-progress", *(["--well-posed"] if sampling else [])]
     subprocess.run([sys.executable, "-m", "a2data.cli", *vln_build], check=True, stdout=subprocess.DEVNULL)
     mark = stage("datasets", mark)
     if args.until == "datasets":
@@ -273,6 +292,7 @@ def main() -> None:
     mark = stage("VLN oracle rows", mark)
 
     # -- 6. documents ---------------------------------------------------------------------------
+    stages = stage.stages
     total_wall, total_cpu = sum(w for w, _ in stages.values()), sum(c for _, c in stages.values())
     checks = verdict(matrix, vln)
     table = format_matrix(matrix)
@@ -282,7 +302,8 @@ def main() -> None:
     docs = out if args.tune or args.houses else ROOT / "docs"
     docs.mkdir(parents=True, exist_ok=True)
     title = f"probe navigators on {matrix['episodes']} {eval_split} episodes per action ({eval_manifest.name})"
-    heat_maps(matrix, docs / "action_probe.png", title)
+    stem = "action_probe" if args.goal_images == "well-posed" else "action_probe_paper"
+    heat_maps(matrix, docs / f"{stem}.png", title)
     command = "OMP_NUM_THREADS=1 nice -n 10 python benchmarks/action_probe.py " + shlex.join(sys.argv[1:])
     stage_lines = "\n".join(f"| {name} | {wall:.0f} | {cpu / 60:.1f} |" for name, (wall, cpu) in stages.items())
     vln_lines = "\n".join(
@@ -304,6 +325,8 @@ action, the first of each action round-robin over the {eval_split} houses
 (`{eval_manifest.relative_to(ROOT) if eval_manifest.is_relative_to(ROOT) else eval_manifest}`, never seen in
 training or used for choices); actions sampled from the policy. Each cell: rate [95 % Wilson interval].
 
+Goal images: {GOAL_IMAGE_TEXT[args.goal_images]}
+
 Region success (`a2train.regions`; the agent's own STOP in every case):
 
 | action | region rule |
@@ -318,7 +341,7 @@ Region success (`a2train.regions`; the agent's own STOP in every case):
 
 {markdown_table(matrix, 'success')}
 
-![region and point success](action_probe.png)
+![region and point success]({stem}.png)
 
 ### VLN with oracle perception
 
@@ -350,7 +373,7 @@ action's region rule.
 
 ## Commands
 
-Datasets: `a2data.build.build(BuildConfig(action, manifest, episodes_per_scene, sampling=SamplingConfig(max_geodesic={args.max_geodesic:g})))`
+Datasets: `a2data.build.build(BuildConfig(action, manifest, episodes_per_scene, sampling=SamplingConfig(max_geodesic={args.max_geodesic:g}{''.join(f", {k}={v!r}" for k, v in sampling.items())})))`
 for each action and manifest (`build_one` in benchmarks/action_matrix.py), `a2data {shlex.join(vln_build)}`, then:
 
 ```
@@ -372,8 +395,8 @@ Plain-text table as `a2train eval` prints it:
 {table}
 ```
 """
-    (docs / "action_probe.md").write_text(text.replace(f"{ROOT}/", ""))
-    print(f"\nwrote {docs / 'action_probe.md'} and {docs / 'action_probe.png'}")
+    (docs / f"{stem}.md").write_text(text.replace(f"{ROOT}/", ""))
+    print(f"\nwrote {docs / (stem + '.md')} and {docs / (stem + '.png')}")
     print(f"CPU: {total_cpu / 60:.1f} CPU-min (this process and its children); wall {total_wall:.0f} s")
 
 
