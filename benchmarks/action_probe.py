@@ -129,6 +129,29 @@ def vln_rows(report: dict) -> dict:
     return out
 
 
+def rate_text(rate: float, n: int) -> str:
+    """``0.412 [0.33, 0.50] (n)``: a rate over ``n`` trials with its Wilson interval."""
+    low, high = wilson(int(round(rate * n)), n)
+    return f"{rate:.3f} [{low:.2f}, {high:.2f}]"
+
+
+def subtask_type_table(report: dict, rows: tuple[str, ...] = ("goto", "a2nav")) -> str:
+    """Per sub-task type: point and region SR of each row, with Wilson intervals over its sub-tasks."""
+    present = [r for r in rows if r in report["rows"]]
+    types = sorted({t for r in present for t in report["rows"][r].get("subtask_type_success", {})})
+    head = ["sub-task type", "n", *[f"{r} SR" for r in present], *[f"{r} region SR" for r in present]]
+    lines = ["| " + " | ".join(head) + " |", "|---|---:|" + "---|" * (2 * len(present))]
+    for t in types:
+        cells, n = [], 0
+        for key in ("subtask_type_success", "subtask_type_region_success"):
+            for r in present:
+                rate, _, count = report["rows"][r].get(key, {}).get(t, [float("nan"), 0, 0])
+                n = max(n, count)
+                cells.append(rate_text(rate, count) if count else "–")
+        lines.append(f"| {t} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def verdict(matrix: dict, vln: dict) -> list[str]:
     """The issue's targets, checked."""
     rows = matrix["navigators"]
@@ -151,6 +174,11 @@ def verdict(matrix: dict, vln: dict) -> list[str]:
         ok = a["success"] >= 2 * g["success"] and a["success_low"] > g["success_high"]
         out.append(f"- VLN, oracle perception: action-aware SR {cell_text(a, 'success')} vs goTo-only "
                    f"{cell_text(g, 'success')} (target ≥ 2×, intervals apart) — {'met' if ok else 'NOT met'}")
+        n = {r: sum(v[2] for v in vln[r].get("subtask_type_region_success", {}).values()) for r in ("a2nav", "goto")}
+        if all(n.values()):
+            out.append(f"- VLN sub-tasks, oracle perception, by their action's region rule: action-aware "
+                       f"{rate_text(a['subtask_region_success'], n['a2nav'])} vs goTo-only "
+                       f"{rate_text(g['subtask_region_success'], n['goto'])} over {n['a2nav']} sub-tasks (not a target)")
     return out
 
 
@@ -288,7 +316,8 @@ def main() -> None:
         print(f"[{time.strftime('%H:%M:%S')}] start vln-eval", flush=True)
         done = subprocess.run([sys.executable, "-m", "a2train.cli", *argv], check=True, capture_output=True, text=True)
         vln_file.write_text(done.stdout)
-    vln = vln_rows(json.loads(vln_file.read_text()))
+    vln_report = json.loads(vln_file.read_text())
+    vln = vln_rows(vln_report)
     mark = stage("VLN oracle rows", mark)
 
     # -- 6. documents ---------------------------------------------------------------------------
@@ -355,6 +384,11 @@ action's region rule.
 | row | episodes | SR [95 % CI] | SPL | nDTW | sub-task SR | sub-task region SR |
 |---|---|---|---|---|---|---|
 {vln_lines}
+
+By sub-task type (point SR: the sub-task's own STOP within 1 m of its end; region SR: its
+action's region rule), each with its Wilson interval over that type's sub-tasks:
+
+{subtask_type_table(vln_report)}
 
 ## Against the targets
 

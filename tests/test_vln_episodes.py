@@ -202,6 +202,10 @@ def test_the_expert_row_scores_one_on_every_sub_task_and_ndtw_one_against_the_gr
     row = report["rows"]["expert"]
     assert row["success"] == 1.0 and row["ndtw"] == 1.0 and row["sdtw"] == 1.0 and row["subtask_success"] == 1.0
     assert row["subtask_type_success"] and all(v[0] == 1.0 for v in row["subtask_type_success"].values())
+    regions = row["subtask_type_region_success"]  # the same sub-tasks, judged by their action's region rule
+    assert set(regions) == set(row["subtask_type_success"])
+    assert [v[2] for v in regions.values()] == [v[2] for v in row["subtask_type_success"].values()]
+    assert all(0.0 <= v[0] <= 1.0 for v in regions.values()) and row["subtask_region_success"] >= 0.8
     assert all(e["ndtw"] == 1.0 and set(e["subtask_success"]) == {1.0} for e in report["per_episode"]["expert"])
     assert row["spl"] < 1.0 and row["path_over_shortest"] > 1.0
     table = format_table(report)

@@ -205,9 +205,10 @@ def subtask_type(action: str, kind: str) -> str:
 
 
 def summarise(per_episode: list[dict]) -> dict:
-    """Means and 95 % half-widths of the reported metrics over episodes, sub-task SR per
-    sub-task type (``subtask_type_success``: type → mean, half-width, count), and the
-    mean ratio of path length to shortest path."""
+    """Means and 95 % half-widths of the reported metrics over episodes, sub-task SR and
+    sub-task region SR per sub-task type (``subtask_type_success``,
+    ``subtask_type_region_success``: type → mean, half-width, count; the region one only
+    where episodes judge regions), and the mean ratio of path length to shortest path."""
     out: dict = {"episodes": len(per_episode)}
     for name in REPORTED:
         if name in PER_SUBTASK:
@@ -216,11 +217,14 @@ def summarise(per_episode: list[dict]) -> dict:
             values = [e[name] for e in per_episode]
         mean, half = mean_interval(values)
         out[name], out[name + "_ci95"] = mean, half
-    by_type: dict = {}
-    for e in per_episode:
-        for value, kind in zip(e["subtask_success"], e.get("subtask_types", [])):
-            by_type.setdefault(kind, []).append(value)
-    out["subtask_type_success"] = {k: [*mean_interval(v), len(v)] for k, v in sorted(by_type.items())}
+    for key, name in (("subtask_type_success", "subtask_success"),
+                      ("subtask_type_region_success", "subtask_region_success")):
+        by_type: dict = {}
+        for e in per_episode:
+            for value, kind in zip(e.get(name, ()), e.get("subtask_types", [])):
+                by_type.setdefault(kind, []).append(value)
+        if by_type or key == "subtask_type_success":
+            out[key] = {k: [*mean_interval(v), len(v)] for k, v in sorted(by_type.items())}
     ratios = [e["path_length"] / e["shortest"] for e in per_episode if e.get("shortest", 0) > 0]
     out["path_over_shortest"] = float(np.mean(ratios)) if ratios else math.nan
     return out
