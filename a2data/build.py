@@ -36,7 +36,7 @@ from .navmap import NavMapConfig, keep_navmaps, scene_navmaps
 from .outputs import refuse_links
 from .paths import PathConfig
 from .provenance import differences, environment
-from .buildsettings import MAX_EPISODES_PER_SCENE, MAX_SEED, MAX_SHARD_SIZE, recorded_settings_problems
+from .buildsettings import MAX_EPISODES_PER_SCENE, MAX_SEED, MAX_SHARD_SIZE, recorded_settings_problems, with_defaults
 from .render import RenderConfig
 from .rooms import RoomLabelConfig, label_rooms_clip
 from .sampling import SamplingConfig, SceneContext, check_action, eligibility_problem, prepare_scene, sample_episodes
@@ -420,7 +420,8 @@ def _input_digests(uris: list[SceneURI]) -> dict[str, dict[str, str]]:
 def _resume_problems(config: BuildConfig, ours: ActionInfo, uris: list[SceneURI], old_shards, old_scenes,
                      inputs: dict) -> list[str]:
     """What differs between the earlier build of this action and this one (empty: --resume may go on)."""
-    problems = [f"setting {d}" for d in _settings_diff(ours.settings, config.sampling_settings(), removed_ok=True)]
+    problems = [f"setting {d}" for d in _settings_diff(with_defaults(ours.settings), config.sampling_settings(),
+                                                       removed_ok=True)]
     # The CPU level is recorded, not compared: no result should depend on it (a2data.hitrefine).
     versions = differences({k: v for k, v in ours.environment.items() if k != "cpu"})
     if versions:

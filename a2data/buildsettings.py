@@ -21,14 +21,35 @@ MAX_SEED = 2**63 - 1
 """Largest |seed| recorded (seeds are int64 in the shards)."""
 
 
+SECTIONS = {"navmap": NavMapConfig, "entrances": EntranceConfig, "paths": PathConfig, "render": RenderConfig,
+            "sampling": SamplingConfig, "expert": ExpertConfig, "vln": VLNConfig}
+"""The sections of a build's recorded settings and the config class each one holds."""
+
+
+def with_defaults(settings: dict) -> dict:
+    """``settings`` as recorded, with each section's fields that the recording version did not
+    have yet filled in with their defaults (as JSON values). A field is added with the
+    behaviour before it as its default, so an older dataset's settings then compare equal to
+    this version's for the same build."""
+    import dataclasses
+
+    from .jsontypes import to_json
+
+    out = dict(settings)
+    for name, cls in SECTIONS.items():
+        if isinstance(out.get(name), dict):
+            defaults = to_json({f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)})
+            out[name] = {**{k: v for k, v in defaults.items() if k not in out[name]}, **out[name]}
+    return out
+
+
 def recorded_settings_problems(settings: dict, where: str) -> list[str]:
     """What is wrong with the ``settings`` an ``info.json`` records (empty: nothing): each
     section through the config class the CLI fills, with its types and bounds, and the
     counts within the bounds :class:`BuildConfig` enforces."""
     from .jsontypes import config_from_json
 
-    sections = {"navmap": NavMapConfig, "entrances": EntranceConfig, "paths": PathConfig, "render": RenderConfig,
-                "sampling": SamplingConfig, "expert": ExpertConfig, "vln": VLNConfig}
+    sections = SECTIONS
     problems = []
     for name, cls in sections.items():
         if name in settings:

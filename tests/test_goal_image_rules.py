@@ -109,3 +109,17 @@ def test_cli_rejects_a_bad_beyond_distance(tmp_path, capsys):
     assert code != 0
     assert "gopast_beyond" in capsys.readouterr().err
     assert not (tmp_path / "ds" / "data").exists()
+
+
+def test_settings_recorded_before_a_field_existed_compare_equal_with_its_default(paper):
+    """A dataset written before the goal-image fields existed records none of them; filled in
+    with their defaults (the paper's rules, the behaviour before them) its settings equal this
+    version's, so ``--resume`` goes on; a recorded value is never replaced."""
+    from a2data.buildsettings import with_defaults
+
+    now = paper.settings("exit")
+    older = {**now, "sampling": {k: v for k, v in now["sampling"].items()
+                                 if k not in ("exit_image", "gothrough_image", "gopast_beyond")}}
+    assert older != now and with_defaults(older) == now
+    door = {**now, "sampling": {**now["sampling"], "exit_image": "door"}}
+    assert with_defaults(door)["sampling"]["exit_image"] == "door"
