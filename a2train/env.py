@@ -366,7 +366,7 @@ class NavEnv:
     """
 
     def __init__(self, config: EnvConfig, env_index: int = 0, num_envs: int = 1,
-                 episodes: Iterable[EpisodeKey] | None = None):
+                 episodes: Iterable[EpisodeKey] | None = None, shared_scenes: LRUCache | None = None):
         self.config = config
         self.dataset = dataset_selection(config)
         self.agent = self.dataset.agent
@@ -382,6 +382,15 @@ class NavEnv:
         self._keys = iter(episodes) if episodes is not None else \
             episode_order(list(self.dataset.keys()), config.seed, env_index, num_envs)
         self._scenes: LRUCache[str, _SceneSim] = LRUCache(config.scene_cache)
+        # ``shared_scenes``: loaded scenes shared with other environments of this process (an
+        # evaluation's rows and actions), keyed by the scene's URI and everything a loaded
+        # scene depends on; the environment's own cache then holds the ones in use
+        self._shared = shared_scenes
+        self._scene_key = repr((self.agent, self._navmap_config, self._path_config, self._expert_config,
+                                settings.get("entrances", {}),
+                                None if config.goal.source == "pose" else (self.render_agent, self._render_config),
+                                (str(config.data), config.action, config.goal.clip_model)
+                                if config.goal.source == "clip" else config.goal.source == "pose"))
         self.tracker = RewardTracker(1, self.reward_config)
         self.episode: EpisodeSpec | None = None
         self.exhausted = False
@@ -401,7 +410,10 @@ class NavEnv:
 
     # -- scenes and episodes ------------------------------------------------------------
     def _scene(self, scene_id: str) -> _SceneSim:
-        return self._scenes.get_or_make(scene_id, lambda: self._load_scene(scene_id))
+        if self._shared is None:
+            return self._scenes.get_or_make(scene_id, lambda: self._load_scene(scene_id))
+        key = (self.dataset.scene_uri(scene_id), self._scene_key)
+        return self._scenes.get_or_make(scene_id, lambda: self._shared.get_or_make(key, lambda: self._load_scene(scene_id)))
 
     def _load_scene(self, scene_id: str) -> _SceneSim:
         # loaded here, not through Dataset.load_scene, so that only ``scene_cache`` scenes stay in memory
@@ -732,10 +744,12 @@ class VecEnv:
 
 
 def make_vec_env(config: EnvConfig, num_envs: int, processes: bool, offset: int = 0, total: int | None = None,
-                 episodes: Sequence[Sequence[EpisodeKey]] | None = None) -> VecEnv | InProcessVecEnv:
-    """Worker processes (``processes``) or the in-process variant, same episode streams."""
+                 episodes: Sequence[Sequence[EpisodeKey]] | None = None,
+                 shared_scenes: LRUCache | None = None) -> VecEnv | InProcessVecEnv:
+    """Worker processes (``processes``) or the in-process variant, same episode streams;
+    in-process environments load each scene once into ``shared_scenes`` when given."""
     total = total or num_envs
     if processes:
         return VecEnv(config, num_envs, offset, total, episodes)
-    return InProcessVecEnv([NavEnv(config, offset + i, total, None if episodes is None else episodes[i])
+    return InProcessVecEnv([NavEnv(config, offset + i, total, None if episodes is None else episodes[i], shared_scenes)
                             for i in range(num_envs)])

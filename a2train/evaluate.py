@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from a2data.cache import LRUCache
 from a2data.errors import InputError
 from a2data.jsontypes import to_json
 from a2data.reader import open_dataset
@@ -63,6 +64,8 @@ class EvalConfig:
     """Seed of the sampled actions."""
     device: str = "cpu"
     """torch device of the policy."""
+    shared_scene_cache: int = 32
+    """Loaded scenes kept for the next action and row of one evaluation (in-process environments)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "data", Path(self.data))
@@ -70,8 +73,8 @@ class EvalConfig:
             raise InputError(f"--policy must be one of {POLICIES}, got {self.policy!r}")
         if self.policy == "checkpoint" and self.checkpoint is None:
             raise InputError("--checkpoint FILE is needed unless --policy is random or expert")
-        if self.episodes < 1 or self.num_envs < 1:
-            raise InputError("--episodes and --num-envs must be >= 1")
+        if self.episodes < 1 or self.num_envs < 1 or self.shared_scene_cache < 1:
+            raise InputError("--episodes, --num-envs and shared_scene_cache must be >= 1")
 
 
 def select_episodes(keys: list[tuple[str, str, int]], count: int) -> list[tuple[str, str, int]]:
@@ -127,15 +130,22 @@ def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str):
     return overrides, act
 
 
-def evaluate_action(config: EvalConfig, action: str) -> dict:
-    """Metrics of one action: ``{"episodes": n, "success": ..., ...}`` (means)."""
+def scene_shelf(config: EvalConfig) -> LRUCache:
+    """The loaded scenes an evaluation's actions and rows share (:func:`evaluate`'s ``scenes``)."""
+    return LRUCache(config.shared_scene_cache)
+
+
+def evaluate_action(config: EvalConfig, action: str, scenes: LRUCache | None = None) -> dict:
+    """Metrics of one action: ``{"episodes": n, "success": ..., ...}`` (means). ``scenes``:
+    loaded scenes shared with other evaluations in this process (:func:`scene_shelf`)."""
     dataset = open_dataset(config.data).filter(action=action, split=config.split)
     keys = select_episodes(list(dataset.keys()), config.episodes)
     num_envs = min(config.num_envs, len(keys))
     base = EnvConfig(config.data, action, split=config.split, goal=config.goal)
     overrides, act = _policy_actor(config, num_envs, goal_kind(base))
     env_config = replace(base, **overrides)
-    envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=split_by_scene(keys, num_envs))
+    envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=split_by_scene(keys, num_envs),
+                        shared_scenes=scenes)
     finished: list[dict] = []
     try:
         obs = envs.reset()
@@ -162,8 +172,9 @@ def evaluate_action(config: EvalConfig, action: str) -> dict:
     return result
 
 
-def evaluate(config: EvalConfig) -> dict:
-    """Every requested action → ``{"policy", "checkpoint", "split", "actions": {action: metrics}}``."""
+def evaluate(config: EvalConfig, scenes: LRUCache | None = None) -> dict:
+    """Every requested action → ``{"policy", "checkpoint", "split", "actions": {action: metrics}}``;
+    the actions share loaded scenes through ``scenes`` (a new :func:`scene_shelf` when None)."""
     dataset = open_dataset(config.data)
     if config.split is not None:
         dataset = dataset.filter(split=config.split)
@@ -174,8 +185,9 @@ def evaluate(config: EvalConfig) -> dict:
                          + (f" in split {config.split!r}" if config.split else ""))
     report = {"policy": config.policy, "checkpoint": str(config.checkpoint) if config.checkpoint else None,
               "split": config.split, "config": to_json(config), "actions": {}}
+    scenes = scene_shelf(config) if scenes is None else scenes
     for action in actions:
-        report["actions"][action] = evaluate_action(config, action)
+        report["actions"][action] = evaluate_action(config, action, scenes)
     return report
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from a2data.errors import InputError
 from a2data.sampling import ACTIONS
 from a2train.checkpoint import checkpoint_file, read_checkpoint
-from a2train.evaluate import EvalConfig, evaluate
+from a2train.evaluate import EvalConfig, evaluate, scene_shelf
 
 #: z of a two-sided 95 % normal interval.
 Z95 = 1.959963984540054
@@ -123,12 +123,13 @@ def evaluate_matrix(config: EvalConfig, navigators: list[Navigator], references:
         rows += [Navigator(name, None, reference_goal_source) for name in REFERENCE_ROWS]
     matrix = {"data": str(config.data), "split": config.split, "episodes": config.episodes, "actions": [],
               "navigators": {}}
+    scenes = scene_shelf(config)  # every row plays the same scenes: load each once
     for i, row in enumerate(rows):
         if progress:
             print(f"a2train eval: [{i + 1}/{len(rows)}] {row.name}", flush=True)
         row_config = replace(config, policy="checkpoint" if row.checkpoint else row.name, checkpoint=row.checkpoint,
                              goal=replace(config.goal, source=row.goal_source))
-        report = evaluate(row_config)
+        report = evaluate(row_config, scenes)
         cells = {}
         for action, metrics in sorted(report["actions"].items(), key=lambda item: action_order(item[0])):
             cells[action] = {**metrics, **success_counts(metrics)}

@@ -113,3 +113,35 @@ def test_wilson_interval():
     low, high = wilson_interval(70, 200)
     assert low == pytest.approx(0.2874, abs=1e-3) and high == pytest.approx(0.4181, abs=1e-3)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+
+
+def test_rows_and_actions_share_loaded_scenes_with_the_same_results(dataset, runs, monkeypatch):
+    """One evaluation loads each scene once for all its rows and actions (in-process
+    environments), and the figures are those of environments that load their own."""
+    from dataclasses import replace
+
+    import a2train.env as env_module
+    from a2train.evaluate import EvalConfig
+    from a2train.matrix import Navigator, evaluate_matrix
+
+    loads = []
+    real = env_module.load_scene
+    monkeypatch.setattr(env_module, "load_scene", lambda uri: loads.append(uri) or real(uri))
+    config = EvalConfig(dataset, policy="random", episodes=3, num_envs=2, seed=3)
+    navigators = [Navigator(a, latest_checkpoint(runs[a]), "learned") for a in ACTIONS]
+    shared = evaluate_matrix(config, navigators)
+    shared_loads = len(loads)
+    # one scene; the learned rows and the reference rows (rendered at another size) load it once each
+    assert shared_loads == 2
+    # environments that load their own scenes give the same figures
+    from a2train.evaluate import evaluate_action
+
+    for name in ACTIONS:
+        row = replace(config, policy="checkpoint", checkpoint=latest_checkpoint(runs[name]),
+                      goal=replace(config.goal, source="learned"))
+        for action in ACTIONS:
+            alone = evaluate_action(row, action, scenes=None)
+            cell = shared["navigators"][name]["actions"][action]
+            assert [e["key"] for e in alone["per_episode"]] == [e["key"] for e in cell["per_episode"]]
+            assert {k: alone[k] for k in ("success", "spl", "num_steps", "region_success")} == \
+                {k: cell[k] for k in ("success", "spl", "num_steps", "region_success")}, (name, action)
