@@ -36,6 +36,7 @@ import pickle
 import re
 import sys
 import types
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,7 @@ import torch
 from a2data.atomic import atomic_write
 from a2data.jsontypes import to_json
 from a2data.errors import InputError
+from a2train.goals import GoalKind, GoalSpec
 from a2train.policy import PolicyConfig, ZSONPolicy, goal_mismatch
 from a2train.probe import ProbeConfig, ProbePolicy, is_probe_args
 
@@ -110,6 +112,11 @@ class Checkpoint:
             return goal
         source = self.config.get("goal_source")  # runs written before the goal settings were nested
         return {"source": source} if isinstance(source, str) else {}
+
+    def goal_source(self, given: str | None = None) -> str:
+        """The goal source to run this navigator with: ``given`` (a flag), else the one its
+        run trained with, else ``clip`` (ZSON's, for files that do not say)."""
+        return given or self.goal.get("source") or "clip"
 
 
 
@@ -288,8 +295,12 @@ def checkpoint_file(path: str | os.PathLike) -> Path:
     return path
 
 
-def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
+def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu", mmap: bool = False) -> Checkpoint:
     """Read ours or a habitat/ZSON checkpoint (a file, or a run folder's newest); no code in it runs.
+
+    ``mmap``: map the tensors from the file instead of reading them (torch's zip format,
+    which ours and recent habitat files have; others are read whole), for a look at the
+    config, counters or architecture that costs no read of the weights.
 
     torch's ``weights_only`` loader reads ours. A habitat file pickles its config object,
     which that loader refuses: it is read again by a restricted unpickler that resolves only
@@ -299,11 +310,12 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     """
     path = checkpoint_file(path)
     stand_ins: list[str] = []
+    mmap = mmap and zipfile.is_zipfile(path)
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        payload = torch.load(path, map_location=map_location, weights_only=True, mmap=mmap)
     except pickle.UnpicklingError:
         try:
-            payload = torch.load(path, map_location=map_location, weights_only=False,
+            payload = torch.load(path, map_location=map_location, weights_only=False, mmap=mmap,
                                  pickle_module=_restricted_pickle(stand_ins))
         except Exception as exc:  # torch raises many types for a corrupt file
             _refuse_code(path, stand_ins)
@@ -368,31 +380,32 @@ def make_policy(cfg: PolicyConfig | ProbeConfig) -> ZSONPolicy | ProbePolicy:
     return ProbePolicy(cfg) if isinstance(cfg, ProbeConfig) else ZSONPolicy(cfg)
 
 
-def policy_goal_mismatch(cfg: PolicyConfig | ProbeConfig, goals: int | str) -> str | None:
-    """Why a policy cannot take the environments' goals (``goals`` as in :func:`load_policy`), or None."""
-    probe = isinstance(cfg, ProbeConfig)
-    if probe and goals != "pose":
-        return "a probe navigator reads the goal's pose, not images: use --goal-source pose"
-    if not probe and goals == "pose":
-        return "the navigator takes goal images or embeddings; --goal-source pose is for probe navigators"
-    return None if probe else goal_mismatch(cfg, None if goals == "image" else goals)
+def policy_goal_mismatch(cfg: PolicyConfig | ProbeConfig, goals: GoalSpec) -> str | None:
+    """Why a policy cannot take the environments' goals, or None."""
+    if isinstance(cfg, ProbeConfig):
+        return None if goals.kind is GoalKind.POSE else \
+            "a probe navigator reads the goal's pose, not images: use --goal-source pose"
+    return goal_mismatch(cfg, goals)
 
 
-def load_policy(path: str | os.PathLike, cfg: PolicyConfig | ProbeConfig | None = None, strict: bool = True,
+def load_policy(path: str | os.PathLike | Checkpoint, cfg: PolicyConfig | ProbeConfig | None = None, strict: bool = True,
                 map_location: str | torch.device = "cpu", default_cfg: PolicyConfig | ProbeConfig | None = None,
-                goals: int | str | None = None) -> tuple[ZSONPolicy | ProbePolicy, Checkpoint]:
+                goals: GoalSpec | None = None) -> tuple[ZSONPolicy | ProbePolicy, Checkpoint]:
     """Build the policy a checkpoint describes and load its weights.
+
+    ``path``: a checkpoint file or run folder, or a :class:`Checkpoint` already read (then
+    ``map_location`` is the one it was read with).
 
     ``cfg`` overrides the stored ``model_args``; a file without model args (habitat /
     ZSON) uses the architecture its config names (:func:`habitat_policy_config`), else
-    ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the environments give,
-    goal embeddings of that width (int), ``"image"`` (goal images) or ``"pose"`` (goal poses,
-    probe navigators); a policy that cannot take them is an :class:`~a2data.errors.InputError`.
-    None: not checked.
+    ``default_cfg``, else :meth:`PolicyConfig.zson`. ``goals``: what the environments give
+    (:func:`a2train.env.goal_spec`); a policy that cannot take them is an
+    :class:`~a2data.errors.InputError`. None: not checked.
     """
-    if goals is not None and goals not in ("image", "pose") and not isinstance(goals, int):
-        raise ValueError(f"goals must be an embedding width, 'image', 'pose' or None, got {goals!r}")
-    ckpt = read_checkpoint(path, map_location)
+    if goals is not None and not isinstance(goals, GoalSpec):
+        raise TypeError(f"goals must be a GoalSpec or None, got {goals!r}")
+    ckpt = path if isinstance(path, Checkpoint) else read_checkpoint(path, map_location)
+    path = ckpt.path if isinstance(path, Checkpoint) else path
     named = None if cfg or ckpt.model_args else habitat_policy_config(ckpt.config)
     cfg = cfg or ckpt.model_args or named or default_cfg or PolicyConfig.zson()
     if goals is not None:

@@ -7,7 +7,8 @@ Each iteration (one update of the run):
    environment's expert labels the state (:meth:`a2train.env.NavEnv.expert_action`:
    the recorded action on the episode's expert trajectory, else a re-plan from the
    current pose on the episode's distance field to the goal, see
-   :mod:`a2data.expert_query`), and the action executed is the expert's with
+   :mod:`a2data.expert_query`; it comes back in the reply of the step that reached the
+   state, so a step costs one round trip to the environment workers), and the action executed is the expert's with
    probability β, else the learner's (sampled). β = 1 plays the recorded expert
    episodes, so the first iterations are behaviour cloning.
 2. The episodes (views, executed previous actions, expert labels) join a replay buffer of
@@ -30,7 +31,7 @@ import numpy as np
 import torch
 
 from a2data.errors import InputError
-from a2train.bc import bc_batch, dataset_inflection_coefficient, imitation_optimizer, imitation_step
+from a2train.bc import bc_batch, imitation_optimizer, imitation_step, selection_inflection_coefficient
 from a2train.env import VIEW_KEYS, dataset_selection, make_vec_env, view_key
 from a2train.policy import to_torch
 from a2train.run import EpisodeStats, Run, all_ranks_sum
@@ -112,6 +113,8 @@ class EpisodeCollector:
         self.envs, self.policy, self.device = envs, policy, device
         n = envs.num_envs
         self.observations = envs.reset()
+        # the first states' labels; each step's reply brings the next ones
+        self.labels = envs.expert_actions()
         self.view_key = next(k for k in VIEW_KEYS if k in self.observations)
         self.hidden = policy.initial_hidden(n, device)
         self.prev = torch.zeros(n, dtype=torch.long, device=device)
@@ -128,7 +131,7 @@ class EpisodeCollector:
         n, done = self.envs.num_envs, []
         self.policy.eval()
         while len(done) < count:
-            labels = self.envs.expert_actions()
+            labels = self.labels
             with torch.no_grad():
                 act = self.policy.act(to_torch(self.observations, self.device), self.hidden, self.prev, self.masks,
                                       generator=generator)
@@ -138,7 +141,8 @@ class EpisodeCollector:
                 ep["labels"].append(labels[i])
                 ep["prev"].append(int(self.prev[i]))
                 ep["executed"].append(int(executed[i]))
-            self.observations, _, dones, infos = self.envs.step(executed)
+            self.observations, _, dones, infos = self.envs.step(executed, expert=True)
+            self.labels = np.array([info["expert_action"] for info in infos], np.int64)
             if stats is not None:
                 stats.add(infos)
             self.hidden = act.hidden
@@ -174,14 +178,11 @@ class ReplayBuffer:
         return [self.episodes[i] for i in sorted(picks.tolist())]
 
 
-def train_dagger(run: Run) -> torch.optim.Optimizer:
+def train_dagger(run: Run, cfg: DAggerConfig) -> torch.optim.Optimizer:
     """Iterations of roll-out (β-mixture), labelling, aggregation and updates until ``total_steps`` frames."""
-    config, cfg = run.config, run.config.dagger
+    config = run.config
     optimizer = imitation_optimizer(run, cfg.lr)
-    coef = None
-    if cfg.inflection_weighting:
-        dataset = dataset_selection(run.env_config)
-        coef = dataset_inflection_coefficient(dataset, sorted(dataset.keys()))
+    coef = selection_inflection_coefficient(dataset_selection(run.env_config)) if cfg.inflection_weighting else None
     buffer = ReplayBuffer(cfg.buffer_frames)
     rng = np.random.default_rng([config.seed, run.ranks.rank, run.update])  # β coins and batch draws
     envs = make_vec_env(run.env_config, config.num_envs, config.env_processes,

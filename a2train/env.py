@@ -57,6 +57,7 @@ from a2data.reader import Dataset, config_from_json, open_dataset
 from a2data.render import RenderConfig, Renderer
 from a2data.scenes import load_scene
 from a2data.sim import Simulator, apply_action, replay_actions
+from a2train.goals import GoalKind, GoalSpec
 from a2train.egocentric import ProbeViewConfig, probe_observation, probe_observations
 from a2train.regions import RegionConfig, RegionTask, region_success, region_task
 from a2train.reward import RewardConfig, RewardTracker, angle_to_goal
@@ -321,7 +322,7 @@ def dataset_selection(config: EnvConfig) -> Dataset:
 
 def goal_dim(config: EnvConfig) -> int | None:
     """Width of the goal embedding of these environments; None when the goal is an image (``"learned"``)
-    or a pose (``"pose"``: see :func:`goal_kind`)."""
+    or a pose (``"pose"``: see :func:`goal_spec`)."""
     if config.goal.source in ("learned", "pose"):
         return None
     if config.goal.source == "pixels":
@@ -331,13 +332,13 @@ def goal_dim(config: EnvConfig) -> int | None:
     return int(embedding_info(config.data, config.goal.clip_model)["dim"])
 
 
-def goal_kind(config: EnvConfig) -> int | str:
-    """What the environments give as goals, as :func:`a2train.checkpoint.load_policy` checks it:
-    an embedding width, ``"image"`` or ``"pose"``."""
+def goal_spec(config: EnvConfig) -> GoalSpec:
+    """What the environments give as goals (:class:`a2train.goals.GoalSpec`), as
+    :func:`a2train.checkpoint.load_policy` checks it."""
     if config.goal.source == "pose":
-        return "pose"
+        return GoalSpec(GoalKind.POSE)
     width = goal_dim(config)
-    return "image" if width is None else width
+    return GoalSpec(GoalKind.IMAGE) if width is None else GoalSpec.embedding(width)
 
 
 def view_key(config: EnvConfig) -> str:
@@ -550,7 +551,8 @@ class NavEnv:
         pose = goal_pose_targets(positions[:-1, [0, 2]], yaws[:-1], spec.goal_xz, spec.goal_yaw)
         return ExpertFrames(rgb, spec.goal, actions, pose)
 
-    def step(self, action: int, auto_reset: bool = True) -> tuple[dict[str, np.ndarray], float, bool, dict]:
+    def step(self, action: int, auto_reset: bool = True,
+             expert: bool = False) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         """Apply ``action`` → (observation, reward, done, info).
 
         ``info``: ``key`` of the episode the action was taken in, ``collided``,
@@ -559,8 +561,15 @@ class NavEnv:
         return, and region_success: :mod:`a2train.regions`' rule of the action over the
         episode's poses). With ``auto_reset`` the observation of a done step is the next
         episode's first. An exhausted environment returns zeros, done and
-        ``exhausted: True``.
+        ``exhausted: True``. ``expert``: ``info`` also holds ``expert_action``, the
+        :meth:`expert_action` from the pose the observation shows (DAgger's next label).
         """
+        observation, reward, done, info = self._step(action, auto_reset)
+        if expert:
+            info["expert_action"] = self.expert_action()
+        return observation, reward, done, info
+
+    def _step(self, action: int, auto_reset: bool) -> tuple[dict[str, np.ndarray], float, bool, dict]:
         if self.episode is None:
             return dict(self._blank), 0.0, True, {"exhausted": True}
         result = self.sim.step(int(action))
@@ -606,9 +615,11 @@ class InProcessVecEnv:
         """(n, ...) first observations."""
         return _stack([env.reset() for env in self.envs])
 
-    def step(self, actions: Sequence[int]) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
-        """actions (n,) → (observations (n, ...), rewards (n,), dones (n,) bool, infos)."""
-        results = [env.step(int(a)) for env, a in zip(self.envs, actions)]
+    def step(self, actions: Sequence[int],
+             expert: bool = False) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
+        """actions (n,) → (observations (n, ...), rewards (n,), dones (n,) bool, infos);
+        ``expert``: each info holds the next ``expert_action`` (:meth:`NavEnv.step`)."""
+        results = [env.step(int(a), expert=expert) for env, a in zip(self.envs, actions)]
         return _unzip(results)
 
     def current_episodes(self) -> list[EpisodeSpec | None]:
@@ -638,8 +649,8 @@ def _worker(conn, config: EnvConfig, env_index: int, num_envs: int, episodes) ->
             command, arg = conn.recv()
             if command == "reset":
                 conn.send(("ok", env.reset()))
-            elif command == "step":
-                conn.send(("ok", env.step(arg)))
+            elif command == "step":  # arg: (action, expert)
+                conn.send(("ok", env.step(arg[0], expert=arg[1])))
             elif command == "episode":
                 conn.send(("ok", env.episode))
             elif command == "expert":
@@ -711,8 +722,10 @@ class VecEnv:
     def reset(self) -> dict[str, np.ndarray]:
         return _stack(self._call("reset"))
 
-    def step(self, actions: Sequence[int]) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
-        return _unzip(self._call("step", [int(a) for a in actions]))
+    def step(self, actions: Sequence[int],
+             expert: bool = False) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[dict]]:
+        """As :meth:`InProcessVecEnv.step`; the expert's labels come in the same reply."""
+        return _unzip(self._call("step", [(int(a), expert) for a in actions]))
 
     def current_episodes(self) -> list[EpisodeSpec | None]:
         return self._call("episode")

@@ -26,7 +26,7 @@ from a2data.errors import InputError
 from a2data.jsontypes import to_json
 from a2data.reader import open_dataset
 from a2train.checkpoint import CHECKPOINT_DIR
-from a2train.env import EnvConfig, GoalConfig, goal_kind, make_vec_env
+from a2train.env import EnvConfig, GoalConfig, goal_spec, make_vec_env
 
 POLICIES = ("checkpoint", "random", "expert")
 #: Metrics reported per action (means over episodes); ``region_success`` is :mod:`a2train.regions`'.
@@ -94,9 +94,10 @@ def split_by_scene(keys: list[tuple[str, str, int]], parts: int) -> list[list[tu
     return [ordered[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str):
+def _policy_actor(config: EvalConfig, num_envs: int, goals, policy=None):
     """→ (environment overrides (image size, probe view), act(observations, dones, episodes) -> actions (n,));
-    ``goals`` what the environments give (:func:`a2train.env.goal_kind`)."""
+    ``goals`` what the environments give (:func:`a2train.env.goal_spec`); ``policy`` the
+    checkpoint's navigator, loaded once for every action (None: loaded here)."""
     reference = {"image_size": REFERENCE_IMAGE_SIZE}
     if config.policy == "random":
         rng = np.random.default_rng(config.seed)
@@ -109,11 +110,13 @@ def _policy_actor(config: EvalConfig, num_envs: int, goals: int | str):
 
     import torch
 
-    from a2train.checkpoint import load_policy
+    from a2train.checkpoint import policy_goal_mismatch
     from a2train.policy import to_torch
 
-    policy, _ = load_policy(config.checkpoint, map_location=config.device, goals=goals)
-    policy.to(config.device).eval()
+    policy = policy if policy is not None else load_navigator(config)
+    problem = policy_goal_mismatch(policy.cfg, goals)
+    if problem:
+        raise InputError(f"{config.checkpoint}: {problem}")
     device = torch.device(config.device)
     generator = torch.Generator(device=device).manual_seed(config.seed)
     state = {"hidden": policy.initial_hidden(num_envs, device), "prev": torch.zeros(num_envs, dtype=torch.long, device=device)}
@@ -135,14 +138,24 @@ def scene_shelf(config: EvalConfig) -> LRUCache:
     return LRUCache(config.shared_scene_cache)
 
 
-def evaluate_action(config: EvalConfig, action: str, scenes: LRUCache | None = None) -> dict:
-    """Metrics of one action: ``{"episodes": n, "success": ..., ...}`` (means). ``scenes``:
-    loaded scenes shared with other evaluations in this process (:func:`scene_shelf`)."""
+def load_navigator(config: EvalConfig):
+    """The navigator of ``config.checkpoint`` on ``config.device``, in eval mode (its weights
+    do not change while it plays, so one load serves every action)."""
+    from a2train.checkpoint import load_policy
+
+    policy, _ = load_policy(config.checkpoint, map_location=config.device)
+    return policy.to(config.device).eval()
+
+
+def evaluate_action(config: EvalConfig, action: str, policy=None, scenes: LRUCache | None = None) -> dict:
+    """Metrics of one action: ``{"episodes": n, "success": ..., ...}`` (means); ``policy``:
+    the checkpoint's navigator if already loaded (:func:`load_navigator`); ``scenes``: loaded
+    scenes shared with other evaluations in this process (:func:`scene_shelf`)."""
     dataset = open_dataset(config.data).filter(action=action, split=config.split)
     keys = select_episodes(list(dataset.keys()), config.episodes)
     num_envs = min(config.num_envs, len(keys))
     base = EnvConfig(config.data, action, split=config.split, goal=config.goal)
-    overrides, act = _policy_actor(config, num_envs, goal_kind(base))
+    overrides, act = _policy_actor(config, num_envs, goal_spec(base), policy)
     env_config = replace(base, **overrides)
     envs = make_vec_env(env_config, num_envs, config.env_processes, episodes=split_by_scene(keys, num_envs),
                         shared_scenes=scenes)
@@ -186,8 +199,9 @@ def evaluate(config: EvalConfig, scenes: LRUCache | None = None) -> dict:
     report = {"policy": config.policy, "checkpoint": str(config.checkpoint) if config.checkpoint else None,
               "split": config.split, "config": to_json(config), "actions": {}}
     scenes = scene_shelf(config) if scenes is None else scenes
+    policy = load_navigator(config) if config.policy == "checkpoint" else None
     for action in actions:
-        report["actions"][action] = evaluate_action(config, action, scenes)
+        report["actions"][action] = evaluate_action(config, action, policy, scenes)
     return report
 
 
