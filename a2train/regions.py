@@ -16,7 +16,9 @@ goThrough  entered R through one entrance and stopped outside it, within
            R within ``entrance_radius`` of the latter
 goPast     came within ``pass_distance`` (1 m) of the landmark (the goal image camera's
            position) and stopped beyond it along the direction of travel: the stop lies
-           ahead of the landmark along the reference path's direction there
+           more than ``pass_margin`` (1 m, the point-success radius) ahead of the landmark
+           along the reference path's direction there, so stopping at the landmark (a goTo
+           success) is not going past it
 goTo       no region: region success is point success
 =========  ==========================================================================
 
@@ -47,14 +49,20 @@ class RegionConfig:
     """exit / goThrough: the stop lies within this x-z distance (m) of an entrance's centre (the sampler's radius)."""
     pass_distance: float = 1.0
     """goPast: the agent came within this distance (m) of the landmark."""
+    pass_margin: float = 1.0
+    """goPast: the stop lies more than this (m) ahead of the landmark along the direction of
+    travel. The point-success radius: a navigator that stops at the landmark, as goTo's does,
+    has not gone past it."""
     tangent_arc: float = 0.5
     """goPast: the direction of travel is the reference path's chord from this arc length (m)
     before the landmark to this far after it."""
 
     def __post_init__(self) -> None:
-        if not (self.entrance_radius > 0 and self.pass_distance > 0 and self.tangent_arc > 0):
-            raise InputError(f"RegionConfig: entrance_radius, pass_distance and tangent_arc must be > 0, got "
-                             f"{self.entrance_radius}, {self.pass_distance}, {self.tangent_arc}")
+        if not (self.entrance_radius > 0 and self.pass_distance > 0 and self.tangent_arc > 0
+                and self.pass_margin >= 0):
+            raise InputError(f"RegionConfig: entrance_radius, pass_distance and tangent_arc must be > 0 and "
+                             f"pass_margin >= 0, got {self.entrance_radius}, {self.pass_distance}, {self.tangent_arc}, "
+                             f"{self.pass_margin}")
 
 
 @dataclass(frozen=True)
@@ -151,7 +159,7 @@ def region_success(task: RegionTask, positions_xz: np.ndarray, stopped: bool) ->
     end = positions_xz[-1]
     if task.action == "goPast":
         near = np.linalg.norm(positions_xz - task.landmark_xz, axis=1) <= task.config.pass_distance
-        return bool(near.any() and float(np.dot(end - task.landmark_xz, task.travel_xz)) > 0)
+        return bool(near.any() and float(np.dot(end - task.landmark_xz, task.travel_xz)) > task.config.pass_margin)
     inside = task.is_inside(positions_xz)
     if task.action == "goInto":
         return bool(inside[-1])

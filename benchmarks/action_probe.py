@@ -55,8 +55,8 @@ GOAL_IMAGE_TEXT = {
     "paper": "the paper's rules (DESIGN table): goPast and goThrough at the path's middle facing the "
              "direction of travel, exit at the path's start inside R with a random yaw. The well-posed rules' "
              "run is [action_probe.md](action_probe.md).",
-    "well-posed": "`a2data build --well-posed`: goPast 1.5 m before the path's end (its end lies a fixed "
-                  "distance past the landmark), exit and goThrough at the path's last point inside R facing back "
+    "well-posed": "`a2data build --well-posed`: goPast 1.5 m before the path's end, facing the direction of "
+                  "travel (its end lies a fixed distance past the landmark, where the image looks), exit and goThrough at the path's last point inside R facing back "
                   "into R (the room as seen from the entrance the episode leaves by); goTo and goInto as the "
                   "paper. The paper's rules' run is [action_probe_paper.md](action_probe_paper.md).",
 }
@@ -64,7 +64,8 @@ GOAL_IMAGE_TEXT = {
 #: Region rules, as the README and docs name them.
 RULES = {
     "goTo": "point success (no region)",
-    "goPast": "came within 1 m of the landmark view's pose, stopped beyond it along the direction of travel",
+    "goPast": "came within 1 m of the landmark view's pose, stopped more than 1 m beyond it along the direction "
+              "of travel",
     "goInto": "stopped inside R",
     "goThrough": "entered R by one entrance, stopped outside it within 1.5 m of another",
     "exit": "stopped outside R within 1.5 m of one of its entrances",

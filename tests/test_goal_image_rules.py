@@ -43,6 +43,13 @@ def test_gopast_ends_the_set_distance_past_its_image(well_posed, paper):
         image = np.asarray(r.goal_image_position)[[0, 2]]
         assert beyond_landmark(path, image) == pytest.approx(1.5, abs=0.05)
         assert np.linalg.norm(np.diff(path, axis=0), axis=1).sum() >= 1.5 + 1.5 - 1e-6
+        # and it looks the way on: along the path's segment it stands on
+        seg = path[1:] - path[:-1]
+        t = np.clip(np.einsum("ij,ij->i", image - path[:-1], seg) / np.maximum((seg ** 2).sum(1), 1e-12), 0, 1)
+        i = int(np.argmin(np.linalg.norm(path[:-1] + t[:, None] * seg - image, axis=1)))
+        way = seg[i] / np.linalg.norm(seg[i])
+        assert _facing(float(quaternion_to_yaw(r.goal_image_rotation))) @ way == pytest.approx(1.0, abs=1e-3)
+    assert well_posed.settings("goPast")["sampling"]["gopast_yaw_jitter_deg"] == 0.0
     # the paper's rule leaves the distance open: the image at the path's middle
     spread = [beyond_landmark(np.asarray(r.path)[:, [0, 2]], np.asarray(r.goal_image_position)[[0, 2]])
               for r in paper.filter(action="goPast").records()]

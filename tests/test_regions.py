@@ -49,8 +49,13 @@ def test_go_through_enters_by_one_door_and_leaves_by_another():
 
 def test_go_past_comes_near_the_landmark_and_stops_beyond_it():
     task = RegionTask("goPast", CONFIG, landmark_xz=np.array([2.0, 0.0]), travel_xz=np.array([1.0, 0.0]))
-    assert region_success(task, [[0.0, 0.0], [2.0, 0.5], [3.0, 0.0]], stopped=True)
+    assert region_success(task, [[0.0, 0.0], [2.0, 0.5], [3.5, 0.0]], stopped=True)
     assert not region_success(task, [[0.0, 0.0], [2.0, 0.5], [1.5, 0.0]], stopped=True)  # stopped short
+    # stopped at the landmark, a little ahead of it: a goTo success, not going past it
+    assert not region_success(task, [[0.0, 0.0], [2.0, 0.5], [2.6, 0.0]], stopped=True)
+    loose = RegionTask("goPast", RegionConfig(pass_margin=0.0), landmark_xz=np.array([2.0, 0.0]),
+                       travel_xz=np.array([1.0, 0.0]))
+    assert region_success(loose, [[0.0, 0.0], [2.0, 0.5], [2.6, 0.0]], stopped=True)
     assert not region_success(task, [[0.0, 3.0], [4.0, 3.0]], stopped=True)  # never within 1 m
 
 
@@ -64,3 +69,5 @@ def test_travel_direction_follows_a_bend():
 def test_region_config_rejects_non_positive_thresholds():
     with pytest.raises(InputError, match="entrance_radius"):
         RegionConfig(entrance_radius=0.0)
+    with pytest.raises(InputError, match="pass_margin"):
+        RegionConfig(pass_margin=-0.5)

@@ -56,10 +56,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "goal images", "where goPast, goThrough and exit take their goal image; the defaults are the paper's rules")
     images.add_argument("--well-posed", action="store_true",
                         help="every action's end follows from its goal image: --gopast-beyond "
-                             f"{WELL_POSED['gopast_beyond']:g} --exit-image {WELL_POSED['exit_image']} "
-                             f"--gothrough-image {WELL_POSED['gothrough_image']} (flags given as well win)")
+                             f"{WELL_POSED['gopast_beyond']:g} --gopast-jitter {WELL_POSED['gopast_yaw_jitter_deg']:g} "
+                             f"--exit-image {WELL_POSED['exit_image']} --gothrough-image {WELL_POSED['gothrough_image']} "
+                             "(flags given as well win)")
     images.add_argument("--gopast-beyond", type=float, default=None, metavar="M",
                         help="goPast: take the image M metres before the path's end, not at its middle")
+    images.add_argument("--gopast-jitter", type=float, default=None, metavar="DEG",
+                        help=f"goPast: the image faces the direction of travel ± U(-DEG, DEG) "
+                             f"(default {d.sampling.gopast_yaw_jitter_deg:g}, the paper's)")
     images.add_argument("--exit-image", choices=EXIT_IMAGES, default=None,
                         help=f"exit: at the path's start (paper) or at the entrance it leaves by, facing back into "
                              f"the room (default {d.sampling.exit_image})")
@@ -75,7 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def sampling_config(args: argparse.Namespace):
     """The sampling settings the goal-image flags ask for (the defaults where none is given)."""
     chosen = dict(WELL_POSED) if args.well_posed else {}
-    for field, value in (("gopast_beyond", args.gopast_beyond), ("exit_image", args.exit_image),
+    for field, value in (("gopast_beyond", args.gopast_beyond), ("gopast_yaw_jitter_deg", args.gopast_jitter),
+                         ("exit_image", args.exit_image),
                          ("gothrough_image", args.gothrough_image), ("max_geodesic", args.max_geodesic)):
         if value is not None:
             chosen[field] = value

@@ -110,10 +110,11 @@ class SamplingConfig:
 
 _DEFAULTS = SamplingConfig()
 
-WELL_POSED = {"gopast_beyond": 1.5, "exit_image": "door", "gothrough_image": "door"}
+WELL_POSED = {"gopast_beyond": 1.5, "gopast_yaw_jitter_deg": 0.0, "exit_image": "door", "gothrough_image": "door"}
 """The goal-image rules that make every action's end follow from its goal image
-(docs/action_probe.md): goPast ends 1.5 m past its image, exit and goThrough take theirs at
-the entrance they leave by. The defaults are the paper's."""
+(docs/action_probe.md): goPast ends 1.5 m past its image, which faces the direction of
+travel (the paper's ±45° would leave the end ±1 m to either side), exit and goThrough
+take theirs at the entrance they leave by. The defaults are the paper's."""
 
 REJECTION_REASONS = {
     "no_candidate_cells": "the sampler had no navigable cell to draw a point from (e.g. none within "
