@@ -14,6 +14,12 @@ episodes and their scenes' maps (``a2data stats`` writes them into its README):
                       image's position) to the end; its spread is how far "past" is left open.
 ``goal_area_m2``      goInto: navigable area (m²) of the region; ``disc_share`` = π·r² / area,
                       the part of the room a 1 m success disc covers.
+``image_to_end_m``    vln: geodesic distance (m) from the last sub-task's goal image camera
+                      to the episode's end. The share within ``vln_success_distance`` (3 m,
+                      VLN-CE's success) is how often going to the last goal image and
+                      stopping is already a VLN success: the ceiling of a goTo-only agent with
+                      perfect perception, and what any gain of an action-aware agent over it
+                      must come out of.
 ``blocked_view``      every action: share of goal views that show mostly wall (or furniture):
                       the median free distance along three rays of the goal camera (centre,
                       ±¼ of the field of view) on the navigable map is under ``wall_distance``
@@ -34,7 +40,8 @@ import numpy as np
 from .agent import quaternion_to_yaw
 from .errors import DatasetError
 from .navmap import NavMap
-from .paths import arc_length_at, polyline_length
+from .paths import PathConfig, PathFinder, arc_length_at, polyline_length
+from .vln.chain import VLN_ACTION
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,8 @@ class WellPosedConfig:
     """Step (m) along a ray."""
     success_distance: float = 1.0
     """Radius (m) of the point-success disc for ``disc_share``."""
+    vln_success_distance: float = 3.0
+    """VLN-CE's success radius (m) for the share of VLN episodes whose last goal image is that near the end."""
     door_distance: float = 1.0
     """A goal image this near (m, x-z) to the end entrance, and nearest to it of the region's
     entrances, names that entrance."""
@@ -69,6 +78,8 @@ class ActionPosedness:
     """(n,) navigable area of each episode's region (region actions)."""
     view_free_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """(n,) median free distance of the goal camera's three rays."""
+    image_to_end_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(n,) vln: geodesic distance from the last goal image camera to the episode's end."""
 
 
 def beyond_landmark(path_xz: np.ndarray, landmark_xz: np.ndarray) -> float:
@@ -128,8 +139,8 @@ def well_posedness(dataset, config: WellPosedConfig = WellPosedConfig(), progres
     its error appended to ``problems`` (raised without it)."""
     agent = dataset.agent
     quarter = np.radians(agent.hfov_deg) / 4
-    values: dict[str, dict[str, list]] = {a: {"entrances": [], "at_door": [], "beyond": [], "area": [], "view": []}
-                                          for a in dataset.actions}
+    values: dict[str, dict[str, list]] = {a: {"entrances": [], "at_door": [], "beyond": [], "area": [], "view": [],
+                                              "to_end": []} for a in dataset.actions}
     counts = {a: 0 for a in dataset.actions}
     scenes = list(dataset.scene_ids)
     if progress:
@@ -148,6 +159,7 @@ def well_posedness(dataset, config: WellPosedConfig = WellPosedConfig(), progres
         for e in maps.entrances:
             per_region.setdefault(e.region_id, []).append(e)
         areas: dict[int, float] = {}
+        finders: dict[int, PathFinder] = {}  # per level, for the VLN figure
         subset = dataset.filter(scene=scene_id)
         for record in subset.records():
             figures = values[record.action]
@@ -170,10 +182,22 @@ def well_posedness(dataset, config: WellPosedConfig = WellPosedConfig(), progres
                 figures["area"].append(areas[record.region_id])
             if record.action == "goPast":
                 figures["beyond"].append(beyond_landmark(np.asarray(record.path)[:, [0, 2]], image_xz))
+            if record.action == VLN_ACTION:
+                if record.level not in finders:
+                    finders[record.level] = PathFinder(navmap, paths_config(dataset, record.action))
+                end_xz = np.asarray(record.goal_position, np.float64)[[0, 2]]
+                figures["to_end"].append(float(finders[record.level].geodesic_distance(image_xz, end_xz[None])[0]))
     return {a: ActionPosedness(counts[a], np.array(v["entrances"], np.float64), np.array(v["at_door"], bool),
                                np.array(v["beyond"], np.float64), np.array(v["area"], np.float64),
-                               np.array(v["view"], np.float64))
+                               np.array(v["view"], np.float64), np.array(v["to_end"], np.float64))
             for a, v in values.items()}
+
+
+def paths_config(dataset, action: str):
+    """The path settings ``action``'s build recorded (the geodesic distances its episodes have)."""
+    from .jsontypes import config_from_json
+
+    return config_from_json(PathConfig, dataset.settings(action).get("paths", {}))
 
 
 def determined_end(action: str, figures: ActionPosedness) -> np.ndarray:
@@ -222,4 +246,11 @@ def markdown(figures: Mapping[str, ActionPosedness], config: WellPosedConfig = W
         beyond = _spread(f.beyond_m) if action == "goPast" else "–"
         lines.append(f"| {action} | {f.episodes} | {determined} | {entrances} | {beyond} | {disc} | "
                      f"{_share(f.view_free_m < config.wall_distance)} |")
+    vln = figures.get(VLN_ACTION)
+    if vln is not None and len(vln.image_to_end_m):
+        radius = config.vln_success_distance
+        lines += ["", f"VLN: the last sub-task's goal image lies within {radius:g} m (geodesic; VLN-CE's success radius) "
+                      f"of the episode's end in {_share(vln.image_to_end_m <= radius)} of {len(vln.image_to_end_m)} "
+                      f"episodes ({_spread(vln.image_to_end_m)}). Going to the last goal image and stopping is a VLN "
+                      "success that often: the ceiling of a goTo-only agent with perfect perception."]
     return "\n".join(lines) + "\n"

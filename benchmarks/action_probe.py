@@ -40,6 +40,8 @@ import shutil
 import subprocess
 import sys
 import time
+
+import numpy as np
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -325,6 +327,13 @@ def main() -> None:
     stages = stage.stages
     total_wall, total_cpu = sum(w for w, _ in stages.values()), sum(c for _, c in stages.values())
     checks = verdict(matrix, vln)
+    from a2data.reader import open_dataset
+    from a2data.wellposed import well_posedness
+
+    to_end = well_posedness(open_dataset(vln_dir))["vln"].image_to_end_m
+    checks.append(f"- ceiling of goTo-only with perfect perception: in {np.mean(to_end <= 3.0):.0%} of the {len(to_end)} "
+                  "VLN episodes the last sub-task's goal image lies within 3 m (geodesic) of the end, so going there "
+                  "and stopping is a VLN success (`a2data stats`, well-posedness)")
     table = format_matrix(matrix)
     print()
     print(table)

@@ -130,3 +130,20 @@ def test_settings_recorded_before_a_field_existed_compare_equal_with_its_default
     assert older != now and with_defaults(older) == now
     door = {**now, "sampling": {**now["sampling"], "exit_image": "door"}}
     assert with_defaults(door)["sampling"]["exit_image"] == "door"
+
+
+@pytest.mark.parametrize("rules", [(), ("--well-posed",)])
+def test_vln_figure_is_the_geodesic_from_the_last_goal_image_to_the_end(tmp_path, rules):
+    """How often going to the last sub-task's goal image is already a VLN success: the
+    geodesic from that camera to the episode's end, never shorter than the straight line."""
+    from a2data.wellposed import markdown
+
+    dataset = open_dataset(build_dataset(tmp_path, SCENES, ("vln",), 3, shard_size=3, extra=rules))
+    figures = well_posedness(dataset)["vln"]
+    records = list(dataset.records())
+    assert len(figures.image_to_end_m) == len(records) == 6
+    straight = np.array([np.linalg.norm((np.asarray(r.goal_image_position) - np.asarray(r.goal_position))[[0, 2]])
+                         for r in records])
+    assert np.all(np.isfinite(figures.image_to_end_m)) and np.all(figures.image_to_end_m >= straight - 1e-6)
+    share = f"{np.mean(figures.image_to_end_m <= 3.0):.0%} of 6 episodes"
+    assert f"of the episode's end in {share}" in markdown({"vln": figures})
