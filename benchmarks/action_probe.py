@@ -325,6 +325,11 @@ def main() -> None:
 
     # -- 6. documents ---------------------------------------------------------------------------
     stages = stage.stages
+    # the commands of every run into this folder, so a re-run that re-uses stages still lists them
+    commands_file = out / "commands.json"
+    commands = json.loads(commands_file.read_text()) if commands_file.exists() else []
+    commands += [c for c in runner.commands if c not in commands]
+    commands_file.write_text(json.dumps(commands, indent=1) + "\n")
     total_wall, total_cpu = sum(w for w, _ in stages.values()), sum(c for _, c in stages.values())
     checks = verdict(matrix, vln)
     from a2data.reader import open_dataset
@@ -421,7 +426,7 @@ Datasets: `a2data.build.build(BuildConfig(action, manifest, episodes_per_scene, 
 for each action and manifest (`build_one` in benchmarks/action_matrix.py), `a2data {shlex.join(vln_build)}`, then:
 
 ```
-{chr(10).join(runner.commands) or '(all stages re-used from an earlier run)'}
+{chr(10).join(commands) or '(all stages re-used from an earlier run)'}
 ```
 
 ## Cost
