@@ -40,16 +40,34 @@ import shutil
 import subprocess
 import sys
 import time
+
+import numpy as np
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from action_matrix import ACTIONS, ROOT, Runner, build_one, manifests, stage_clock  # noqa: E402
 
+from a2data.sampling.core import WELL_POSED  # noqa: E402
+
+#: ``--goal-images`` → the sampling fields it sets (``a2data build --well-posed``).
+GOAL_IMAGES = {"paper": {}, "well-posed": WELL_POSED}
+
+GOAL_IMAGE_TEXT = {
+    "paper": "the paper's rules (DESIGN table): goPast and goThrough at the path's middle facing the "
+             "direction of travel, exit at the path's start inside R with a random yaw. The well-posed rules' "
+             "run is [action_probe.md](action_probe.md).",
+    "well-posed": "`a2data build --well-posed`: goPast 1.5 m before the path's end, facing the direction of "
+                  "travel (its end lies a fixed distance past the landmark, where the image looks), exit and goThrough at the path's last point inside R facing back "
+                  "into R (the room as seen from the entrance the episode leaves by); goTo and goInto as the "
+                  "paper. The paper's rules' run is [action_probe_paper.md](action_probe_paper.md).",
+}
+
 #: Region rules, as the README and docs name them.
 RULES = {
     "goTo": "point success (no region)",
-    "goPast": "came within 1 m of the landmark view's pose, stopped beyond it along the direction of travel",
+    "goPast": "came within 1 m of the landmark view's pose, stopped more than 1 m beyond it along the direction "
+              "of travel",
     "goInto": "stopped inside R",
     "goThrough": "entered R by one entrance, stopped outside it within 1.5 m of another",
     "exit": "stopped outside R within 1.5 m of one of its entrances",
@@ -114,6 +132,29 @@ def vln_rows(report: dict) -> dict:
     return out
 
 
+def rate_text(rate: float, n: int) -> str:
+    """``0.412 [0.33, 0.50] (n)``: a rate over ``n`` trials with its Wilson interval."""
+    low, high = wilson(int(round(rate * n)), n)
+    return f"{rate:.3f} [{low:.2f}, {high:.2f}]"
+
+
+def subtask_type_table(report: dict, rows: tuple[str, ...] = ("goto", "a2nav")) -> str:
+    """Per sub-task type: point and region SR of each row, with Wilson intervals over its sub-tasks."""
+    present = [r for r in rows if r in report["rows"]]
+    types = sorted({t for r in present for t in report["rows"][r].get("subtask_type_success", {})})
+    head = ["sub-task type", "n", *[f"{r} SR" for r in present], *[f"{r} region SR" for r in present]]
+    lines = ["| " + " | ".join(head) + " |", "|---|---:|" + "---|" * (2 * len(present))]
+    for t in types:
+        cells, n = [], 0
+        for key in ("subtask_type_success", "subtask_type_region_success"):
+            for r in present:
+                rate, _, count = report["rows"][r].get(key, {}).get(t, [float("nan"), 0, 0])
+                n = max(n, count)
+                cells.append(rate_text(rate, count) if count else "–")
+        lines.append(f"| {t} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def verdict(matrix: dict, vln: dict) -> list[str]:
     """The issue's targets, checked."""
     rows = matrix["navigators"]
@@ -136,6 +177,11 @@ def verdict(matrix: dict, vln: dict) -> list[str]:
         ok = a["success"] >= 2 * g["success"] and a["success_low"] > g["success_high"]
         out.append(f"- VLN, oracle perception: action-aware SR {cell_text(a, 'success')} vs goTo-only "
                    f"{cell_text(g, 'success')} (target ≥ 2×, intervals apart) — {'met' if ok else 'NOT met'}")
+        n = {r: sum(v[2] for v in vln[r].get("subtask_type_region_success", {}).values()) for r in ("a2nav", "goto")}
+        if all(n.values()):
+            out.append(f"- VLN sub-tasks, oracle perception, by their action's region rule: action-aware "
+                       f"{rate_text(a['subtask_region_success'], n['a2nav'])} vs goTo-only "
+                       f"{rate_text(g['subtask_region_success'], n['goto'])} over {n['a2nav']} sub-tasks (not a target)")
     return out
 
 
@@ -147,6 +193,9 @@ def main() -> None:
     parser.add_argument("--val-episodes", type=int, default=20, help="episodes per evaluation house and action")
     parser.add_argument("--vln-episodes", type=int, default=8, help="VLN episodes per evaluation house")
     parser.add_argument("--max-geodesic", type=float, default=6.0, help="longest start-goal geodesic distance (m)")
+    parser.add_argument("--goal-images", choices=GOAL_IMAGES, default="well-posed",
+                        help="goal-image rules of the datasets: the paper's, or a2data build --well-posed "
+                             "(writes docs/action_probe.md; paper: docs/action_probe_paper.md)")
     parser.add_argument("--goto-bc-frames", type=int, default=100_000, help="expert frames of the goTo probe's BC")
     parser.add_argument("--goto-dagger-frames", type=int, default=30_000, help="DAgger steps after the goTo BC")
     parser.add_argument("--finetune-frames", type=int, default=15_000, help="DAgger steps of each probe from goTo")
@@ -178,19 +227,20 @@ def main() -> None:
     eval_split = eval_manifest.stem
     train_dir, eval_dir, vln_dir = out / "train", out / eval_split, out / f"vln-{eval_split}"
     mark = (time.perf_counter(), 0.0)
+    sampling = GOAL_IMAGES[args.goal_images]
     import multiprocessing as mp
 
     with ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn")) as pool:
         for action in ACTIONS:  # one dataset directory is written by one build at a time
             jobs = [pool.submit(build_one, action, str(train_manifest), str(train_dir), args.train_episodes,
-                                args.max_geodesic, args.seed),
+                                args.max_geodesic, args.seed, sampling),
                     pool.submit(build_one, action, str(eval_manifest), str(eval_dir), args.val_episodes,
-                                args.max_geodesic, args.seed + 1)]
+                                args.max_geodesic, args.seed + 1, sampling)]
             for job in jobs:
                 print("  " + job.result().splitlines()[0], flush=True)
     vln_build = ["build", "--action", "vln", "--scenes", str(eval_manifest), "--out", str(vln_dir),
                  "--episodes-per-scene", str(args.vln_episodes), "--workers", str(args.jobs), "--seed", str(args.seed + 2),
-                 "--resume", "--no-progress"]
+                 "--resume", "--no-progress", *(["--well-posed"] if sampling else [])]
     subprocess.run([sys.executable, "-m", "a2data.cli", *vln_build], check=True, stdout=subprocess.DEVNULL)
     mark = stage("datasets", mark)
     if args.until == "datasets":
@@ -269,12 +319,26 @@ def main() -> None:
         print(f"[{time.strftime('%H:%M:%S')}] start vln-eval", flush=True)
         done = subprocess.run([sys.executable, "-m", "a2train.cli", *argv], check=True, capture_output=True, text=True)
         vln_file.write_text(done.stdout)
-    vln = vln_rows(json.loads(vln_file.read_text()))
+    vln_report = json.loads(vln_file.read_text())
+    vln = vln_rows(vln_report)
     mark = stage("VLN oracle rows", mark)
 
     # -- 6. documents ---------------------------------------------------------------------------
+    stages = stage.stages
+    # the commands of every run into this folder, so a re-run that re-uses stages still lists them
+    commands_file = out / "commands.json"
+    commands = json.loads(commands_file.read_text()) if commands_file.exists() else []
+    commands += [c for c in runner.commands if c not in commands]
+    commands_file.write_text(json.dumps(commands, indent=1) + "\n")
     total_wall, total_cpu = sum(w for w, _ in stages.values()), sum(c for _, c in stages.values())
     checks = verdict(matrix, vln)
+    from a2data.reader import open_dataset
+    from a2data.wellposed import well_posedness
+
+    to_end = well_posedness(open_dataset(vln_dir))["vln"].image_to_end_m
+    checks.append(f"- ceiling of goTo-only with perfect perception: in {np.mean(to_end <= 3.0):.0%} of the {len(to_end)} "
+                  "VLN episodes the last sub-task's goal image lies within 3 m (geodesic) of the end, so going there "
+                  "and stopping is a VLN success (`a2data stats`, well-posedness)")
     table = format_matrix(matrix)
     print()
     print(table)
@@ -282,7 +346,8 @@ def main() -> None:
     docs = out if args.tune or args.houses else ROOT / "docs"
     docs.mkdir(parents=True, exist_ok=True)
     title = f"probe navigators on {matrix['episodes']} {eval_split} episodes per action ({eval_manifest.name})"
-    heat_maps(matrix, docs / "action_probe.png", title)
+    stem = "action_probe" if args.goal_images == "well-posed" else "action_probe_paper"
+    heat_maps(matrix, docs / f"{stem}.png", title)
     command = "OMP_NUM_THREADS=1 nice -n 10 python benchmarks/action_probe.py " + shlex.join(sys.argv[1:])
     stage_lines = "\n".join(f"| {name} | {wall:.0f} | {cpu / 60:.1f} |" for name, (wall, cpu) in stages.items())
     vln_lines = "\n".join(
@@ -304,6 +369,8 @@ action, the first of each action round-robin over the {eval_split} houses
 (`{eval_manifest.relative_to(ROOT) if eval_manifest.is_relative_to(ROOT) else eval_manifest}`, never seen in
 training or used for choices); actions sampled from the policy. Each cell: rate [95 % Wilson interval].
 
+Goal images: {GOAL_IMAGE_TEXT[args.goal_images]}
+
 Region success (`a2train.regions`; the agent's own STOP in every case):
 
 | action | region rule |
@@ -318,7 +385,7 @@ Region success (`a2train.regions`; the agent's own STOP in every case):
 
 {markdown_table(matrix, 'success')}
 
-![region and point success](action_probe.png)
+![region and point success]({stem}.png)
 
 ### VLN with oracle perception
 
@@ -332,6 +399,11 @@ action's region rule.
 | row | episodes | SR [95 % CI] | SPL | nDTW | sub-task SR | sub-task region SR |
 |---|---|---|---|---|---|---|
 {vln_lines}
+
+By sub-task type (point SR: the sub-task's own STOP within 1 m of its end; region SR: its
+action's region rule), each with its Wilson interval over that type's sub-tasks:
+
+{subtask_type_table(vln_report)}
 
 ## Against the targets
 
@@ -350,11 +422,11 @@ action's region rule.
 
 ## Commands
 
-Datasets: `a2data.build.build(BuildConfig(action, manifest, episodes_per_scene, sampling=SamplingConfig(max_geodesic={args.max_geodesic:g})))`
+Datasets: `a2data.build.build(BuildConfig(action, manifest, episodes_per_scene, sampling=SamplingConfig(max_geodesic={args.max_geodesic:g}{''.join(f", {k}={v!r}" for k, v in sampling.items())})))`
 for each action and manifest (`build_one` in benchmarks/action_matrix.py), `a2data {shlex.join(vln_build)}`, then:
 
 ```
-{chr(10).join(runner.commands) or '(all stages re-used from an earlier run)'}
+{chr(10).join(commands) or '(all stages re-used from an earlier run)'}
 ```
 
 ## Cost
@@ -372,8 +444,8 @@ Plain-text table as `a2train eval` prints it:
 {table}
 ```
 """
-    (docs / "action_probe.md").write_text(text.replace(f"{ROOT}/", ""))
-    print(f"\nwrote {docs / 'action_probe.md'} and {docs / 'action_probe.png'}")
+    (docs / f"{stem}.md").write_text(text.replace(f"{ROOT}/", ""))
+    print(f"\nwrote {docs / (stem + '.md')} and {docs / (stem + '.png')}")
     print(f"CPU: {total_cpu / 60:.1f} CPU-min (this process and its children); wall {total_wall:.0f} s")
 
 
