@@ -197,8 +197,8 @@ def main() -> None:
                         help="goal-image rules of the datasets: the paper's, or a2data build --well-posed "
                              "(writes docs/action_probe.md; paper: docs/action_probe_paper.md)")
     parser.add_argument("--goto-bc-frames", type=int, default=100_000, help="expert frames of the goTo probe's BC")
-    parser.add_argument("--goto-dagger-frames", type=int, default=30_000, help="DAgger steps after the goTo BC")
-    parser.add_argument("--finetune-frames", type=int, default=15_000, help="DAgger steps of each probe from goTo")
+    parser.add_argument("--goto-dagger-frames", type=int, default=140_000, help="DAgger steps after the goTo BC")
+    parser.add_argument("--finetune-frames", type=int, default=30_000, help="DAgger steps of each probe from goTo")
     parser.add_argument("--lr", type=float, default=3e-3, help="BC learning rate of the goTo probe")
     parser.add_argument("--dagger-lr", type=float, default=1e-3, help="DAgger learning rate")
     parser.add_argument("--max-grad-norm", type=float, default=5.0, help="gradient-norm clip of BC and DAgger")
