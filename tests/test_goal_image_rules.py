@@ -100,6 +100,7 @@ def test_flags_given_beside_well_posed_win(tmp_path):
     ({"gothrough_image": "end"}, ["gothrough_image", "'middle', 'door'"]),
     ({"gopast_beyond": -1.0}, ["gopast_beyond", "-1.0"]),
     ({"gopast_beyond": 40.0}, ["gopast_beyond", "max_geodesic"]),
+    ({"gopast_beyond": 4.0, "max_geodesic": 5.0}, ["gopast_min_geodesic", "3.5 m"]),
 ])
 def test_bad_rules_are_named(fields, words):
     with pytest.raises(InputError) as error:

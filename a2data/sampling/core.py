@@ -97,9 +97,10 @@ class SamplingConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.min_geodesic < self.max_geodesic:
             raise InputError("SamplingConfig: need 0 <= min_geodesic < max_geodesic")
-        if self.gopast_beyond is not None and not 0 < self.gopast_beyond < self.max_geodesic:
-            raise InputError(f"SamplingConfig: gopast_beyond must be None or a distance in (0, max_geodesic = "
-                             f"{self.max_geodesic} m), got {self.gopast_beyond!r}")
+        if self.gopast_beyond is not None and not 0 < self.gopast_beyond < self.max_geodesic - self.gopast_min_geodesic:
+            raise InputError(f"SamplingConfig: gopast_beyond must be None or a distance in (0, max_geodesic - "
+                             f"gopast_min_geodesic = {self.max_geodesic - self.gopast_min_geodesic:g} m): a goPast path "
+                             f"is at least gopast_min_geodesic + gopast_beyond long; got {self.gopast_beyond!r}")
         for name, rules in (("exit_image", EXIT_IMAGES), ("gothrough_image", GOTHROUGH_IMAGES)):
             if getattr(self, name) not in rules:
                 raise InputError(f"SamplingConfig: {name} must be one of {', '.join(map(repr, rules))}, "
