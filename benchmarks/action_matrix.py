@@ -119,6 +119,32 @@ class Runner:
                     raise SystemExit(f"{name} failed: see {self.log_dir / (name + '.log')}")
 
 
+def eval_in_parts(runner: Runner, args, eval_dir: Path, eval_split: str, navigators: list[str], out: Path,
+                  extra: tuple[str, ...] = ()) -> dict:
+    """``a2train eval`` of ``navigators`` (``--checkpoint`` arguments) on the actions split over
+    ``args.jobs`` processes, each part's report in ``out/matrix-<i>.json`` (re-used when it
+    exists), merged into one matrix in action order. ``extra``: further eval flags."""
+    from a2train.matrix import action_order
+
+    parts = [list(ACTIONS[i::args.jobs]) for i in range(args.jobs)]
+    reports = [out / f"matrix-{i}.json" for i in range(len(parts))]
+    runner.run([(f"eval-{i}", ["eval", "--data", str(eval_dir), "--split", eval_split, *navigators,
+                               *[x for a in part for x in ("--action", a)], "--episodes", str(args.eval_episodes),
+                               "--num-envs", str(args.eval_envs), "--seed", str(args.seed), *extra,
+                               "--json", str(report)])
+                for i, (part, report) in enumerate(zip(parts, reports)) if part and not report.exists()])
+    matrix = None
+    for report in reports:
+        part = json.loads(report.read_text())
+        if matrix is None:
+            matrix = part
+            continue
+        matrix["actions"] = sorted(matrix["actions"] + part["actions"], key=action_order)
+        for name, row in part["navigators"].items():
+            matrix["navigators"][name]["actions"].update(row["actions"])
+    return matrix
+
+
 def stage_clock(out: Path):
     """``stage(name, since) -> now``: prints a stage's wall and CPU time since ``since``
     (``(perf_counter, cpu_seconds)``) and adds it to ``out/stages.json``, so a stage re-used
@@ -349,24 +375,9 @@ def main() -> None:
     eval_device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
     navigators = [a for name in ACTIONS
                   for a in ("--checkpoint", f"{name}={goto_checkpoint if name == 'goTo' else runs[name]}")]
-    parts = [list(ACTIONS[i::args.jobs]) for i in range(args.jobs)]
-    reports = [out / f"matrix-{i}.json" for i in range(len(parts))]
-    runner.run([(f"eval-{i}", ["eval", "--data", str(eval_dir), "--split", eval_split, *navigators,
-                               *[x for a in part for x in ("--action", a)], "--episodes", str(args.eval_episodes),
-                               "--num-envs", str(args.eval_envs), "--seed", str(args.seed), "--device", eval_device,
-                               "--json", str(report)])
-                for i, (part, report) in enumerate(zip(parts, reports)) if part and not report.exists()])
-    from a2train.matrix import action_order, format_matrix
+    from a2train.matrix import format_matrix
 
-    matrix = None
-    for report in reports:
-        part = json.loads(report.read_text())
-        if matrix is None:
-            matrix = part
-            continue
-        matrix["actions"] = sorted(matrix["actions"] + part["actions"], key=action_order)
-        for name, row in part["navigators"].items():
-            matrix["navigators"][name]["actions"].update(row["actions"])
+    matrix = eval_in_parts(runner, args, eval_dir, eval_split, navigators, out, ("--device", eval_device))
     (out / "matrix.json").write_text(json.dumps(matrix, indent=1) + "\n")
     mark = stage("evaluation", mark)
 

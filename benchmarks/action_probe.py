@@ -46,7 +46,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from action_matrix import ACTIONS, ROOT, Runner, build_one, manifests, stage_clock  # noqa: E402
+from action_matrix import ACTIONS, ROOT, Runner, build_one, eval_in_parts, manifests, stage_clock  # noqa: E402
 
 from a2data.sampling.core import WELL_POSED  # noqa: E402
 
@@ -283,24 +283,10 @@ def main() -> None:
         return
 
     # -- 4. the matrix --------------------------------------------------------------------------
-    from a2train.matrix import action_order, format_matrix
+    from a2train.matrix import format_matrix
 
     navigators = [x for name in ACTIONS for x in ("--checkpoint", f"{name}={latest_checkpoint(runs[name])}")]
-    parts = [list(ACTIONS[i::args.jobs]) for i in range(args.jobs)]
-    reports = [out / f"matrix-{i}.json" for i in range(len(parts))]
-    runner.run([(f"eval-{i}", ["eval", "--data", str(eval_dir), "--split", eval_split, *navigators,
-                               *[x for a in part for x in ("--action", a)], "--episodes", str(args.eval_episodes),
-                               "--num-envs", str(args.eval_envs), "--seed", str(args.seed), "--json", str(report)])
-                for i, (part, report) in enumerate(zip(parts, reports)) if part and not report.exists()])
-    matrix = None
-    for report in reports:
-        part = json.loads(report.read_text())
-        if matrix is None:
-            matrix = part
-            continue
-        matrix["actions"] = sorted(matrix["actions"] + part["actions"], key=action_order)
-        for name, row in part["navigators"].items():
-            matrix["navigators"][name]["actions"].update(row["actions"])
+    matrix = eval_in_parts(runner, args, eval_dir, eval_split, navigators, out)
     for row in matrix["navigators"].values():  # the per-episode lists stay in matrix-*.json
         for cell in row["actions"].values():
             cell.pop("per_episode", None)
