@@ -14,7 +14,8 @@ How each one shapes the bytes:
   pixels where rays meet the new edges);
 - ``numpy``, ``scipy``, ``opencv``: map building, sampling and image arithmetic;
 - ``numba`` and ``llvmlite``: compile the path, expert, shading and PNG loops;
-- ``embreex``: which face a ray meets (where it meets it is recomputed in double precision,
+- ``embreex``: which face a ray meets (where it meets it, and which face a ray on a shared
+  edge meets, are recomputed in double precision,
   :mod:`a2data.hitrefine`, so Embree's own rounding does not reach the shards);
 - ``trimesh``, ``pillow``: read meshes and textures of mesh scenes;
 - ``zlib``: compresses the goal-view PNGs.

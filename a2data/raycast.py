@@ -64,6 +64,7 @@ class RayCaster:
         self.face_count = len(faces)
         self._scene = None
         self._triangles = None
+        self._grid = None
         if self.face_count:
             from embreex import rtcore_scene as rtcs
             from embreex.mesh_construction import TriangleMesh
@@ -75,6 +76,9 @@ class RayCaster:
             # kept: each hit's t, u, v are recomputed from it (:mod:`a2data.hitrefine`).
             self._triangles = np.ascontiguousarray(vertices[faces])
             TriangleMesh(self._scene, self._triangles)
+            from .hitrefine import FaceGrid
+
+            self._grid = FaceGrid(self._triangles)  # the faces near an edge hit, decided again
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """First hits of rays ``origins + t·directions``, t > 0.
@@ -92,11 +96,11 @@ class RayCaster:
                 np.full(k, np.inf, np.float32), np.full(k, MISS, np.int32), np.zeros(k, np.float32), np.zeros(k, np.float32)
             )
         result = self._scene.run(origins, directions, output=1)
-        prim_ids = np.ascontiguousarray(result["primID"], dtype=np.int32)
+        prim_ids = np.array(result["primID"], dtype=np.int32)  # a copy: an edge hit may be given another face
         distance, u, v = (np.array(result[name], dtype=np.float32) for name in ("tfar", "u", "v"))
         from .hitrefine import refine_hits
 
-        refine_hits(self._triangles, origins, directions, prim_ids, distance, u, v)
+        refine_hits(self._triangles, origins, directions, prim_ids, distance, u, v, self._grid)
         return Hits(distance, prim_ids, u, v)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -102,3 +102,53 @@ def test_exact_hits_are_exact():
     origins = np.array([[0.25, 1.0, -0.5], [0.0, 2.0, 0.0], [1.0, 1.5, 1.0]])
     distance, _ = caster.cast(origins, np.array([[0.0, -1.0, 0.0]]))
     assert distance.tolist() == [1.0, 2.0, 1.5]
+
+
+def corner_triangles() -> np.ndarray:
+    """(4, 3, 3) float32 soup: a floor triangle and a wall triangle meeting along the edge
+    z = 1, y = 0 (x from 0 to 2), a rug triangle lying on the floor (coplanar, higher
+    index), and a far wall behind the corner."""
+    return np.array([
+        [[0, 0, 0], [2, 0, 1], [0, 0, 1]],      # 0 floor, up to the edge z = 1
+        [[0, 0, 1], [2, 0, 1], [0, 1, 1]],      # 1 wall standing on that edge
+        [[0, 0, 0.5], [2, 0, 1], [0, 0, 1]],    # 2 rug on the floor, touching the edge
+        [[-5, -5, 3], [5, -5, 3], [0, 5, 3]],   # 3 far wall
+    ], dtype=np.float32)
+
+
+def test_a_ray_on_a_shared_edge_gets_one_face_whichever_embree_reports():
+    """Which of the faces meeting along an edge Embree reports depends on its kernel (an
+    AVX-512 build answered the floor where an AVX2 build answered the wall): the hit is
+    decided again in double precision, the same whichever face came in."""
+    from a2data.hitrefine import refine_hits
+
+    triangles = corner_triangles()
+    origins = np.array([[0.5, 0.5, 0.5]], np.float32)
+    directions = np.array([[0.0, -0.5, 0.5]], np.float32)  # meets y = 0, z = 1 at x = 0.5
+    answers = set()
+    for reported in (0, 1, 2):
+        ids = np.array([reported], np.int32)
+        t, u, v = (np.zeros(1, np.float32) for _ in range(3))
+        refine_hits(triangles, origins, directions, ids, t, u, v)
+        answers.add((int(ids[0]), float(t[0]), float(u[0]), float(v[0])))
+    assert len(answers) == 1, answers
+    face, t, _, _ = answers.pop()
+    assert face == 2 and t == 1.0  # of the faces met at once, the highest index (the rug over the floor)
+    caster = RayCaster(triangles.reshape(-1, 3), np.arange(12).reshape(4, 3))
+    hits = caster.intersect(origins, directions)
+    assert hits.prim_ids.tolist() == [2] and hits.distance.tolist() == [1.0]
+
+
+def test_hits_off_the_edges_keep_the_face_embree_reports():
+    """Only edge hits are decided again: inside a face, Embree's face stands, even where a
+    coplanar face overlaps it (whichever it reports there, it is not re-decided)."""
+    from a2data.hitrefine import refine_hits
+
+    triangles = corner_triangles()
+    origins = np.array([[0.3, 0.5, 0.2], [0.3, 0.5, 0.8], [0.5, 0.5, 0.0]], np.float32)
+    directions = np.array([[0.0, -1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]], np.float32)
+    ids = np.array([0, 0, 1], np.int32)  # floor, floor under the rug, wall
+    t, u, v = (np.zeros(3, np.float32) for _ in range(3))
+    refine_hits(triangles, origins, directions, ids, t, u, v)
+    assert ids.tolist() == [0, 0, 1]
+    assert t.tolist() == [0.5, 0.5, 1.0]
