@@ -15,6 +15,7 @@ random and expert rows are run, and the report says so.
 from __future__ import annotations
 
 import argparse
+import resource
 import shlex
 import sys
 import time
@@ -43,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "python benchmarks/vln.py " + shlex.join(argv if argv is not None else sys.argv[1:])
 
     started = time.perf_counter()
+    cpu_started = _cpu_seconds()
     build = ["build", "--action", "vln", "--scenes", str(args.scenes), "--out", str(args.data),
              "--episodes-per-scene", str(args.episodes_per_scene), "--workers", str(args.workers),
              "--seed", str(args.seed), "--resume", "--no-progress"]
@@ -54,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     scores = parser_scores(records)
     navigators = tuple(parse_navigator(n) for n in args.navigator)
     rows = ("random", "goto", "a2nav", "expert") if any(a == "goTo" for a, _ in navigators) else ("random", "expert")
-    sections = []
+    sections, timings = [], []
     for subtasks in ("gold", "rules"):
         config = VLNEvalConfig(episodes=args.data, navigators=navigators, goal=args.goal, subtasks=subtasks,
                                m_s=args.m_s, m_e=args.m_e, rows=rows, limit=args.limit, seed=args.seed,
@@ -62,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         t = time.perf_counter()
         report = vln_eval(config)
         table = format_table(report)
+        timings.append(f"{subtasks} {time.perf_counter() - t:.0f} s")
         print(f"\n--subtasks {subtasks} ({time.perf_counter() - t:.0f} s)\n{table}")
         flags = "".join(f" --navigator {a}={p}" for a, p in navigators)
         eval_command = (f"a2train vln-eval --episodes {args.data}{flags} --goal {args.goal} --subtasks {subtasks} "
@@ -69,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
                         + (f" --limit {args.limit}" if args.limit else ""))
         sections.append(f"### Sub-tasks: {subtasks}\n\n```\n{eval_command}\n```\n\n```\n{table}\n```\n")
 
+    cpu_minutes = (_cpu_seconds() - cpu_started) / 60
     lengths = [len(r.subtasks) for r in records]
     missing = "" if "goto" in rows else (
         "\n**Not measured: the goto (ZSON) and a2nav (A²Nav) rows.** No navigator checkpoints were passed "
@@ -89,6 +93,8 @@ goal {args.goal}, m_s {args.m_s}, m_e {args.m_e}. Success: the agent's STOP ende
 less than 3 m (geodesic) from the goal; SPL, navigation error (NE), oracle success (OSR), nDTW (against
 the expert's gt locations) and SDTW as VLN-CE defines them; sub-task SR: within 1 m of each sub-task's end when it ends. ± is the half-width of the
 normal 95 % interval over episodes (over sub-tasks for sub-task SR).
+Cost: {cpu_minutes:.1f} CPU-minutes in all (this process and its children; evaluation wall time
+{', '.join(timings)}).
 {missing}
 How to read the rows: random takes uniform actions, so its STOP (one action in four) ends each
 sub-task after about four steps; expert replays the expert along the reference path, which passes
@@ -104,6 +110,11 @@ Rule parser on these instructions (sub-task P / R / F1, `a2train.vln.scoring`):
     args.out.write_text(text)
     print(f"\nwrote {args.out}")
     return 0
+
+
+def _cpu_seconds() -> float:
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 if __name__ == "__main__":
