@@ -453,7 +453,8 @@ Against the targets:
 
 - Houses: training `manifests/train.txt` (procedural seeds 0–39), evaluation
   `{eval_manifest.name}`; hyper-parameters were chosen on development houses (procedural
-  seeds 200–219, `--tune`), not on these: [action_matrix_pilots.md](action_matrix_pilots.md).
+  seeds 200–219, `--tune`), not on these: [action_matrix_pilots.md](action_matrix_pilots.md) and, for the visual
+  encoder, the teacher and DAgger, [navigator_pilots.md](navigator_pilots.md).
 - Episodes: {args.train_episodes} per training house and action (goTo: {args.goto_train_episodes or args.train_episodes}), {args.val_episodes} per evaluation house and
   action, start–goal geodesic 1–{args.max_geodesic:g} m for every action; dataset seeds {args.seed} (train) and
   {args.seed + 1} (evaluation).

@@ -82,9 +82,10 @@ def bearing_error_deg(run: Path, data: Path, split: str, episodes: int) -> float
     from a2train.checkpoint import load_policy
     from a2train.env import EnvConfig, GoalConfig, NavEnv
     from a2train.evaluate import select_episodes
+    from a2train.goals import GoalKind, GoalSpec
     from navigator_diagnosis import bearing_errors
 
-    policy, _ = load_policy(run, goals="image")
+    policy, _ = load_policy(run, goals=GoalSpec(GoalKind.IMAGE))
     policy.eval()
     env = NavEnv(EnvConfig(data, "goTo", split=split, goal=GoalConfig(source="learned"), image_size=policy.cfg.image_size))
     errors, first = bearing_errors(policy, env, select_episodes(list(env.dataset.keys()), episodes))
