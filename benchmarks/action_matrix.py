@@ -96,6 +96,15 @@ class Runner:
         self.jobs, self.log_dir, self.commands = jobs, log_dir, []
         log_dir.mkdir(parents=True, exist_ok=True)
 
+    def all_commands(self, folder: Path) -> list[str]:
+        """Every command run into ``folder`` by this and earlier runs (kept in
+        ``folder/commands.json``), so a re-run that re-uses stages still lists them."""
+        commands_file = folder / "commands.json"
+        commands = json.loads(commands_file.read_text()) if commands_file.exists() else []
+        commands += [c for c in self.commands if c not in commands]
+        commands_file.write_text(json.dumps(commands, indent=1) + "\n")
+        return commands
+
     def cpu_minutes(self, name: str) -> float | None:
         """CPU-minutes of the command ``name`` (this run's or an earlier one's); None if unknown."""
         file = self.log_dir / f"{name}.cpu"
@@ -470,7 +479,7 @@ Datasets: `a2data.build.build(BuildConfig(action, manifest, episodes_per_scene, 
 for each action and manifest (see `build_one` in the script), then:
 
 ```
-{chr(10).join(runner.commands) or '(all stages re-used from an earlier run)'}
+{chr(10).join(runner.all_commands(out)) or '(all stages re-used from an earlier run)'}
 ```
 
 ## Cost

@@ -311,11 +311,7 @@ def main() -> None:
 
     # -- 6. documents ---------------------------------------------------------------------------
     stages = stage.stages
-    # the commands of every run into this folder, so a re-run that re-uses stages still lists them
-    commands_file = out / "commands.json"
-    commands = json.loads(commands_file.read_text()) if commands_file.exists() else []
-    commands += [c for c in runner.commands if c not in commands]
-    commands_file.write_text(json.dumps(commands, indent=1) + "\n")
+    commands = runner.all_commands(out)
     total_wall, total_cpu = sum(w for w, _ in stages.values()), sum(c for _, c in stages.values())
     checks = verdict(matrix, vln)
     from a2data.reader import open_dataset
