@@ -88,7 +88,7 @@ Produced by
 
 which runs `a2data {' '.join(build)}` ({build_seconds:.0f} s here), then `a2train vln-eval` with gold and
 with rule-parsed sub-tasks. {len(records)} episodes of {len({r.episode.scene_id for r in records})} houses
-(`{args.scenes}`), {min(lengths)}–{max(lengths)} sub-tasks each (mean {sum(lengths) / len(lengths):.2f}),
+(`{args.scenes}`){f", the first {args.limit} of them evaluated" if args.limit else ""}, {min(lengths)}–{max(lengths)} sub-tasks each (mean {sum(lengths) / len(lengths):.2f}),
 goal {args.goal}, m_s {args.m_s}, m_e {args.m_e}. Success: the agent's STOP ended its last sub-task
 less than 3 m (geodesic) from the goal; SPL, navigation error (NE), oracle success (OSR), nDTW (against
 the expert's gt locations) and SDTW as VLN-CE defines them; sub-task SR: within 1 m of each sub-task's end when it ends. ± is the half-width of the
