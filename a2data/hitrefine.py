@@ -19,9 +19,9 @@ again here, in double precision, among the faces that come within :data:`NEAR` o
 point (a uniform grid over the faces' boxes, :class:`FaceGrid`, finds them): the nearest
 face the ray meets (boundary included, within the same margin), of faces as near within
 :data:`TIE`, the highest index. That answer is a function of the ray and the triangles
-alone, whichever of the touching faces Embree reported. What is left to the CPU is a ray that grazes a
-silhouette edge with nothing touching it: one kernel may count the graze as a hit, the
-other pass by to what lies behind, and the graze is never seen here.
+alone, whichever of the touching faces Embree reported. What is left to the CPU is a ray
+that grazes a silhouette edge with nothing touching it: one kernel may count the graze as
+a hit, the other pass by to what lies behind, and the graze is never seen here.
 
 Imported lazily, like :mod:`a2data.lineofsight`; :data:`a2data.executors.PRELOAD` loads it
 before a build's workers fork.
@@ -38,13 +38,12 @@ _TRIANGLES = types.Array(F4, 3, "C", readonly=True)
 """(m, 3, 3) float32 triangle soup, the array Embree was given."""
 _RAYS = types.Array(F4, 2, "C", readonly=True)
 """(k, 3) or (1, 3) float32."""
-_IDS = types.Array(I4, 1, "C", readonly=True)
 _OUT = types.Array(F4, 1, "C")
 _OUT_IDS = types.Array(I4, 1, "C")
 
 EDGE_EPSILON = 1e-5
 """Barycentric margin (a fraction of the face) within which a hit counts as on an edge and
-is decided again from every face; Embree's float32 tests err by about 1e-7."""
+is decided again among the faces near it; Embree's float32 tests err by about 1e-7."""
 TIE = 1e-7
 """Relative difference of ray parameters within which two faces are met at once."""
 NEAR = 1e-3
@@ -76,7 +75,8 @@ def _solve(triangles, face, ox, oy, oz, dx, dy, dz):
     qx = sy * e1z - sz * e1y
     qy = sz * e1x - sx * e1z
     qz = sx * e1y - sy * e1x
-    return det, (e2x * qx + e2y * qy + e2z * qz) / det, (sx * px + sy * py + sz * pz) / det, (dx * qx + dy * qy + dz * qz) / det
+    t = (e2x * qx + e2y * qy + e2z * qz) / det
+    return det, t, (sx * px + sy * py + sz * pz) / det, (dx * qx + dy * qy + dz * qz) / det
 
 
 class FaceGrid:
