@@ -86,8 +86,8 @@ class FaceGrid:
     faces (at most 256 a side)."""
 
     def __init__(self, triangles: np.ndarray) -> None:
-        lo = triangles.reshape(-1, 3).min(axis=0).astype(np.float64) - NEAR if len(triangles) else np.zeros(3)
-        hi = triangles.reshape(-1, 3).max(axis=0).astype(np.float64) + NEAR if len(triangles) else np.ones(3)
+        corners = triangles.reshape(-1, 3).astype(np.float64)
+        lo, hi = (corners.min(axis=0) - NEAR, corners.max(axis=0) + NEAR) if len(corners) else (np.zeros(3), np.ones(3))
         extent = np.maximum(hi - lo, 1e-6)
         cell = max(float(np.prod(extent) / max(len(triangles), 1)) ** (1 / 3), float(extent.max()) / 256)
         self.lo = lo

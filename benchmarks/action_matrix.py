@@ -312,6 +312,8 @@ def main() -> None:
     parser.add_argument("--until", choices=("datasets", "goTo", "finetunes"), default=None,
                         help="stop after this stage (a later run re-uses what is done)")
     args = parser.parse_args()
+    if args.freeze_encoder and args.visual_encoder == "resnet-gn":
+        parser.error("--freeze-encoder keeps pretrained weights: give --visual-encoder efficientnet-lite0")
     if args.goto_frames == 0 and args.goto_init is None:
         parser.error("--goto-frames 0 needs --goto-init (the navigator to evaluate as it is)")
     if args.goto_algo == "ppo" and args.goto_init is None:

@@ -15,7 +15,6 @@ random and expert rows are run, and the report says so.
 from __future__ import annotations
 
 import argparse
-import resource
 import shlex
 import sys
 import time
@@ -25,6 +24,9 @@ from a2data.cli import main as a2data_main
 from a2data.reader import open_dataset
 from a2data.vln.record import vln_records
 from a2train.vln.evaluation import VLNEvalConfig, format_table, parse_navigator, parser_scores, vln_eval
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from action_matrix import cpu_seconds  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "python benchmarks/vln.py " + shlex.join(argv if argv is not None else sys.argv[1:])
 
     started = time.perf_counter()
-    cpu_started = _cpu_seconds()
+    cpu_started = cpu_seconds()
     build = ["build", "--action", "vln", "--scenes", str(args.scenes), "--out", str(args.data),
              "--episodes-per-scene", str(args.episodes_per_scene), "--workers", str(args.workers),
              "--seed", str(args.seed), "--resume", "--no-progress"]
@@ -72,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
                         + (f" --limit {args.limit}" if args.limit else ""))
         sections.append(f"### Sub-tasks: {subtasks}\n\n```\n{eval_command}\n```\n\n```\n{table}\n```\n")
 
-    cpu_minutes = (_cpu_seconds() - cpu_started) / 60
+    cpu_minutes = (cpu_seconds() - cpu_started) / 60
     lengths = [len(r.subtasks) for r in records]
     missing = "" if "goto" in rows else (
         "\n**Not measured: the goto (ZSON) and a2nav (A²Nav) rows.** No navigator checkpoints were passed "
@@ -110,11 +112,6 @@ Rule parser on these instructions (sub-task P / R / F1, `a2train.vln.scoring`):
     args.out.write_text(text)
     print(f"\nwrote {args.out}")
     return 0
-
-
-def _cpu_seconds() -> float:
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 if __name__ == "__main__":
